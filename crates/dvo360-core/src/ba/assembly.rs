@@ -1,0 +1,351 @@
+//! Hessian assembly: linearise every edge and accumulate the normal equations of spec §8.3.
+//!
+//! The assembly is a trait so that other backends (a GPU one) can be swapped in and cross-tested against
+//! [`CpuAssembly`] through [`NormalEquations::to_dense`].
+
+use faer::{Col, Mat, MatMut, MatRef};
+use nalgebra::{Matrix3, Vector3};
+
+use super::residual::{RelativePose, ResidualParams, linearize_edge, residual_of};
+use super::{BaProblem, PoseWindow};
+use crate::Result;
+
+/// The distinct patches of an edge list, in increasing patch index, and each edge's column among them.
+///
+/// Column `κ(e)` is the rank of `kk_e` in the sorted unique patch indices, as in the reference.
+#[derive(Clone, Debug, Default)]
+pub struct PatchColumns {
+    /// Patch index of each column, increasing.
+    pub patches: Vec<u32>,
+    /// Column of each edge.
+    pub of_edge: Vec<u32>,
+    /// Scratch: column of each patch slot, `u32::MAX` when unused.
+    slot_column: Vec<u32>,
+}
+
+impl PatchColumns {
+    /// Rebuilds the columns for `edges`, whose patch indices must be `< patch_count` (not checked here).
+    /// Runs in `O(edges + patch_count)` and reuses its buffers.
+    pub fn rebuild(&mut self, edges: &[super::Edge], patch_count: usize) {
+        self.slot_column.clear();
+        self.slot_column.resize(patch_count, u32::MAX);
+        for edge in edges {
+            self.slot_column[edge.patch as usize] = 0;
+        }
+        self.patches.clear();
+        for (slot, column) in self.slot_column.iter_mut().enumerate() {
+            if *column != u32::MAX {
+                *column = self.patches.len() as u32;
+                self.patches.push(slot as u32);
+            }
+        }
+        self.of_edge.clear();
+        self.of_edge
+            .extend(edges.iter().map(|edge| self.slot_column[edge.patch as usize]));
+    }
+
+    /// Number of columns (distinct patches).
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.patches.len()
+    }
+
+    /// True when there are no edges.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.patches.is_empty()
+    }
+}
+
+/// The normal equations of one Gauss–Newton step, in the reference's block form:
+///
+/// `[[B, E], [Eᵀ, diag(C)]] · (Δξ, Δd) = (v, u)`
+///
+/// with `B` (`6N_p × 6N_p`) over the free poses, `E` (`6N_p × K`), and `C`, `u` per patch column.
+/// All matrices are column-major.
+#[derive(Clone, Debug, Default)]
+pub struct NormalEquations {
+    /// Number of free poses `N_p`.
+    pub free_poses: usize,
+    /// Number of patch columns `K`.
+    pub patches: usize,
+    /// `B`, `6N_p × 6N_p`, symmetric.
+    pub b: Vec<f64>,
+    /// `E`, `6N_p × K`.
+    pub e: Vec<f64>,
+    /// Diagonal of the depth block, `K`.
+    pub c: Vec<f64>,
+    /// Pose right-hand side, `6N_p`.
+    pub v: Vec<f64>,
+    /// Depth right-hand side, `K`.
+    pub u: Vec<f64>,
+    /// `Σ μ_e Σ_a ω_{e,a} r_{e,a}²` at the linearisation point.
+    pub cost: f64,
+    /// Number of edges that passed the mask.
+    pub valid_edges: usize,
+}
+
+impl NormalEquations {
+    /// Zeroes the system and sizes it for `free_poses` and `patches`, reusing capacity.
+    pub fn reset(&mut self, free_poses: usize, patches: usize) {
+        let n = 6 * free_poses;
+        self.free_poses = free_poses;
+        self.patches = patches;
+        for (buffer, len) in [
+            (&mut self.b, n * n),
+            (&mut self.e, n * patches),
+            (&mut self.c, patches),
+            (&mut self.v, n),
+            (&mut self.u, patches),
+        ] {
+            buffer.clear();
+            buffer.resize(len, 0.0);
+        }
+        self.cost = 0.0;
+        self.valid_edges = 0;
+    }
+
+    /// Dimension `6 N_p` of the pose block.
+    #[must_use]
+    pub fn pose_dim(&self) -> usize {
+        6 * self.free_poses
+    }
+
+    /// `B` as a matrix view.
+    #[must_use]
+    pub fn b(&self) -> MatRef<'_, f64> {
+        let n = self.pose_dim();
+        MatRef::from_column_major_slice(&self.b, n, n)
+    }
+
+    /// `B` as a mutable matrix view.
+    pub fn b_mut(&mut self) -> MatMut<'_, f64> {
+        let n = self.pose_dim();
+        MatMut::from_column_major_slice_mut(&mut self.b, n, n)
+    }
+
+    /// `E` as a matrix view.
+    #[must_use]
+    pub fn e(&self) -> MatRef<'_, f64> {
+        MatRef::from_column_major_slice(&self.e, self.pose_dim(), self.patches)
+    }
+
+    /// The full symmetric system `(H, g)` with `H = [[B, E], [Eᵀ, diag(C)]]` and `g = (v, u)`, poses first.
+    /// Allocates; meant for cross-checking backends.
+    #[must_use]
+    pub fn to_dense(&self) -> (Mat<f64>, Col<f64>) {
+        let n = self.pose_dim();
+        let dim = n + self.patches;
+        let b = self.b();
+        let e = self.e();
+        let h = Mat::from_fn(dim, dim, |r, c| match (r < n, c < n) {
+            (true, true) => b[(r, c)],
+            (true, false) => e[(r, c - n)],
+            (false, true) => e[(c, r - n)],
+            (false, false) if r == c => self.c[r - n],
+            (false, false) => 0.0,
+        });
+        let g = Col::from_fn(dim, |r| if r < n { self.v[r] } else { self.u[r - n] });
+        (h, g)
+    }
+}
+
+/// Residual cost of a state without Jacobians.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CostSummary {
+    /// `Σ μ_e Σ_a ω_{e,a} r_{e,a}²`.
+    pub cost: f64,
+    /// Edges that passed the mask.
+    pub valid_edges: usize,
+}
+
+/// A way of building the normal equations of a bundle-adjustment problem.
+pub trait HessianAssembly {
+    /// Linearises every edge of `problem` at its current state and writes the normal equations into `out`
+    /// (which the implementation resets). Only poses in `window` are free; `columns` maps edges to patch
+    /// columns.
+    fn linearize(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        out: &mut NormalEquations,
+    ) -> Result<()>;
+
+    /// The residual cost of `problem` at its current state.
+    fn cost(&mut self, problem: &BaProblem<'_>, residual: &ResidualParams) -> Result<CostSummary>;
+}
+
+/// The reference CPU assembly: one pass over the edges, accumulating into dense blocks.
+///
+/// Only the upper triangle of `B` is accumulated and mirrored at the end. A self-edge (`i = j`) adds its two
+/// pose Jacobians as one, which equals the four block terms of the reference.
+#[derive(Clone, Debug, Default)]
+pub struct CpuAssembly {
+    poses: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    bearings: Vec<Vector3<f64>>,
+}
+
+impl CpuAssembly {
+    /// A new assembly with empty scratch buffers.
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn cache_poses(&mut self, problem: &BaProblem<'_>) {
+        self.poses.clear();
+        self.poses
+            .extend(problem.poses.iter().map(|t| (t.rotation_matrix(), t.translation)));
+    }
+}
+
+/// Adds `w · aᵀ b` to the 6×6 block at `(row, col)` of the column-major `n × n` matrix `m`, upper triangle
+/// only when the block is on the diagonal.
+#[inline]
+fn add_block(
+    m: &mut [f64],
+    n: usize,
+    row: usize,
+    col: usize,
+    a: &[[f64; 6]; 2],
+    b: &[[f64; 6]; 2],
+    w: [f64; 2],
+) {
+    let diagonal = row == col;
+    for c in 0..6 {
+        let column = &mut m[(col + c) * n + row..(col + c) * n + row + 6];
+        let (b0, b1) = (w[0] * b[0][c], w[1] * b[1][c]);
+        let rows = if diagonal { c + 1 } else { 6 };
+        for r in 0..rows {
+            column[r] += a[0][r] * b0 + a[1][r] * b1;
+        }
+    }
+}
+
+#[inline]
+fn rows_of(j: &super::residual::PoseJacobian) -> [[f64; 6]; 2] {
+    let mut out = [[0.0; 6]; 2];
+    for c in 0..6 {
+        out[0][c] = j[(0, c)];
+        out[1][c] = j[(1, c)];
+    }
+    out
+}
+
+impl HessianAssembly for CpuAssembly {
+    fn linearize(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        out: &mut NormalEquations,
+    ) -> Result<()> {
+        let np = window.len();
+        out.reset(np, columns.len());
+        let n = 6 * np;
+        self.cache_poses(problem);
+        self.bearings.clear();
+        self.bearings.extend(columns.patches.iter().map(|&k| {
+            let patch = &problem.patches[k as usize];
+            problem.intrinsics.pixel_to_bearing(patch.x, patch.y)
+        }));
+        let free = |pose: u32| window.free_index(pose as usize);
+
+        for (index, edge) in problem.edges.iter().enumerate() {
+            let column = columns.of_edge[index] as usize;
+            let relative = RelativePose::between(
+                &self.poses[edge.source as usize],
+                &self.poses[edge.target as usize],
+            );
+            let d = problem.patches[edge.patch as usize].inverse_range;
+            let lin = linearize_edge(
+                &problem.intrinsics,
+                &relative,
+                &self.bearings[column],
+                d,
+                problem.targets[index],
+                residual,
+            );
+            if !lin.valid {
+                continue;
+            }
+            let w = problem.weights[index];
+            let r = lin.residual;
+            out.cost += w[0] * r[0] * r[0] + w[1] * r[1] * r[1];
+            out.valid_edges += 1;
+
+            let jd = lin.inverse_range;
+            out.c[column] += w[0] * jd[0] * jd[0] + w[1] * jd[1] * jd[1];
+            out.u[column] += w[0] * r[0] * jd[0] + w[1] * r[1] * jd[1];
+
+            let (fi, fj) = (free(edge.source), free(edge.target));
+            let mut ji = rows_of(&lin.source);
+            let jj = rows_of(&lin.target);
+            // A self-edge moves source and target together: its Jacobian is the sum of the two.
+            let (fi, fj) = if fi.is_some() && fi == fj {
+                for a in 0..2 {
+                    for c in 0..6 {
+                        ji[a][c] += jj[a][c];
+                    }
+                }
+                (fi, None)
+            } else {
+                (fi, fj)
+            };
+            let e_column = &mut out.e[column * n..(column + 1) * n];
+            for (slot, jac) in [(fi, &ji), (fj, &jj)] {
+                let Some(p) = slot else { continue };
+                for c in 0..6 {
+                    out.v[6 * p + c] += w[0] * r[0] * jac[0][c] + w[1] * r[1] * jac[1][c];
+                    e_column[6 * p + c] += w[0] * jd[0] * jac[0][c] + w[1] * jd[1] * jac[1][c];
+                }
+                add_block(&mut out.b, n, 6 * p, 6 * p, jac, jac, w);
+            }
+            if let (Some(pi), Some(pj)) = (fi, fj) {
+                // Upper triangle: the block whose row index is the smaller one.
+                if pi < pj {
+                    add_block(&mut out.b, n, 6 * pi, 6 * pj, &ji, &jj, w);
+                } else {
+                    add_block(&mut out.b, n, 6 * pj, 6 * pi, &jj, &ji, w);
+                }
+            }
+        }
+
+        // Mirror the upper triangle into the lower one.
+        for c in 0..n {
+            for r in c + 1..n {
+                out.b[c * n + r] = out.b[r * n + c];
+            }
+        }
+        Ok(())
+    }
+
+    fn cost(&mut self, problem: &BaProblem<'_>, residual: &ResidualParams) -> Result<CostSummary> {
+        self.cache_poses(problem);
+        let mut summary = CostSummary::default();
+        for (index, edge) in problem.edges.iter().enumerate() {
+            let relative = RelativePose::between(
+                &self.poses[edge.source as usize],
+                &self.poses[edge.target as usize],
+            );
+            let patch = &problem.patches[edge.patch as usize];
+            let point_source = problem.intrinsics.pixel_to_bearing(patch.x, patch.y) / patch.inverse_range;
+            let point_target = relative.rotation * point_source + relative.translation;
+            let (r, _, valid) = residual_of(
+                &problem.intrinsics,
+                &point_target,
+                problem.targets[index],
+                residual,
+            );
+            if valid {
+                let w = problem.weights[index];
+                summary.cost += w[0] * r[0] * r[0] + w[1] * r[1] * r[1];
+                summary.valid_edges += 1;
+            }
+        }
+        Ok(summary)
+    }
+}

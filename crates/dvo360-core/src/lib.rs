@@ -1,0 +1,31 @@
+//! # dvo360-core
+//!
+//! The geometry and optimisation core of dvo360, a runtime for monocular 360° deep visual odometry that
+//! re-implements 360DVO (DAS-Feat features + omnidirectional differentiable bundle adjustment).
+//!
+//! - [`camera`]: the equirectangular camera model exactly as the reference codes it — intrinsics `K` and
+//!   their 1/4 feature-grid form, pixel ↔ (longitude, latitude) ↔ unit bearing, inverse-range points,
+//!   projection with the reference's range guards, and the projection/back-projection Jacobians.
+//! - [`lie`]: SE(3) and Sim(3) with lietorch's conventions (`(τ, ω)` tangents, left retraction, `x y z w`
+//!   quaternions).
+//! - [`ba`]: ODBA on the CPU — masks, block assembly behind the [`ba::HessianAssembly`] trait, Schur
+//!   complement on inverse range, the reference damping, dense Cholesky, retractions — in a faithful
+//!   [`ba::ResidualMode::Reference`] and a seam-aware [`ba::ResidualMode::SeamAware`] mode.
+//! - [`synthetic`]: seeded problems with exact ground truth for tests and benchmarks.
+//!
+//! This crate does no I/O and depends on no GPU, Python or CLI crate.
+
+#![deny(missing_docs)]
+
+pub mod ba;
+pub mod camera;
+mod error;
+pub mod lie;
+pub mod synthetic;
+
+pub use error::{Error, Result};
+
+#[cfg(test)]
+mod testing {
+    pub use crate::synthetic::{random_se3, random_vector6, rng};
+}
