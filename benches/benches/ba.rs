@@ -1,1 +1,82 @@
-fn main() {}
+//! ODBA on the CPU: one bundle-adjustment call (2 Gauss–Newton iterations, 10 free poses) and the Hessian
+//! assembly alone, at the edge counts of `dvo360_benches::BA_SIZES`.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use dvo360_benches::{BA_SIZES, FRAMES, FREE_POSES, ba_problem, smoke};
+use dvo360_core::ba::{
+    BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns, PoseWindow,
+    ResidualParams,
+};
+
+fn sizes() -> &'static [(usize, usize)] {
+    if smoke() { &BA_SIZES[..1] } else { &BA_SIZES }
+}
+
+fn ba_call(c: &mut Criterion) {
+    let mut group = c.benchmark_group("ba_call");
+    for &(edges, m) in sizes() {
+        let data = ba_problem(edges, m);
+        assert_eq!(data.edges.len(), edges);
+        let (poses0, patches0) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
+        let params = BaParams::new(FRAMES - FREE_POSES, FRAMES);
+        let mut ba = BundleAdjuster::new();
+        let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
+        group.throughput(Throughput::Elements(edges as u64));
+        group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
+            b.iter(|| {
+                // Restart from the same noisy state each time so every sample does the same work.
+                poses.copy_from_slice(&poses0);
+                patches.copy_from_slice(&patches0);
+                let report = ba.run(
+                    &data.intrinsics,
+                    &mut poses,
+                    &mut patches,
+                    data.observations(),
+                    &params,
+                );
+                black_box(report)
+            });
+        });
+    }
+    group.finish();
+}
+
+fn assembly(c: &mut Criterion) {
+    let mut group = c.benchmark_group("ba_assembly");
+    for &(edges, m) in sizes() {
+        let data = ba_problem(edges, m);
+        let (poses, patches) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
+        let problem = data.observations().with_state(&data.intrinsics, &poses, &patches);
+        let window = PoseWindow {
+            t0: FRAMES - FREE_POSES,
+            t1: FRAMES,
+        };
+        let residual = ResidualParams::default();
+        let mut columns = PatchColumns::default();
+        columns.rebuild(&data.edges, patches.len());
+        let mut system = NormalEquations::default();
+        let mut cpu = CpuAssembly::new();
+        group.throughput(Throughput::Elements(edges as u64));
+        group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
+            b.iter(|| black_box(cpu.linearize(&problem, window, &residual, &columns, &mut system)));
+        });
+    }
+    group.finish();
+}
+
+fn config() -> Criterion {
+    let c = Criterion::default();
+    if smoke() {
+        c.sample_size(10)
+            .warm_up_time(Duration::from_millis(50))
+            .measurement_time(Duration::from_millis(100))
+    } else {
+        c.sample_size(50).measurement_time(Duration::from_secs(4))
+    }
+}
+
+criterion_group! { name = benches; config = config(); targets = ba_call, assembly }
+criterion_main!(benches);

@@ -4,12 +4,12 @@
 //! within 1e-6 rad / 1e-6 (scene units, the scene spans about 3 units) and every inverse range within 1e-6
 //! relative. The assembly is checked against a brute-force `JᵀWJ` to 1e-9 relative (f64, different order).
 
+use dvo360_core::Error;
 use dvo360_core::ba::{
     BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, PatchColumns, PoseWindow,
     ResidualMode, linearize_edge, residual::RelativePose,
 };
 use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
-use dvo360_core::{Error, lie::Se3};
 
 struct Outcome {
     max_rotation: f64,
@@ -417,6 +417,6 @@ fn empty_window_updates_depths_only() {
         )
         .unwrap();
     assert!(report.cost_after < report.cost_before);
-    assert_eq!(poses, data.poses_true.iter().copied().collect::<Vec<Se3>>());
+    assert_eq!(poses, data.poses_true.clone());
     assert_ne!(patches, before);
 }

@@ -3,6 +3,8 @@
 //! The binary installs a counting global allocator so that the bundle adjustment's no-allocation guarantee
 //! can be checked (`ba::warmed_up_calls_do_not_allocate`).
 
+#![allow(clippy::unwrap_used)]
+
 mod ba;
 
 use std::alloc::{GlobalAlloc, Layout, System};

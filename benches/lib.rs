@@ -1,0 +1,34 @@
+//! Shared set-up for the dvo360 benchmarks (see `README.md` in this folder).
+
+use dvo360_core::synthetic::{BaProblemData, BaSpec};
+
+/// Bundle-adjustment problem sizes `(edges, patches per frame)`: a fast-config-sized graph, a mid-sized one
+/// and the default config's steady state (about 45 k edges with 96 patches per frame and lifetime 13).
+pub const BA_SIZES: [(usize, usize); 3] = [(2_400, 12), (13_500, 48), (45_000, 96)];
+
+/// Keyframes in every benchmark problem; the last [`FREE_POSES`] are optimised.
+pub const FRAMES: usize = 26;
+
+/// Free poses of every benchmark problem (the optimisation window of the default config).
+pub const FREE_POSES: usize = 10;
+
+/// True when `DVO360_BENCH_SMOKE` is set: benches shrink so that CI can run them as a smoke test.
+#[must_use]
+pub fn smoke() -> bool {
+    std::env::var_os("DVO360_BENCH_SMOKE").is_some()
+}
+
+/// The benchmark problem with `edges` edges and `patches_per_frame` patches per keyframe, seeded.
+#[must_use]
+pub fn ba_problem(edges: usize, patches_per_frame: usize) -> BaProblemData {
+    BaProblemData::generate(&BaSpec {
+        frames: FRAMES,
+        patches_per_frame,
+        lifetime: 13,
+        feature_height: 64,
+        seam_fraction: 0.02,
+        max_edges: edges,
+        seed: 2024,
+        ..BaSpec::default()
+    })
+}
