@@ -10,18 +10,26 @@ use dvo360_core::ba::{
     BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns, PoseWindow,
     ResidualParams,
 };
+use faer::Par;
 
 fn sizes() -> &'static [(usize, usize)] {
     if smoke() { &BA_SIZES[..1] } else { &BA_SIZES }
 }
 
 fn ba_call(c: &mut Criterion) {
-    let mut group = c.benchmark_group("ba_call");
+    for (name, par) in [("ba_call", Par::rayon(0)), ("ba_call_seq", Par::Seq)] {
+        ba_call_with(c, name, par);
+    }
+}
+
+fn ba_call_with(c: &mut Criterion, name: &str, par: Par) {
+    let mut group = c.benchmark_group(name);
     for &(edges, m) in sizes() {
         let data = ba_problem(edges, m);
         assert_eq!(data.edges.len(), edges);
         let (poses0, patches0) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
-        let params = BaParams::new(FRAMES - FREE_POSES, FRAMES);
+        let mut params = BaParams::new(FRAMES - FREE_POSES, FRAMES);
+        params.par = par;
         let mut ba = BundleAdjuster::new();
         let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
         group.throughput(Throughput::Elements(edges as u64));
@@ -61,7 +69,9 @@ fn assembly(c: &mut Criterion) {
         let mut cpu = CpuAssembly::new();
         group.throughput(Throughput::Elements(edges as u64));
         group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
-            b.iter(|| black_box(cpu.linearize(&problem, window, &residual, &columns, &mut system)));
+            b.iter(|| {
+                black_box(cpu.linearize(&problem, window, &residual, &columns, Par::rayon(0), &mut system))
+            });
         });
     }
     group.finish();

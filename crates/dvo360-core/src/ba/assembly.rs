@@ -3,8 +3,9 @@
 //! The assembly is a trait so that other backends (a GPU one) can be swapped in and cross-tested against
 //! [`CpuAssembly`] through [`NormalEquations::to_dense`].
 
-use faer::{Col, Mat, MatMut, MatRef};
+use faer::{Col, Mat, MatMut, MatRef, Par};
 use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
 
 use super::residual::{RelativePose, ResidualParams, linearize_edge, residual_of};
 use super::{BaProblem, PoseWindow};
@@ -163,28 +164,56 @@ pub struct CostSummary {
 pub trait HessianAssembly {
     /// Linearises every edge of `problem` at its current state and writes the normal equations into `out`
     /// (which the implementation resets). Only poses in `window` are free; `columns` maps edges to patch
-    /// columns.
+    /// columns; `par` is the parallelism the implementation may use on the CPU.
     fn linearize(
         &mut self,
         problem: &BaProblem<'_>,
         window: PoseWindow,
         residual: &ResidualParams,
         columns: &PatchColumns,
+        par: Par,
         out: &mut NormalEquations,
     ) -> Result<()>;
 
     /// The residual cost of `problem` at its current state.
-    fn cost(&mut self, problem: &BaProblem<'_>, residual: &ResidualParams) -> Result<CostSummary>;
+    fn cost(
+        &mut self,
+        problem: &BaProblem<'_>,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        par: Par,
+    ) -> Result<CostSummary>;
 }
 
-/// The reference CPU assembly: one pass over the edges, accumulating into dense blocks.
+/// Edges per work unit. Fixed, so that the summation order, and therefore the result, does not depend on the
+/// number of threads.
+const EDGE_CHUNK: usize = 2048;
+
+/// Per-edge terms of the columns of `E`, `C` and `u`: `E` rows of the (at most two) free poses, `C`, `u`.
+type EdgeTerms = [f64; 14];
+
+/// Partial sums of one chunk of edges.
+#[derive(Clone, Debug, Default)]
+struct ChunkSums {
+    b: Vec<f64>,
+    v: Vec<f64>,
+    cost: f64,
+    valid: usize,
+}
+
+/// The reference CPU assembly.
 ///
-/// Only the upper triangle of `B` is accumulated and mirrored at the end. A self-edge (`i = j`) adds its two
-/// pose Jacobians as one, which equals the four block terms of the reference.
+/// Edges are processed in fixed chunks (in parallel under [`Par::Rayon`]); each chunk sums its own `B`
+/// (upper triangle only), `v` and cost, and writes its edges' `E`, `C`, `u` terms, which are then added into
+/// their columns in edge order. The result is deterministic and the same for every thread count. A self-edge
+/// (`i = j`) adds its two pose Jacobians as one, which equals the four block terms of the reference.
 #[derive(Clone, Debug, Default)]
 pub struct CpuAssembly {
     poses: Vec<(Matrix3<f64>, Vector3<f64>)>,
     bearings: Vec<Vector3<f64>>,
+    chunks: Vec<ChunkSums>,
+    terms: Vec<EdgeTerms>,
+    costs: Vec<CostSummary>,
 }
 
 impl CpuAssembly {
@@ -194,10 +223,26 @@ impl CpuAssembly {
         Self::default()
     }
 
-    fn cache_poses(&mut self, problem: &BaProblem<'_>) {
+    fn prepare(&mut self, problem: &BaProblem<'_>, columns: &PatchColumns) {
         self.poses.clear();
         self.poses
             .extend(problem.poses.iter().map(|t| (t.rotation_matrix(), t.translation)));
+        self.bearings.clear();
+        self.bearings.extend(columns.patches.iter().map(|&k| {
+            let patch = &problem.patches[k as usize];
+            problem.intrinsics.pixel_to_bearing(patch.x, patch.y)
+        }));
+    }
+}
+
+/// Free-pose slots of an edge's source and target. A self-edge with a free pose is reported once, as source.
+fn slots(window: PoseWindow, edge: &super::Edge) -> (Option<usize>, Option<usize>) {
+    let fi = window.free_index(edge.source as usize);
+    let fj = window.free_index(edge.target as usize);
+    if fi.is_some() && fi == fj {
+        (fi, None)
+    } else {
+        (fi, fj)
     }
 }
 
@@ -234,27 +279,39 @@ fn rows_of(j: &super::residual::PoseJacobian) -> [[f64; 6]; 2] {
     out
 }
 
-impl HessianAssembly for CpuAssembly {
-    fn linearize(
-        &mut self,
+/// Runs `f` on every `(chunk index, item)` pair, in parallel under `Par::Rayon`.
+fn for_each_chunk<T: Send>(par: Par, items: &mut [T], f: impl Fn(usize, &mut T) + Sync) {
+    match par {
+        Par::Seq => items.iter_mut().enumerate().for_each(|(c, item)| f(c, item)),
+        Par::Rayon(_) => items.par_iter_mut().enumerate().for_each(|(c, item)| f(c, item)),
+    }
+}
+
+impl CpuAssembly {
+    /// Linearises the edges of chunk `chunk`, summing into `sums` and writing `terms` (one per edge).
+    #[allow(clippy::too_many_arguments)]
+    fn linearize_chunk(
+        &self,
         problem: &BaProblem<'_>,
         window: PoseWindow,
         residual: &ResidualParams,
         columns: &PatchColumns,
-        out: &mut NormalEquations,
-    ) -> Result<()> {
-        let np = window.len();
-        out.reset(np, columns.len());
-        let n = 6 * np;
-        self.cache_poses(problem);
-        self.bearings.clear();
-        self.bearings.extend(columns.patches.iter().map(|&k| {
-            let patch = &problem.patches[k as usize];
-            problem.intrinsics.pixel_to_bearing(patch.x, patch.y)
-        }));
-        let free = |pose: u32| window.free_index(pose as usize);
-
-        for (index, edge) in problem.edges.iter().enumerate() {
+        chunk: usize,
+        sums: &mut ChunkSums,
+        terms: &mut [EdgeTerms],
+    ) {
+        let n = 6 * window.len();
+        sums.b.clear();
+        sums.b.resize(n * n, 0.0);
+        sums.v.clear();
+        sums.v.resize(n, 0.0);
+        sums.cost = 0.0;
+        sums.valid = 0;
+        let first = chunk * EDGE_CHUNK;
+        for (offset, term) in terms.iter_mut().enumerate() {
+            let index = first + offset;
+            let edge = &problem.edges[index];
+            *term = [0.0; 14];
             let column = columns.of_edge[index] as usize;
             let relative = RelativePose::between(
                 &self.poses[edge.source as usize],
@@ -274,45 +331,109 @@ impl HessianAssembly for CpuAssembly {
             }
             let w = problem.weights[index];
             let r = lin.residual;
-            out.cost += w[0] * r[0] * r[0] + w[1] * r[1] * r[1];
-            out.valid_edges += 1;
+            sums.cost += w[0] * r[0] * r[0] + w[1] * r[1] * r[1];
+            sums.valid += 1;
 
             let jd = lin.inverse_range;
-            out.c[column] += w[0] * jd[0] * jd[0] + w[1] * jd[1] * jd[1];
-            out.u[column] += w[0] * r[0] * jd[0] + w[1] * r[1] * jd[1];
+            term[12] = w[0] * jd[0] * jd[0] + w[1] * jd[1] * jd[1];
+            term[13] = w[0] * r[0] * jd[0] + w[1] * r[1] * jd[1];
 
-            let (fi, fj) = (free(edge.source), free(edge.target));
+            let (fi, fj) = slots(window, edge);
             let mut ji = rows_of(&lin.source);
             let jj = rows_of(&lin.target);
-            // A self-edge moves source and target together: its Jacobian is the sum of the two.
-            let (fi, fj) = if fi.is_some() && fi == fj {
+            if fi.is_some() && fj.is_none() && window.free_index(edge.target as usize) == fi {
+                // A self-edge moves source and target together: its Jacobian is the sum of the two.
                 for a in 0..2 {
                     for c in 0..6 {
                         ji[a][c] += jj[a][c];
                     }
                 }
-                (fi, None)
-            } else {
-                (fi, fj)
-            };
-            let e_column = &mut out.e[column * n..(column + 1) * n];
-            for (slot, jac) in [(fi, &ji), (fj, &jj)] {
+            }
+            for (half, (slot, jac)) in [(fi, &ji), (fj, &jj)].into_iter().enumerate() {
                 let Some(p) = slot else { continue };
                 for c in 0..6 {
-                    out.v[6 * p + c] += w[0] * r[0] * jac[0][c] + w[1] * r[1] * jac[1][c];
-                    e_column[6 * p + c] += w[0] * jd[0] * jac[0][c] + w[1] * jd[1] * jac[1][c];
+                    sums.v[6 * p + c] += w[0] * r[0] * jac[0][c] + w[1] * r[1] * jac[1][c];
+                    term[6 * half + c] = w[0] * jd[0] * jac[0][c] + w[1] * jd[1] * jac[1][c];
                 }
-                add_block(&mut out.b, n, 6 * p, 6 * p, jac, jac, w);
+                add_block(&mut sums.b, n, 6 * p, 6 * p, jac, jac, w);
             }
             if let (Some(pi), Some(pj)) = (fi, fj) {
                 // Upper triangle: the block whose row index is the smaller one.
                 if pi < pj {
-                    add_block(&mut out.b, n, 6 * pi, 6 * pj, &ji, &jj, w);
+                    add_block(&mut sums.b, n, 6 * pi, 6 * pj, &ji, &jj, w);
                 } else {
-                    add_block(&mut out.b, n, 6 * pj, 6 * pi, &jj, &ji, w);
+                    add_block(&mut sums.b, n, 6 * pj, 6 * pi, &jj, &ji, w);
                 }
             }
         }
+    }
+}
+
+impl HessianAssembly for CpuAssembly {
+    fn linearize(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        par: Par,
+        out: &mut NormalEquations,
+    ) -> Result<()> {
+        let edges = problem.edges.len();
+        out.reset(window.len(), columns.len());
+        let n = out.pose_dim();
+        self.prepare(problem, columns);
+        let chunk_count = edges.div_ceil(EDGE_CHUNK);
+        if self.chunks.len() < chunk_count {
+            self.chunks.resize_with(chunk_count, ChunkSums::default);
+        }
+        self.terms.resize(edges, [0.0; 14]);
+
+        let mut chunks = std::mem::take(&mut self.chunks);
+        let mut terms = std::mem::take(&mut self.terms);
+        {
+            let this = &*self;
+            let pairs = chunks[..chunk_count].iter_mut().zip(terms.chunks_mut(EDGE_CHUNK));
+            match par {
+                Par::Seq => pairs.enumerate().for_each(|(c, (sums, t))| {
+                    this.linearize_chunk(problem, window, residual, columns, c, sums, t);
+                }),
+                Par::Rayon(_) => chunks[..chunk_count]
+                    .par_iter_mut()
+                    .zip(terms.par_chunks_mut(EDGE_CHUNK))
+                    .enumerate()
+                    .for_each(|(c, (sums, t))| {
+                        this.linearize_chunk(problem, window, residual, columns, c, sums, t);
+                    }),
+            }
+        }
+
+        for sums in &chunks[..chunk_count] {
+            for (acc, value) in out.b.iter_mut().zip(&sums.b) {
+                *acc += value;
+            }
+            for (acc, value) in out.v.iter_mut().zip(&sums.v) {
+                *acc += value;
+            }
+            out.cost += sums.cost;
+            out.valid_edges += sums.valid;
+        }
+        for (index, (edge, term)) in problem.edges.iter().zip(&terms).enumerate() {
+            let column = columns.of_edge[index] as usize;
+            out.c[column] += term[12];
+            out.u[column] += term[13];
+            let e_column = &mut out.e[column * n..(column + 1) * n];
+            let (fi, fj) = slots(window, edge);
+            for (half, slot) in [fi, fj].into_iter().enumerate() {
+                if let Some(p) = slot {
+                    for c in 0..6 {
+                        e_column[6 * p + c] += term[6 * half + c];
+                    }
+                }
+            }
+        }
+        self.chunks = chunks;
+        self.terms = terms;
 
         // Mirror the upper triangle into the lower one.
         for c in 0..n {
@@ -323,29 +444,49 @@ impl HessianAssembly for CpuAssembly {
         Ok(())
     }
 
-    fn cost(&mut self, problem: &BaProblem<'_>, residual: &ResidualParams) -> Result<CostSummary> {
-        self.cache_poses(problem);
-        let mut summary = CostSummary::default();
-        for (index, edge) in problem.edges.iter().enumerate() {
-            let relative = RelativePose::between(
-                &self.poses[edge.source as usize],
-                &self.poses[edge.target as usize],
-            );
-            let patch = &problem.patches[edge.patch as usize];
-            let point_source = problem.intrinsics.pixel_to_bearing(patch.x, patch.y) / patch.inverse_range;
-            let point_target = relative.rotation * point_source + relative.translation;
-            let (r, _, valid) = residual_of(
-                &problem.intrinsics,
-                &point_target,
-                problem.targets[index],
-                residual,
-            );
-            if valid {
-                let w = problem.weights[index];
-                summary.cost += w[0] * r[0] * r[0] + w[1] * r[1] * r[1];
-                summary.valid_edges += 1;
+    fn cost(
+        &mut self,
+        problem: &BaProblem<'_>,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        par: Par,
+    ) -> Result<CostSummary> {
+        self.prepare(problem, columns);
+        let chunk_count = problem.edges.len().div_ceil(EDGE_CHUNK);
+        self.costs.clear();
+        self.costs.resize(chunk_count, CostSummary::default());
+        let mut costs = std::mem::take(&mut self.costs);
+        let this = &*self;
+        for_each_chunk(par, &mut costs, |chunk, summary| {
+            let first = chunk * EDGE_CHUNK;
+            let last = (first + EDGE_CHUNK).min(problem.edges.len());
+            for index in first..last {
+                let edge = &problem.edges[index];
+                let relative = RelativePose::between(
+                    &this.poses[edge.source as usize],
+                    &this.poses[edge.target as usize],
+                );
+                let patch = &problem.patches[edge.patch as usize];
+                let point_source = this.bearings[columns.of_edge[index] as usize] / patch.inverse_range;
+                let point_target = relative.rotation * point_source + relative.translation;
+                let (r, _, valid) = residual_of(
+                    &problem.intrinsics,
+                    &point_target,
+                    problem.targets[index],
+                    residual,
+                );
+                if valid {
+                    let w = problem.weights[index];
+                    summary.cost += w[0] * r[0] * r[0] + w[1] * r[1] * r[1];
+                    summary.valid_edges += 1;
+                }
             }
-        }
-        Ok(summary)
+        });
+        let total = costs.iter().fold(CostSummary::default(), |acc, c| CostSummary {
+            cost: acc.cost + c.cost,
+            valid_edges: acc.valid_edges + c.valid_edges,
+        });
+        self.costs = costs;
+        Ok(total)
     }
 }

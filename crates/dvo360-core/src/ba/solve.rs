@@ -53,6 +53,9 @@ pub struct BaParams {
     pub reset_inverse_range: f64,
     /// Inverse ranges are floored at this (reference `1e-4`).
     pub min_inverse_range: f64,
+    /// Parallelism of the edge passes. The result is identical for every choice; `Par::Seq` never
+    /// allocates once warmed up, `Par::Rayon` may allocate inside rayon's scheduler.
+    pub par: Par,
 }
 
 impl BaParams {
@@ -67,6 +70,7 @@ impl BaParams {
             max_inverse_range: 20.0,
             reset_inverse_range: 1.0,
             min_inverse_range: 1e-4,
+            par: Par::rayon(0),
         }
     }
 }
@@ -171,6 +175,7 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
                 params.window,
                 &params.residual,
                 &self.columns,
+                params.par,
                 &mut self.system,
             )?;
             if iteration == 0 {
@@ -187,6 +192,8 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
         let after = self.assembly.cost(
             &observations.with_state(intrinsics, poses, patches),
             &params.residual,
+            &self.columns,
+            params.par,
         )?;
         report.cost_after = after.cost;
         report.masked_edges_after = edges - after.valid_edges;

@@ -10,6 +10,7 @@ use dvo360_core::ba::{
     ResidualMode, linearize_edge, residual::RelativePose,
 };
 use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
+use faer::Par;
 
 struct Outcome {
     max_rotation: f64,
@@ -211,7 +212,7 @@ fn assembly_matches_brute_force_normal_equations() {
         columns.rebuild(&data.edges, patches.len());
         let mut system = dvo360_core::ba::NormalEquations::default();
         CpuAssembly::new()
-            .linearize(&problem, window, &residual, &columns, &mut system)
+            .linearize(&problem, window, &residual, &columns, Par::Seq, &mut system)
             .unwrap();
         let (h, g) = system.to_dense();
 
@@ -285,10 +286,49 @@ fn assembly_matches_brute_force_normal_equations() {
 }
 
 #[test]
+fn every_thread_count_gives_the_same_bits() {
+    // Enough edges for several work chunks.
+    let data = BaProblemData::generate(&BaSpec {
+        patches_per_frame: 200,
+        lifetime: 6,
+        seed: 11,
+        ..BaSpec::default()
+    });
+    assert!(data.edges.len() > 3 * 2048);
+    let run = |par: Par| {
+        let (mut poses, mut patches) = data.perturbed(2, 0.03, 0.05, 0.3, 12);
+        let mut params = BaParams::new(2, data.poses_true.len());
+        params.par = par;
+        let report = BundleAdjuster::new()
+            .run(
+                &data.intrinsics,
+                &mut poses,
+                &mut patches,
+                data.observations(),
+                &params,
+            )
+            .unwrap();
+        (poses, patches, report)
+    };
+    let seq = run(Par::Seq);
+    for threads in [1, 2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let par = pool.install(|| run(Par::rayon(threads)));
+        assert_eq!(seq.0, par.0, "{threads} threads");
+        assert_eq!(seq.1, par.1, "{threads} threads");
+        assert_eq!(seq.2, par.2, "{threads} threads");
+    }
+}
+
+#[test]
 fn warmed_up_calls_do_not_allocate() {
     let data = across_seam();
     let (mut poses, mut patches) = data.perturbed(2, 0.03, 0.05, 0.3, 7);
-    let params = BaParams::new(2, data.poses_true.len());
+    let mut params = BaParams::new(2, data.poses_true.len());
+    params.par = Par::Seq;
     let mut ba = BundleAdjuster::new();
     ba.run(
         &data.intrinsics,
