@@ -44,6 +44,120 @@ pub enum Error {
         /// Its position.
         index: usize,
     },
+    /// A line of a trajectory text could not be parsed.
+    #[error("{input}:{line}: {problem}")]
+    TrajectoryParse {
+        /// The name of the input as the caller gave it (usually its path).
+        input: String,
+        /// 1-based line number.
+        line: usize,
+        /// What was wrong with the line.
+        problem: crate::trajectory::ParseProblem,
+    },
+    /// A trajectory text could not be read from its stream.
+    #[error("{input}:{line}: cannot read: {message}")]
+    TrajectoryRead {
+        /// The name of the input as the caller gave it (usually its path).
+        input: String,
+        /// 1-based number of the line being read.
+        line: usize,
+        /// The underlying I/O error.
+        message: String,
+    },
+    /// Trajectory timestamps that must strictly increase do not.
+    #[error("{what}: timestamp {index} ({timestamp}) does not come after the previous one")]
+    TimestampsNotIncreasing {
+        /// Which trajectory.
+        what: &'static str,
+        /// Position of the offending timestamp.
+        index: usize,
+        /// Its value (seconds).
+        timestamp: f64,
+    },
+    /// No estimated pose lies close enough in time to a reference pose.
+    #[error(
+        "no estimated pose lies within {max_dt} s of a reference pose \
+         ({reference} reference poses, {estimate} estimated poses)"
+    )]
+    NoAssociation {
+        /// Reference poses.
+        reference: usize,
+        /// Estimated poses.
+        estimate: usize,
+        /// The time tolerance used (seconds).
+        max_dt: f64,
+    },
+    /// The associated positions are too few or too close to a line for a Umeyama alignment.
+    #[error(
+        "cannot align {points} associated positions: they must span at least a plane \
+         (covariance rank {rank}, need 2)"
+    )]
+    DegenerateAlignment {
+        /// Number of associated positions.
+        points: usize,
+        /// Rank of their cross-covariance.
+        rank: usize,
+    },
+    /// Too few associated poses for the relative pose error at the requested frame distance.
+    #[error(
+        "the relative pose error with delta {delta} frames needs at least {needed} associated poses, found {found}"
+    )]
+    TooFewPoses {
+        /// Frame distance.
+        delta: usize,
+        /// Associated poses needed.
+        needed: usize,
+        /// Associated poses available.
+        found: usize,
+    },
+    /// An evaluation option is out of its range.
+    #[error("{option} = {value}: expected {expected}")]
+    InvalidOption {
+        /// Which option.
+        option: &'static str,
+        /// The value given.
+        value: f64,
+        /// What is accepted.
+        expected: &'static str,
+    },
+    /// An image size the renderer cannot produce.
+    #[error("image size {width}x{height}: expected {expected}")]
+    InvalidImageSize {
+        /// Width given, pixels.
+        width: usize,
+        /// Height given, pixels.
+        height: usize,
+        /// What is accepted.
+        expected: &'static str,
+    },
+    /// A name that is not one of those accepted.
+    #[error("unknown {what} {name:?}: expected one of {expected}")]
+    UnknownName {
+        /// What the name was for.
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The accepted names.
+        expected: &'static str,
+    },
+    /// A rendering setting is out of its range.
+    #[error("{what} = {value}: expected {expected}")]
+    InvalidSetting {
+        /// Which setting.
+        what: &'static str,
+        /// The value given.
+        value: f64,
+        /// What is accepted.
+        expected: &'static str,
+    },
+    /// A pluggable backend (for example the GPU assembly) failed; the message is the backend's own error.
+    #[error("{backend} backend: {message}")]
+    Backend {
+        /// Which backend.
+        backend: &'static str,
+        /// The backend's error, rendered.
+        message: String,
+    },
 }
 
 /// Result with the dvo360-core [`Error`].

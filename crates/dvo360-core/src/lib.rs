@@ -12,6 +12,12 @@
 //!   complement on inverse range, the reference damping, dense Cholesky, retractions — in a faithful
 //!   [`ba::ResidualMode::Reference`] and a seam-aware [`ba::ResidualMode::SeamAware`] mode.
 //! - [`synthetic`]: seeded problems with exact ground truth for tests and benchmarks.
+//! - [`render`]: synthetic 360° sequences — ray-cast equirectangular frames of procedural scenes with
+//!   inverse-range maps and ground-truth motions.
+//! - [`trajectory`]: timestamped `world_from_cam` trajectories; TUM and EuRoC CSV parsing, TUM and KITTI
+//!   formatting, on streams and strings (the caller opens files).
+//! - [`eval`]: ATE and RPE against ground truth as evo computes them — timestamp association, Umeyama
+//!   alignment (Sim(3), SE(3) or none), statistics and a JSON report.
 //!
 //! This crate does no I/O and depends on no GPU, Python or CLI crate.
 
@@ -20,8 +26,11 @@
 pub mod ba;
 pub mod camera;
 mod error;
+pub mod eval;
 pub mod lie;
+pub mod render;
 pub mod synthetic;
+pub mod trajectory;
 
 pub use error::{Error, Result};
 

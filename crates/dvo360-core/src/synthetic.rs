@@ -63,6 +63,9 @@ pub struct BaSpec {
     pub seam_fraction: f64,
     /// Drop patches whose true reprojections come within this many pixels of the seam (0: keep all).
     pub seam_clearance_px: f64,
+    /// Drop patches whose true reprojections come within this many rows of a pole (0: keep all). Near a pole the
+    /// longitude Jacobian grows like `1/cos φ`, and single-precision backends lose digits there.
+    pub pole_clearance_px: f64,
     /// Patch centres are drawn with `|latitude| ≤` this (radians). Near the poles a small motion swings the
     /// longitude of a point far, which makes Gauss–Newton from a noisy start needlessly nonlinear.
     pub max_abs_latitude: f64,
@@ -82,6 +85,7 @@ impl Default for BaSpec {
             yaw_per_frame: 0.04,
             seam_fraction: 0.0,
             seam_clearance_px: 0.0,
+            pole_clearance_px: 0.0,
             max_abs_latitude: PI / 3.0,
             max_edges: 0,
             seed: 0,
@@ -167,6 +171,9 @@ impl BaProblemData {
                         .pixel;
                     let clearance = p[0].min(width - p[0]);
                     if spec.seam_clearance_px > 0.0 && clearance < spec.seam_clearance_px {
+                        keep = false;
+                    }
+                    if p[1].min(h as f64 - p[1]) < spec.pole_clearance_px {
                         keep = false;
                     }
                     patch_targets.push(p);
