@@ -19,12 +19,21 @@ struct Cli {
 enum Command {
     /// Report the runtime environment: versions, the ONNX Runtime library and whether it loads.
     Info(commands::info::InfoArgs),
+    /// Render a synthetic 360° sequence with ground truth: frames, inverse-range maps, poses.
+    Synth(commands::synth::SynthArgs),
+    /// Compare an estimated trajectory with ground truth: ATE and RPE after Sim(3), SE(3) or no alignment.
+    Eval(commands::eval::EvalArgs),
+    /// Decode an input (video, image folder or .txt list) and report its frames: count, size, times.
+    Frames(commands::frames::FramesArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => commands::info::run(&args),
+        Command::Synth(args) => commands::synth::run(&args),
+        Command::Eval(args) => commands::eval::run(&args),
+        Command::Frames(args) => commands::frames::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -1,3 +1,6 @@
 //! One module per subcommand.
 
+pub mod eval;
+pub mod frames;
 pub mod info;
+pub mod synth;

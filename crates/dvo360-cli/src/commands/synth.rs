@@ -1,0 +1,295 @@
+//! `dvo360 synth`: a synthetic 360° sequence with ground truth — PNG frames, inverse-range maps, poses.
+
+use std::fs::{self, File};
+use std::io::{BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use dvo360_core::render::{
+    Exposure, Frame, Motion, MotionBlur, MotionKind, ProceduralMotion, RenderSettings, Renderer,
+    SampledMotion, Scene, SceneKind,
+};
+use dvo360_core::trajectory::{Trajectory, tum};
+
+/// Frames rendered when neither `--frames` nor a motion file says how many.
+const DEFAULT_FRAMES: usize = 150;
+
+/// Arguments of `dvo360 synth`.
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Output folder: frames/NNNNNN.png, inverse_range/NNNNNN.npy, groundtruth.tum, settings.json.
+    out: PathBuf,
+    /// Scene: room, street or forest.
+    #[arg(long, default_value = "room")]
+    scene: String,
+    /// Motion: easy, hard, or a TUM file of world_from_cam poses in the scene's frame (y down, ground at
+    /// y = 0), interpolated at the frame times from its first timestamp on.
+    #[arg(long, default_value = "easy")]
+    motion: String,
+    /// Number of frames [default: 150, or as many as the motion file spans at --fps].
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Image size WxH: width twice the height, both multiples of 16.
+    #[arg(long, default_value = "512x256")]
+    size: String,
+    /// Seed of the scene, the motion and the exposure drift.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Let the exposure gain drift smoothly from frame to frame.
+    #[arg(long)]
+    exposure: bool,
+    /// Motion blur: average sub-frame poses over half the frame interval.
+    #[arg(long)]
+    blur: bool,
+    /// Frames per second; frame i is at time i / fps.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+}
+
+/// Where the camera's poses come from.
+enum Source {
+    Procedural(ProceduralMotion),
+    File { path: PathBuf, motion: SampledMotion },
+}
+
+impl Source {
+    fn motion(&self) -> &dyn Motion {
+        match self {
+            Self::Procedural(m) => m,
+            Self::File { motion, .. } => motion,
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Self::Procedural(m) => m.kind().name().to_owned(),
+            Self::File { path, .. } => path.display().to_string(),
+        }
+    }
+}
+
+/// Renders the sequence and writes it to the output folder.
+pub fn run(args: &SynthArgs) -> Result<ExitCode> {
+    let (width, height) = parse_size(&args.size)?;
+    if !(args.fps.is_finite() && args.fps > 0.0) {
+        bail!("--fps must be a positive number, got {}", args.fps);
+    }
+    let kind: SceneKind = args.scene.parse()?;
+    let settings = RenderSettings {
+        width,
+        height,
+        fps: args.fps,
+        exposure: args.exposure.then(Exposure::default),
+        motion_blur: args.blur.then(MotionBlur::default),
+        seed: args.seed,
+        ..RenderSettings::default()
+    };
+    let renderer = Renderer::new(settings)?;
+    let scene = Scene::new(kind, args.seed);
+    let source = load_motion(&args.motion, &scene, args.seed)?;
+    let frames = frame_count(args.frames, &source, args.fps)?;
+
+    let frames_dir = args.out.join("frames");
+    let range_dir = args.out.join("inverse_range");
+    for dir in [&frames_dir, &range_dir] {
+        fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let started = Instant::now();
+    let mut timestamps = Vec::with_capacity(frames);
+    let mut poses = Vec::with_capacity(frames);
+    // Encoding and writing one frame overlaps with rendering the next.
+    let (sender, receiver) = mpsc::sync_channel::<(usize, Frame)>(2);
+    std::thread::scope(|scope| -> Result<()> {
+        let writer = scope.spawn(|| -> Result<()> {
+            for (index, frame) in receiver {
+                write_frame(&frames_dir, &range_dir, index, &frame)?;
+            }
+            Ok(())
+        });
+        for index in 0..frames {
+            let frame = renderer.render_frame(&scene, source.motion(), index);
+            timestamps.push(frame.time);
+            poses.push(frame.world_from_cam);
+            if sender.send((index, frame)).is_err() {
+                break;
+            }
+        }
+        drop(sender);
+        writer
+            .join()
+            .map_err(|_| anyhow::anyhow!("the frame writer stopped unexpectedly"))?
+    })?;
+    let trajectory = Trajectory::new(timestamps, poses)?;
+    let gt_path = args.out.join("groundtruth.tum");
+    let mut gt = BufWriter::new(
+        File::create(&gt_path).with_context(|| format!("cannot create {}", gt_path.display()))?,
+    );
+    tum::write(&trajectory, &mut gt)
+        .and_then(|()| gt.flush())
+        .with_context(|| format!("cannot write {}", gt_path.display()))?;
+    let settings_path = args.out.join("settings.json");
+    fs::write(
+        &settings_path,
+        settings_json(&renderer, kind, &source, frames, args.seed),
+    )
+    .with_context(|| format!("cannot write {}", settings_path.display()))?;
+    let seconds = started.elapsed().as_secs_f64();
+    println!(
+        "wrote {frames} frames of {width}x{height} ({kind}, {}) to {} in {seconds:.1} s ({:.1} frames/s)",
+        source.describe(),
+        args.out.display(),
+        frames as f64 / seconds.max(1e-9)
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `WxH` with width twice the height, both positive multiples of 16.
+fn parse_size(text: &str) -> Result<(usize, usize)> {
+    let parsed = text
+        .split_once(['x', 'X'])
+        .and_then(|(w, h)| Some((w.trim().parse::<usize>().ok()?, h.trim().parse::<usize>().ok()?)));
+    let Some((w, h)) = parsed else {
+        bail!("--size {text:?}: expected WxH, for example 512x256");
+    };
+    if w == 0 || h == 0 || w % 16 != 0 || h % 16 != 0 {
+        bail!("--size {text}: width and height must be positive multiples of 16");
+    }
+    if w != 2 * h {
+        bail!("--size {text}: an equirectangular image is 2:1, the width must be twice the height");
+    }
+    Ok((w, h))
+}
+
+fn load_motion(text: &str, scene: &Scene, seed: u64) -> Result<Source> {
+    if let Ok(kind) = text.parse::<MotionKind>() {
+        return Ok(Source::Procedural(ProceduralMotion::new(scene, kind, seed)));
+    }
+    let path = PathBuf::from(text);
+    let file = File::open(&path).with_context(|| {
+        format!(
+            "--motion {text:?} is neither a motion name ({}) nor a readable TUM file",
+            MotionKind::NAMES
+        )
+    })?;
+    let trajectory = tum::read(BufReader::new(file), text)?;
+    let Some(&start) = trajectory.timestamps.first() else {
+        bail!("motion file {text} holds no poses");
+    };
+    let times = trajectory.timestamps.iter().map(|t| t - start).collect();
+    let motion =
+        SampledMotion::new(times, trajectory.poses).with_context(|| format!("motion file {text}"))?;
+    Ok(Source::File { path, motion })
+}
+
+fn frame_count(requested: Option<usize>, source: &Source, fps: f64) -> Result<usize> {
+    let available = match source {
+        Source::Procedural(_) => None,
+        // A small tolerance keeps a last timestamp written as k / fps from losing its frame to rounding.
+        Source::File { motion, .. } => Some((motion.end_time() * fps + 1e-6).floor() as usize + 1),
+    };
+    let frames = match (requested, available) {
+        (Some(0), _) => bail!("--frames must be at least 1"),
+        (Some(n), Some(max)) if n > max => bail!(
+            "--frames {n}: the motion file spans {:.3} s, which holds at most {max} frames at {fps} fps",
+            (max - 1) as f64 / fps
+        ),
+        (Some(n), _) => n,
+        (None, Some(max)) => max,
+        (None, None) => DEFAULT_FRAMES,
+    };
+    Ok(frames)
+}
+
+fn write_frame(frames_dir: &Path, range_dir: &Path, index: usize, frame: &Frame) -> Result<()> {
+    let png = frames_dir.join(format!("{index:06}.png"));
+    image::save_buffer_with_format(
+        &png,
+        &frame.rgb,
+        frame.width as u32,
+        frame.height as u32,
+        image::ExtendedColorType::Rgb8,
+        image::ImageFormat::Png,
+    )
+    .with_context(|| format!("cannot write {}", png.display()))?;
+    let npy = range_dir.join(format!("{index:06}.npy"));
+    fs::write(&npy, npy_f32(&frame.inverse_range, frame.height, frame.width))
+        .with_context(|| format!("cannot write {}", npy.display()))?;
+    Ok(())
+}
+
+/// A `.npy` (format 1.0) file of a little-endian `float32` array of shape `(rows, columns)`.
+fn npy_f32(values: &[f32], rows: usize, columns: usize) -> Vec<u8> {
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {columns}), }}");
+    // The magic, version and length take 10 bytes; the header is padded so the data starts 64-aligned.
+    let unpadded = 10 + header.len() + 1;
+    header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len() + 4 * values.len());
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in values {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+fn settings_json(renderer: &Renderer, scene: SceneKind, source: &Source, frames: usize, seed: u64) -> String {
+    let s = renderer.settings();
+    let k = renderer.intrinsics();
+    let motion = match source {
+        Source::Procedural(m) => format!("{{\"kind\": \"{}\"}}", m.kind().name()),
+        Source::File { path, .. } => format!("{{\"file\": {}}}", json_string(&path.display().to_string())),
+    };
+    let exposure = match s.exposure {
+        Some(e) => format!(
+            "{{\"max_log_gain\": {}, \"min_period\": {}, \"max_period\": {}}}",
+            e.max_log_gain, e.min_period, e.max_period
+        ),
+        None => "null".to_owned(),
+    };
+    let blur = match s.motion_blur {
+        Some(b) => format!("{{\"samples\": {}, \"shutter\": {}}}", b.samples, b.shutter),
+        None => "null".to_owned(),
+    };
+    let supersampling = format!("{:?}", s.supersampling);
+    format!(
+        "{{\n  \"dvo360\": \"{}\",\n  \"scene\": \"{scene}\",\n  \"motion\": {motion},\n  \"seed\": {seed},\n  \
+         \"frames\": {frames},\n  \"fps\": {},\n  \"width\": {},\n  \"height\": {},\n  \
+         \"intrinsics\": {{\"fx\": {}, \"fy\": {}, \"cx\": {}, \"cy\": {}}},\n  \
+         \"supersampling\": {},\n  \"exposure\": {exposure},\n  \"motion_blur\": {blur},\n  \
+         \"pixel_centres\": \"pixel (x, y) samples the bearing of image coordinate (x + 0.5, y + 0.5)\",\n  \
+         \"world_frame\": \"x right, y down, z forward; ground plane y = 0\",\n  \
+         \"poses\": \"groundtruth.tum: world_from_cam, timestamp tx ty tz qx qy qz qw, timestamp = index / fps\",\n  \
+         \"inverse_range\": \"inverse_range/NNNNNN.npy: float32 (height, width), 1/range in 1/m, 0 for sky\"\n}}\n",
+        env!("CARGO_PKG_VERSION"),
+        s.fps,
+        s.width,
+        s.height,
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+        json_string(&supersampling),
+    )
+}
+
+fn json_string(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for ch in s.chars() {
+        match ch {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            '\n' => out.push_str("\\n"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
