@@ -1,0 +1,570 @@
+//! [`GpuAssembly`]: the ODBA Hessian assembly on the GPU, behind `dvo360_core::ba::HessianAssembly`.
+//!
+//! Per call the host uploads poses, patch columns and edges, runs the three kernels of
+//! `shaders/ba_assembly.wgsl`, and reads back one 12×12 block (plus right-hand side and cost) per frame pair and
+//! one `[E; C; u]` column per patch. It then scatters the pair blocks into `B` and `v` in pair order. The edge
+//! orderings by pair and by patch are rebuilt only when the edge list changes.
+
+use std::sync::Arc;
+use std::sync::mpsc;
+
+use dvo360_core::ba::{
+    BaProblem, CostSummary, Edge as CoreEdge, HessianAssembly, NormalEquations, PatchColumns, PoseWindow,
+    ResidualMode, ResidualParams,
+};
+use dvo360_core::camera::RangeGuard;
+use faer::Par;
+
+use crate::buffers::GrowBuffer;
+use crate::gpu_data::{self, JAC_STRIDE, PAIR_STRIDE, WORKGROUP};
+use crate::{BA_ASSEMBLY_WGSL, GpuContext, GpuError};
+
+/// Largest workgroup count per dispatch dimension guaranteed by WebGPU.
+const MAX_GROUPS: u32 = 65_535;
+
+/// Edge orderings that depend only on the graph: rebuilt when the edges or the columns change.
+#[derive(Debug, Default)]
+struct Structure {
+    edges: Vec<CoreEdge>,
+    column_count: usize,
+    pairs: Vec<(u32, u32)>,
+    pair_of_edge: Vec<u32>,
+    pair_ranges: Vec<[u32; 2]>,
+    pair_edges: Vec<u32>,
+    column_ranges: Vec<[u32; 2]>,
+    column_edges: Vec<u32>,
+}
+
+impl Structure {
+    fn rebuild(&mut self, edges: &[CoreEdge], columns: &PatchColumns) {
+        if self.edges == edges && self.column_count == columns.len() {
+            return;
+        }
+        self.edges.clear();
+        self.edges.extend_from_slice(edges);
+        self.column_count = columns.len();
+
+        // Pairs: edges sorted by (source, target), then by position, so each pair's sum has a fixed order.
+        self.pair_edges.clear();
+        self.pair_edges.extend(0..edges.len() as u32);
+        self.pair_edges.sort_unstable_by_key(|&e| {
+            let edge = &edges[e as usize];
+            (edge.source, edge.target, e)
+        });
+        self.pairs.clear();
+        self.pair_ranges.clear();
+        self.pair_of_edge.clear();
+        self.pair_of_edge.resize(edges.len(), 0);
+        for (position, &e) in self.pair_edges.iter().enumerate() {
+            let edge = &edges[e as usize];
+            let key = (edge.source, edge.target);
+            if self.pairs.last() != Some(&key) {
+                self.pairs.push(key);
+                self.pair_ranges.push([position as u32, 0]);
+            }
+            self.pair_of_edge[e as usize] = (self.pairs.len() - 1) as u32;
+            if let Some(range) = self.pair_ranges.last_mut() {
+                range[1] += 1;
+            }
+        }
+
+        // Columns: a counting sort by patch column keeps edge order within a column.
+        self.column_ranges.clear();
+        self.column_ranges.resize(columns.len(), [0, 0]);
+        for &column in &columns.of_edge {
+            self.column_ranges[column as usize][1] += 1;
+        }
+        let mut start = 0;
+        for range in &mut self.column_ranges {
+            range[0] = start;
+            start += range[1];
+        }
+        self.column_edges.clear();
+        self.column_edges.resize(edges.len(), 0);
+        let mut fill: Vec<u32> = self.column_ranges.iter().map(|r| r[0]).collect();
+        for (e, &column) in columns.of_edge.iter().enumerate() {
+            let slot = &mut fill[column as usize];
+            self.column_edges[*slot as usize] = e as u32;
+            *slot += 1;
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Buffers {
+    params: GrowBuffer,
+    poses: GrowBuffer,
+    columns: GrowBuffer,
+    edges: GrowBuffer,
+    jac: GrowBuffer,
+    pair_ranges: GrowBuffer,
+    pair_edges: GrowBuffer,
+    column_ranges: GrowBuffer,
+    column_edges: GrowBuffer,
+    pair_out: GrowBuffer,
+    column_out: GrowBuffer,
+    pair_staging: GrowBuffer,
+    column_staging: GrowBuffer,
+}
+
+impl Buffers {
+    fn new(device: &wgpu::Device) -> Self {
+        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+        let output = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+        let staging = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
+        Self {
+            params: GrowBuffer::new(
+                device,
+                "ba params",
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            ),
+            poses: GrowBuffer::new(device, "ba poses", storage),
+            columns: GrowBuffer::new(device, "ba columns", storage),
+            edges: GrowBuffer::new(device, "ba edges", storage),
+            jac: GrowBuffer::new(device, "ba jacobians", wgpu::BufferUsages::STORAGE),
+            pair_ranges: GrowBuffer::new(device, "ba pair ranges", storage),
+            pair_edges: GrowBuffer::new(device, "ba pair edges", storage),
+            column_ranges: GrowBuffer::new(device, "ba column ranges", storage),
+            column_edges: GrowBuffer::new(device, "ba column edges", storage),
+            pair_out: GrowBuffer::new(device, "ba pair sums", output),
+            column_out: GrowBuffer::new(device, "ba column sums", output),
+            pair_staging: GrowBuffer::new(device, "ba pair readback", staging),
+            column_staging: GrowBuffer::new(device, "ba column readback", staging),
+        }
+    }
+
+    fn bindings(&self) -> [&wgpu::Buffer; 11] {
+        [
+            self.params.buffer(),
+            self.poses.buffer(),
+            self.columns.buffer(),
+            self.edges.buffer(),
+            self.jac.buffer(),
+            self.pair_ranges.buffer(),
+            self.pair_edges.buffer(),
+            self.column_ranges.buffer(),
+            self.column_edges.buffer(),
+            self.pair_out.buffer(),
+            self.column_out.buffer(),
+        ]
+    }
+}
+
+/// The ODBA assembly on the GPU. Pipelines and the bind-group layout are built once in [`GpuAssembly::new`];
+/// buffers grow to the largest problem seen.
+#[derive(Debug)]
+pub struct GpuAssembly {
+    context: Arc<GpuContext>,
+    layout: wgpu::BindGroupLayout,
+    linearize: wgpu::ComputePipeline,
+    reduce_pairs: wgpu::ComputePipeline,
+    reduce_columns: wgpu::ComputePipeline,
+    buffers: Buffers,
+    bind_group: Option<wgpu::BindGroup>,
+    structure: Structure,
+    host_relatives: Vec<gpu_data::Pose>,
+    host_columns: Vec<gpu_data::Column>,
+    host_edges: Vec<gpu_data::Edge>,
+    pair_sums: Vec<f32>,
+    column_sums: Vec<f32>,
+}
+
+fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// Workgroup counts covering `invocations` in rows of at most [`MAX_GROUPS`] groups.
+fn groups_for(invocations: usize) -> (u32, u32) {
+    let groups = invocations.div_ceil(WORKGROUP as usize).max(1) as u32;
+    if groups <= MAX_GROUPS {
+        (groups, 1)
+    } else {
+        (MAX_GROUPS, groups.div_ceil(MAX_GROUPS))
+    }
+}
+
+impl GpuAssembly {
+    /// Builds the pipelines on `context`.
+    pub fn new(context: Arc<GpuContext>) -> Self {
+        let device = &context.device;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("ba_assembly.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(BA_ASSEMBLY_WGSL.into()),
+        });
+        let mut entries = vec![wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        }];
+        for binding in 1..=10 {
+            entries.push(storage_entry(binding, !matches!(binding, 4 | 9 | 10)));
+        }
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("ba assembly"),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("ba assembly"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = |entry: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                cache: None,
+            })
+        };
+        let linearize = pipeline("linearize_edges");
+        let reduce_pairs = pipeline("reduce_pairs");
+        let reduce_columns = pipeline("reduce_columns");
+        let buffers = Buffers::new(device);
+        Self {
+            context,
+            layout,
+            linearize,
+            reduce_pairs,
+            reduce_columns,
+            buffers,
+            bind_group: None,
+            structure: Structure::default(),
+            host_relatives: Vec::new(),
+            host_columns: Vec::new(),
+            host_edges: Vec::new(),
+            pair_sums: Vec::new(),
+            column_sums: Vec::new(),
+        }
+    }
+
+    /// The context the kernels run on.
+    #[must_use]
+    pub fn context(&self) -> &GpuContext {
+        &self.context
+    }
+
+    /// Uploads the problem, runs the kernels and reads the pair and column sums back.
+    fn run_kernels(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+    ) -> Result<(), GpuError> {
+        let device = &self.context.device;
+        let queue = &self.context.queue;
+        let free_dim = 6 * window.len();
+        if problem.edges.len() > u32::MAX as usize / JAC_STRIDE {
+            return Err(GpuError::TooLarge {
+                what: "edges",
+                requested: problem.edges.len(),
+                max: u32::MAX as usize / JAC_STRIDE,
+            });
+        }
+        self.structure.rebuild(problem.edges, columns);
+        let pair_count = self.structure.pairs.len();
+        if pair_count > MAX_GROUPS as usize {
+            return Err(GpuError::TooLarge {
+                what: "frame pairs",
+                requested: pair_count,
+                max: MAX_GROUPS as usize,
+            });
+        }
+
+        let intrinsics = &problem.intrinsics;
+        let (guard_threshold, min_range, fallback) = match residual.guard {
+            RangeGuard::Clamp { min_range } => (0, min_range, 0.0),
+            RangeGuard::Threshold {
+                min_range,
+                fallback_inverse_range,
+            } => (1, min_range, fallback_inverse_range),
+        };
+        let params = gpu_data::Params {
+            fx: intrinsics.fx as f32,
+            fy: intrinsics.fy as f32,
+            cx: intrinsics.cx as f32,
+            cy: intrinsics.cy as f32,
+            width: intrinsics.width() as f32,
+            max_residual: residual.max_residual as f32,
+            min_range: min_range as f32,
+            fallback_inverse_range: fallback as f32,
+            bounds_margin: residual.bounds_margin as f32,
+            seam_aware: u32::from(residual.mode == ResidualMode::SeamAware),
+            edge_count: problem.edges.len() as u32,
+            free_dim: free_dim as u32,
+            column_count: columns.len() as u32,
+            guard_threshold,
+            pad: [0; 2],
+        };
+
+        // Relative poses in f64, rounded once: composing them in f32 per edge would cost digits.
+        self.host_relatives.clear();
+        self.host_relatives
+            .extend(self.structure.pairs.iter().map(|&(i, j)| {
+                let g = problem.poses[j as usize] * problem.poses[i as usize].inverse();
+                let r = g.rotation_matrix();
+                let t = g.translation;
+                let row = |i: usize| [r[(i, 0)] as f32, r[(i, 1)] as f32, r[(i, 2)] as f32, t[i] as f32];
+                gpu_data::Pose {
+                    rows: [row(0), row(1), row(2)],
+                }
+            }));
+        self.host_columns.clear();
+        self.host_columns.extend(columns.patches.iter().map(|&k| {
+            let patch = &problem.patches[k as usize];
+            let b = intrinsics.pixel_to_bearing(patch.x, patch.y);
+            gpu_data::Column {
+                bearing: [b.x as f32, b.y as f32, b.z as f32],
+                inverse_range: patch.inverse_range as f32,
+            }
+        }));
+        let slot = |pose: u32| window.free_index(pose as usize).map_or(-1, |s| s as i32);
+        self.host_edges.clear();
+        self.host_edges
+            .extend(problem.edges.iter().enumerate().map(|(e, edge)| gpu_data::Edge {
+                source: edge.source,
+                target: edge.target,
+                column: columns.of_edge[e],
+                slot_source: slot(edge.source),
+                slot_target: slot(edge.target),
+                pair: self.structure.pair_of_edge[e],
+                pad: [0; 2],
+                target_px: [problem.targets[e][0] as f32, problem.targets[e][1] as f32],
+                weight: [problem.weights[e][0] as f32, problem.weights[e][1] as f32],
+            }));
+
+        let b = &mut self.buffers;
+        let s = &self.structure;
+        let f32_bytes = std::mem::size_of::<f32>() as u64;
+        let pair_bytes = (pair_count * PAIR_STRIDE) as u64 * f32_bytes;
+        let column_bytes = ((free_dim + 2) * columns.len()) as u64 * f32_bytes;
+        let mut grown = false;
+        grown |= b.params.write(device, queue, bytemuck::bytes_of(&params));
+        grown |= b
+            .poses
+            .write(device, queue, bytemuck::cast_slice(&self.host_relatives));
+        grown |= b
+            .columns
+            .write(device, queue, bytemuck::cast_slice(&self.host_columns));
+        grown |= b
+            .edges
+            .write(device, queue, bytemuck::cast_slice(&self.host_edges));
+        grown |= b
+            .jac
+            .ensure(device, (problem.edges.len() * JAC_STRIDE) as u64 * f32_bytes);
+        grown |= b
+            .pair_ranges
+            .write(device, queue, bytemuck::cast_slice(&s.pair_ranges));
+        grown |= b
+            .pair_edges
+            .write(device, queue, bytemuck::cast_slice(&s.pair_edges));
+        grown |= b
+            .column_ranges
+            .write(device, queue, bytemuck::cast_slice(&s.column_ranges));
+        grown |= b
+            .column_edges
+            .write(device, queue, bytemuck::cast_slice(&s.column_edges));
+        grown |= b.pair_out.ensure(device, pair_bytes);
+        grown |= b.column_out.ensure(device, column_bytes);
+        b.pair_staging.ensure(device, pair_bytes);
+        b.column_staging.ensure(device, column_bytes);
+        if grown || self.bind_group.is_none() {
+            let entries: Vec<wgpu::BindGroupEntry<'_>> = b
+                .bindings()
+                .iter()
+                .enumerate()
+                .map(|(i, buffer)| wgpu::BindGroupEntry {
+                    binding: i as u32,
+                    resource: buffer.as_entire_binding(),
+                })
+                .collect();
+            self.bind_group = Some(device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("ba assembly"),
+                layout: &self.layout,
+                entries: &entries,
+            }));
+        }
+        let Some(bind_group) = &self.bind_group else {
+            return Ok(());
+        };
+
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("ba assembly"),
+        });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("ba assembly"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, bind_group, &[]);
+            if !problem.edges.is_empty() {
+                let (x, y) = groups_for(problem.edges.len());
+                pass.set_pipeline(&self.linearize);
+                pass.dispatch_workgroups(x, y, 1);
+            }
+            if pair_count > 0 {
+                pass.set_pipeline(&self.reduce_pairs);
+                pass.dispatch_workgroups(pair_count as u32, 1, 1);
+            }
+            if column_bytes > 0 {
+                let (x, y) = groups_for((free_dim + 2) * columns.len());
+                pass.set_pipeline(&self.reduce_columns);
+                pass.dispatch_workgroups(x, y, 1);
+            }
+        }
+        if pair_bytes > 0 {
+            encoder.copy_buffer_to_buffer(b.pair_out.buffer(), 0, b.pair_staging.buffer(), 0, pair_bytes);
+        }
+        if column_bytes > 0 {
+            encoder.copy_buffer_to_buffer(
+                b.column_out.buffer(),
+                0,
+                b.column_staging.buffer(),
+                0,
+                column_bytes,
+            );
+        }
+        queue.submit([encoder.finish()]);
+
+        read_back(
+            device,
+            b.pair_staging.buffer(),
+            pair_bytes,
+            "pair sums",
+            &mut self.pair_sums,
+        )?;
+        read_back(
+            device,
+            b.column_staging.buffer(),
+            column_bytes,
+            "column sums",
+            &mut self.column_sums,
+        )?;
+        Ok(())
+    }
+}
+
+/// Maps `bytes` of `staging`, copies them into `out` as f32 and unmaps.
+fn read_back(
+    device: &wgpu::Device,
+    staging: &wgpu::Buffer,
+    bytes: u64,
+    what: &'static str,
+    out: &mut Vec<f32>,
+) -> Result<(), GpuError> {
+    out.clear();
+    if bytes == 0 {
+        return Ok(());
+    }
+    let slice = staging.slice(..bytes);
+    let (sender, receiver) = mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |result| {
+        // The receiver outlives the poll below; a failed send only means nobody waits any more.
+        let _ = sender.send(result);
+    });
+    device.poll(wgpu::PollType::wait_indefinitely())?;
+    let mapped = receiver.recv().unwrap_or(Err(wgpu::BufferAsyncError));
+    mapped.map_err(|source| GpuError::Readback { what, source })?;
+    {
+        let view = slice
+            .get_mapped_range()
+            .map_err(|source| GpuError::MapRange { what, source })?;
+        out.extend_from_slice(bytemuck::cast_slice(&view));
+    }
+    staging.unmap();
+    Ok(())
+}
+
+impl HessianAssembly for GpuAssembly {
+    fn linearize(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        _par: Par,
+        out: &mut NormalEquations,
+    ) -> dvo360_core::Result<()> {
+        self.run_kernels(problem, window, residual, columns)
+            .map_err(backend_error)?;
+        out.reset(window.len(), columns.len());
+        let n = out.pose_dim();
+        let mut valid = 0.0f64;
+        for (pair, sums) in self
+            .structure
+            .pairs
+            .iter()
+            .zip(self.pair_sums.chunks_exact(PAIR_STRIDE))
+        {
+            out.cost += f64::from(sums[156]);
+            valid += f64::from(sums[157]);
+            let slots = [
+                window.free_index(pair.0 as usize),
+                window.free_index(pair.1 as usize),
+            ];
+            for a in 0..12 {
+                let Some(sa) = slots[a / 6] else { continue };
+                let row = 6 * sa + a % 6;
+                out.v[row] += f64::from(sums[144 + a]);
+                for bcol in 0..12 {
+                    let Some(sb) = slots[bcol / 6] else { continue };
+                    let col = 6 * sb + bcol % 6;
+                    out.b[col * n + row] += f64::from(sums[12 * a + bcol]);
+                }
+            }
+        }
+        out.valid_edges = valid as usize;
+        let rows = n + 2;
+        for (column, sums) in self.column_sums.chunks_exact(rows).enumerate() {
+            for (r, value) in sums[..n].iter().enumerate() {
+                out.e[column * n + r] = f64::from(*value);
+            }
+            out.c[column] = f64::from(sums[n]);
+            out.u[column] = f64::from(sums[n + 1]);
+        }
+        Ok(())
+    }
+
+    fn cost(
+        &mut self,
+        problem: &BaProblem<'_>,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        _par: Par,
+    ) -> dvo360_core::Result<CostSummary> {
+        let window = PoseWindow { t0: 0, t1: 0 };
+        self.run_kernels(problem, window, residual, columns)
+            .map_err(backend_error)?;
+        let mut summary = CostSummary::default();
+        let mut valid = 0.0f64;
+        for sums in self.pair_sums.chunks_exact(PAIR_STRIDE) {
+            summary.cost += f64::from(sums[156]);
+            valid += f64::from(sums[157]);
+        }
+        summary.valid_edges = valid as usize;
+        Ok(summary)
+    }
+}
+
+fn backend_error(err: GpuError) -> dvo360_core::Error {
+    dvo360_core::Error::Backend {
+        backend: "gpu",
+        message: err.to_string(),
+    }
+}
