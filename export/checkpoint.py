@@ -1,0 +1,82 @@
+"""The reference's network tree (``VONet``) and loading of official checkpoints into it (spec §12)."""
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from .encoder import DasFeat
+from .update import Update
+
+DROPPED_KEY = "update.lmbda"  # a training-only parameter the reference drops before loading
+PREFIX = "module."  # DataParallel prefix, stripped by the reference
+
+
+class VONet(nn.Module):
+    """Module tree with the reference's names: ``patchify.{fnet,inet}.*`` and ``update.*`` (98 tensors)."""
+
+    def __init__(self):
+        super().__init__()
+        self.patchify = DasFeat()
+        self.update = Update()
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that does not match the reference's state dict."""
+
+
+def prepare_state_dict(raw: Mapping) -> dict[str, torch.Tensor]:
+    """The reference's ``load_weights`` preparation: drop ``update.lmbda`` keys, remove ``module.``."""
+    return {k.replace(PREFIX, ""): v for k, v in raw.items() if DROPPED_KEY not in k}
+
+
+def check_state_dict(state: Mapping[str, torch.Tensor], expected: Mapping[str, torch.Tensor], source: str) -> None:
+    """Raise ``CheckpointError`` naming ``source`` unless names and shapes match ``expected`` exactly."""
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    mismatched = sorted(
+        f"{k}: checkpoint {list(getattr(state[k], 'shape', ()))}, expected {list(expected[k].shape)}"
+        for k in set(state) & set(expected)
+        if not isinstance(state[k], torch.Tensor) or state[k].shape != expected[k].shape
+    )
+    if missing or unexpected or mismatched:
+        lines = [f"{source} does not match the 360DVO state dict:"]
+        sections = (("missing keys", missing), ("unexpected keys", unexpected), ("shape mismatches", mismatched))
+        for title, items in sections:
+            if items:
+                lines.append(f"  {title} ({len(items)}):")
+                lines.extend(f"    {item}" for item in items)
+        raise CheckpointError("\n".join(lines))
+
+
+def load_checkpoint(path: Path) -> VONet:
+    """Load an official checkpoint as the reference does, strictly, into a ``VONet`` in eval mode."""
+    path = Path(path)
+    try:
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unreadable file is reported the same way
+        raise CheckpointError(f"{path} cannot be read as a PyTorch checkpoint: {err}") from err
+    if not isinstance(raw, Mapping):
+        raise CheckpointError(f"{path} holds a {type(raw).__name__}, not a state dict")
+    model = VONet()
+    state = prepare_state_dict(raw)
+    check_state_dict(state, model.state_dict(), str(path))
+    model.load_state_dict(state, strict=True)
+    return model.eval()
+
+
+def random_init(seed: int) -> VONet:
+    """A ``VONet`` drawn under ``torch.manual_seed(seed)``, in eval mode, for tests.
+
+    PyTorch's default initialisation, except that LayerNorm scales and offsets are perturbed away from 1 and 0 so
+    that they take part in parity checks.
+    """
+    torch.manual_seed(seed)
+    model = VONet()
+    with torch.no_grad():
+        for module in model.modules():
+            if isinstance(module, nn.LayerNorm):
+                module.weight.add_(0.1 * torch.randn_like(module.weight))
+                module.bias.add_(0.1 * torch.randn_like(module.bias))
+    return model.eval()

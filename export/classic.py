@@ -1,0 +1,224 @@
+"""A training-free model with the learned models' ONNX contract, built with the ``onnx`` package only.
+
+``python -m export.classic --out models/classic``
+
+- **Encoder.** The same spherical stem samples as DAS-Feat (``stem_index``) are blurred with a fixed Gaussian
+  over the 7x7 taps and the three channels (a spherical low-pass at 1/2 resolution), then 2x2 average-pooled to
+  1/4. ``fmap`` holds, per pixel, the 7x7 neighbourhood of that intensity, made zero-mean and unit-norm (so a dot
+  product is a normalised cross-correlation), in channels 0..48, zeros up to 128. ``imap`` holds the intensity
+  and its x/y central differences in channels 0..2, zeros up to 384. Zero padding at the borders, no seam wrap.
+- **Update.** ``delta`` is the soft-argmax (temperature ``1/TEMPERATURE``) of the level-0 7x7 correlation window at
+  the patch centre, as an offset from the window centre in feature pixels. ``weight`` is, per axis, the peak of
+  that axis's marginal distribution rescaled from ``[1/7, 1]`` to ``[0, 1]`` (how sharp the peak is), times the
+  best correlation in the window clipped to ``[0, 1]`` (how well anything matches). ``net_out`` is ``net``
+  unchanged. The other inputs are accepted and ignored.
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from . import contract
+
+TAPS = 49
+NEIGHBOURHOOD = 7
+STEM_SIGMA = 1.0  # Gaussian blur over the stem taps, in kernel-tap units
+NORM_EPS = 1e-4  # added to the squared norm of a descriptor: flat regions get a near-zero descriptor
+TEMPERATURE = 20.0  # correlation (a normalised cross-correlation in [-1, 1]) times this gives the soft-argmax logits
+
+FLOAT = TensorProto.FLOAT
+INT64 = TensorProto.INT64
+
+
+def _const(name: str, array: np.ndarray) -> onnx.TensorProto:
+    return numpy_helper.from_array(np.asarray(array), name)
+
+
+def _stem_weight() -> np.ndarray:
+    """1x1 convolution ``(1, 3*49, 1, 1)``: mean over channels of a Gaussian-weighted mean over the 7x7 taps."""
+    r = np.arange(NEIGHBOURHOOD) - NEIGHBOURHOOD // 2
+    g = np.exp(-(r[:, None] ** 2 + r[None, :] ** 2) / (2 * STEM_SIGMA**2))
+    taps = (g / g.sum()).reshape(TAPS)
+    return (np.tile(taps, 3) / 3).astype(np.float32).reshape(1, 3 * TAPS, 1, 1)
+
+
+def _neighbourhood_weight() -> np.ndarray:
+    """Convolution ``(49, 1, 7, 7)`` whose output channel ``i*7 + j`` is the input at offset ``(i-3, j-3)``."""
+    weight = np.zeros((TAPS, 1, NEIGHBOURHOOD, NEIGHBOURHOOD), dtype=np.float32)
+    weight[np.arange(TAPS), 0, np.arange(TAPS) // NEIGHBOURHOOD, np.arange(TAPS) % NEIGHBOURHOOD] = 1
+    return weight
+
+
+def _gradient_weight() -> np.ndarray:
+    """Convolution ``(3, 1, 3, 3)``: identity, x central difference, y central difference."""
+    weight = np.zeros((3, 1, 3, 3), dtype=np.float32)
+    weight[0, 0, 1, 1] = 1
+    weight[1, 0, 1, 2], weight[1, 0, 1, 0] = 0.5, -0.5
+    weight[2, 0, 2, 1], weight[2, 0, 0, 1] = 0.5, -0.5
+    return weight
+
+
+def _channel_pad(channels: int, total: int) -> np.ndarray:
+    return np.array([0, 0, 0, 0, 0, total - channels, 0, 0], dtype=np.int64)
+
+
+def encoder_graph() -> onnx.GraphProto:
+    """``(image, stem_index) -> (fmap, imap)``."""
+    nodes = [
+        helper.make_node("Shape", ["image"], ["batch_channels"], start=0, end=2),
+        helper.make_node("Concat", ["batch_channels", "minus_one"], ["flat_shape"], axis=0),
+        helper.make_node("Reshape", ["image", "flat_shape"], ["flat"]),
+        helper.make_node("Gather", ["flat", "stem_index"], ["taps"], axis=2),  # (N, 3, 49, h1, w1)
+        helper.make_node("Shape", ["taps"], ["taps_hw"], start=3),
+        helper.make_node("Concat", ["batch", "taps_channels", "taps_hw"], ["taps_shape"], axis=0),
+        helper.make_node("Reshape", ["taps", "taps_shape"], ["taps147"]),
+        helper.make_node("Conv", ["taps147", "stem_w"], ["half"]),
+        helper.make_node("AveragePool", ["half"], ["gray"], kernel_shape=[2, 2], strides=[2, 2], ceil_mode=1),
+        # fmap: zero-mean, unit-norm 7x7 neighbourhood of the intensity.
+        helper.make_node("Conv", ["gray", "nbhd_w"], ["nbhd"], pads=[3, 3, 3, 3]),
+        helper.make_node("ReduceMean", ["nbhd", "axis1"], ["nbhd_mean"], keepdims=1),
+        helper.make_node("Sub", ["nbhd", "nbhd_mean"], ["centred"]),
+        helper.make_node("ReduceSumSquare", ["centred", "axis1"], ["sq"], keepdims=1),
+        helper.make_node("Add", ["sq", "norm_eps"], ["sq_eps"]),
+        helper.make_node("Sqrt", ["sq_eps"], ["norm"]),
+        helper.make_node("Div", ["centred", "norm"], ["desc"]),
+        helper.make_node("Pad", ["desc", "fmap_pad"], ["fmap"]),
+        # imap: intensity and its gradients.
+        helper.make_node("Conv", ["gray", "grad_w"], ["grad"], pads=[1, 1, 1, 1]),
+        helper.make_node("Pad", ["grad", "imap_pad"], ["imap"]),
+    ]
+    inits = [
+        _const("minus_one", np.array([-1], dtype=np.int64)),
+        _const("batch", np.array([0], dtype=np.int64)),  # Reshape: 0 copies the batch dimension
+        _const("taps_channels", np.array([3 * TAPS], dtype=np.int64)),
+        _const("axis1", np.array([1], dtype=np.int64)),
+        _const("stem_w", _stem_weight()),
+        _const("nbhd_w", _neighbourhood_weight()),
+        _const("norm_eps", np.array(NORM_EPS, dtype=np.float32)),
+        _const("fmap_pad", _channel_pad(TAPS, contract.FMAP_DIM)),
+        _const("grad_w", _gradient_weight()),
+        _const("imap_pad", _channel_pad(3, contract.IMAP_DIM)),
+    ]
+    inputs = [
+        helper.make_tensor_value_info("image", FLOAT, ["N", 3, "H", "W"]),
+        helper.make_tensor_value_info("stem_index", TensorProto.INT32, [TAPS, "h1", "w1"]),
+    ]
+    outputs = [
+        helper.make_tensor_value_info("fmap", FLOAT, ["N", contract.FMAP_DIM, "h", "w"]),
+        helper.make_tensor_value_info("imap", FLOAT, ["N", contract.IMAP_DIM, "h", "w"]),
+    ]
+    return helper.make_graph(nodes, "classic_encoder", inputs, outputs, inits)
+
+
+def _offsets() -> np.ndarray:
+    """``(49, 2)``: the ``(x, y)`` offset of window cell ``alpha*7 + beta``."""
+    alpha, beta = np.divmod(np.arange(TAPS), 7)
+    return np.stack([alpha - 3, beta - 3], axis=1).astype(np.float32)
+
+
+def update_graph() -> onnx.GraphProto:
+    """``(net, inp, corr, ix, jx, ix_mask, jx_mask, kk_*, ij_*) -> (net_out, delta, weight)``."""
+    nodes = [
+        helper.make_node("Identity", ["net"], ["net_out"]),
+        helper.make_node("Reshape", ["corr", "corr_shape"], ["corr6"]),  # (E, alpha, beta, p, q, level)
+        helper.make_node("Slice", ["corr6", "centre_start", "centre_end", "centre_axes"], ["centre"]),
+        helper.make_node("Reshape", ["centre", "flat49"], ["window"]),  # (E, 49), cell alpha*7 + beta
+        helper.make_node("Mul", ["window", "temperature"], ["logits"]),
+        helper.make_node("Softmax", ["logits"], ["prob"], axis=1),
+        helper.make_node("MatMul", ["prob", "offsets"], ["delta"]),
+        helper.make_node("Reshape", ["prob", "grid7"], ["prob77"]),
+        helper.make_node("ReduceSum", ["prob77", "axis2"], ["marg_x"], keepdims=0),  # over beta: x marginal
+        helper.make_node("ReduceSum", ["prob77", "axis1"], ["marg_y"], keepdims=0),  # over alpha: y marginal
+        helper.make_node("ReduceMax", ["marg_x", "axis1"], ["peak_x"], keepdims=1),
+        helper.make_node("ReduceMax", ["marg_y", "axis1"], ["peak_y"], keepdims=1),
+        helper.make_node("Concat", ["peak_x", "peak_y"], ["peak"], axis=1),
+        helper.make_node("Sub", ["peak", "uniform"], ["above"]),
+        helper.make_node("Div", ["above", "peak_range"], ["sharpness"]),
+        helper.make_node("ReduceMax", ["window", "axis1"], ["best"], keepdims=1),
+        helper.make_node("Clip", ["best", "zero", "one"], ["match"]),
+        helper.make_node("Mul", ["sharpness", "match"], ["weight"]),
+    ]
+    inits = [
+        _const("corr_shape", np.array([-1, 7, 7, 3, 3, 2], dtype=np.int64)),
+        _const("centre_start", np.array([1, 1, 0], dtype=np.int64)),
+        _const("centre_end", np.array([2, 2, 1], dtype=np.int64)),
+        _const("centre_axes", np.array([3, 4, 5], dtype=np.int64)),
+        _const("flat49", np.array([-1, TAPS], dtype=np.int64)),
+        _const("temperature", np.array(TEMPERATURE, dtype=np.float32)),
+        _const("offsets", _offsets()),
+        _const("grid7", np.array([-1, 7, 7], dtype=np.int64)),
+        _const("axis1", np.array([1], dtype=np.int64)),
+        _const("axis2", np.array([2], dtype=np.int64)),
+        _const("uniform", np.array(1 / 7, dtype=np.float32)),
+        _const("peak_range", np.array(1 - 1 / 7, dtype=np.float32)),
+        _const("zero", np.array(0, dtype=np.float32)),
+        _const("one", np.array(1, dtype=np.float32)),
+    ]
+    dims = {"net": contract.HIDDEN_DIM, "inp": contract.HIDDEN_DIM, "corr": contract.CORR_DIM}
+    inputs = [helper.make_tensor_value_info(n, FLOAT, ["E", d]) for n, d in dims.items()]
+    inputs += [helper.make_tensor_value_info(n, INT64, ["E"]) for n in ("ix", "jx")]
+    inputs += [helper.make_tensor_value_info(n, FLOAT, ["E", 1]) for n in ("ix_mask", "jx_mask")]
+    for g in ("kk", "ij"):
+        inputs += [
+            helper.make_tensor_value_info(f"{g}_group", INT64, ["E"]),
+            helper.make_tensor_value_info(f"{g}_members", INT64, [f"G{g}", f"L{g}"]),
+            helper.make_tensor_value_info(f"{g}_member_mask", FLOAT, [f"G{g}", f"L{g}", 1]),
+        ]
+    outputs = [
+        helper.make_tensor_value_info("net_out", FLOAT, ["E", contract.HIDDEN_DIM]),
+        helper.make_tensor_value_info("delta", FLOAT, ["E", 2]),
+        helper.make_tensor_value_info("weight", FLOAT, ["E", 2]),
+    ]
+    return helper.make_graph(nodes, "classic_update", inputs, outputs, inits)
+
+
+def _write(graph: onnx.GraphProto, path: Path) -> None:
+    model = helper.make_model(
+        graph,
+        opset_imports=[helper.make_opsetid("", contract.OPSET)],
+        ir_version=contract.IR_VERSION,
+        producer_name="dvo360-export-classic",
+    )
+    onnx.checker.check_model(model, full_check=True)
+    onnx.save(model, str(path))
+
+
+def build(out_dir: Path) -> dict:
+    """Write ``encoder.onnx``, ``update.onnx`` and ``model.json`` of the classic model into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write(encoder_graph(), out_dir / "encoder.onnx")
+    _write(update_graph(), out_dir / "update.onnx")
+    contract.check_interface(out_dir / "encoder.onnx", contract.ENCODER_INPUTS, contract.ENCODER_OUTPUTS)
+    contract.check_interface(out_dir / "update.onnx", contract.UPDATE_INPUTS, contract.UPDATE_OUTPUTS)
+    description = (
+        "Training-free stand-in for the 360DVO networks: fixed filters (spherical-stem Gaussian intensity, "
+        "normalised 7x7 neighbourhoods as matching features, intensity gradients as context) and an update that "
+        "soft-argmaxes the level-0 correlation window at the patch centre. No learned weights, no hidden state; "
+        "for exercising the runtime without a checkpoint, not for accuracy."
+    )
+    source = {"builder": "export/classic.py", "trained": False}
+    extra = {
+        "training_free": True,
+        "parameters": {
+            "stem_sigma_taps": STEM_SIGMA,
+            "neighbourhood": NEIGHBOURHOOD,
+            "norm_eps": NORM_EPS,
+            "softargmax_temperature": TEMPERATURE,
+        },
+    }
+    return contract.write_model_json(out_dir, "classic", "classic", description, source, extra)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m export.classic", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("models/classic"))
+    args = parser.parse_args(argv)
+    build(args.out)
+    print(f"wrote {args.out}/encoder.onnx, update.onnx, model.json")
+
+
+if __name__ == "__main__":
+    main()
