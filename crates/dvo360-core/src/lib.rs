@@ -28,6 +28,7 @@ pub mod camera;
 mod error;
 pub mod eval;
 pub mod lie;
+pub mod net;
 pub mod render;
 pub mod synthetic;
 pub mod trajectory;
