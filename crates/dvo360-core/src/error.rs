@@ -150,6 +150,16 @@ pub enum Error {
         /// What is accepted.
         expected: &'static str,
     },
+    /// A configuration field has a value it cannot take.
+    #[error("configuration field {field} = {value:?}: expected {expected}")]
+    InvalidConfig {
+        /// The field.
+        field: String,
+        /// The value given.
+        value: String,
+        /// What is accepted.
+        expected: &'static str,
+    },
     /// A pluggable backend (for example the GPU assembly) failed; the message is the backend's own error.
     #[error("{backend} backend: {message}")]
     Backend {

@@ -11,6 +11,8 @@
 //! - [`ba`]: ODBA on the CPU — masks, block assembly behind the [`ba::HessianAssembly`] trait, Schur
 //!   complement on inverse range, the reference damping, dense Cholesky, retractions — in a faithful
 //!   [`ba::ResidualMode::Reference`] and a seam-aware [`ba::ResidualMode::SeamAware`] mode.
+//! - [`net`]: the [`net::Networks`] trait (frame encoder and update operator) and the graph inputs of the update.
+//! - [`track`]: the odometry loop: patches, correlation, patch graph, keyframes, a pose for every frame.
 //! - [`synthetic`]: seeded problems with exact ground truth for tests and benchmarks.
 //! - [`render`]: synthetic 360° sequences — ray-cast equirectangular frames of procedural scenes with
 //!   inverse-range maps and ground-truth motions.
@@ -31,6 +33,7 @@ pub mod lie;
 pub mod net;
 pub mod render;
 pub mod synthetic;
+pub mod track;
 pub mod trajectory;
 
 pub use error::{Error, Result};

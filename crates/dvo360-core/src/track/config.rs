@@ -1,0 +1,509 @@
+//! Settings of the run-time loop: the reference's presets and every knob by name.
+
+use crate::ba::ResidualMode;
+use crate::{Error, Result};
+
+/// How the patch centres of a new frame are chosen (spec §4.2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum PatchSelection {
+    /// `3M` random candidates, keep the `M` with the largest mean matching-feature gradient (360DVO's default).
+    #[default]
+    FeatureGradient,
+    /// `3M` random candidates, keep the `M` with the largest 4×4-pooled image gradient (DPVO's variant).
+    ImageGradient,
+    /// `M` uniformly random centres.
+    Random,
+}
+
+/// What the correlation does at the ±π seam.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum CorrelationMode {
+    /// The reference: taps outside the map read zero, also across the seam.
+    Reference,
+    /// Columns wrap around, so a window straddling ±π reads both sides.
+    #[default]
+    SeamAware,
+}
+
+/// How the pose of a new frame is predicted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum MotionModel {
+    /// `T_n = exp(damping · log(T_{n−1} T_{n−2}⁻¹)) T_{n−1}`.
+    #[default]
+    DampedLinear,
+    /// `T_n = T_{n−1}`.
+    Constant,
+}
+
+/// How many frames' features are kept, and so which frames an edge may read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum FeatureBuffer {
+    /// Exactly enough slots that every live edge reads its own target frame:
+    /// `removal_window + patch_lifetime` slots.
+    #[default]
+    Exact,
+    /// The reference's 32-slot ring, under which a few old edges read another frame's features (spec §7.5).
+    Reference,
+}
+
+/// How frames rejected by the motion probe (before initialisation) are posed in the output.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum RejectedFrames {
+    /// On the geodesic between the accepted frames around them, by timestamp.
+    #[default]
+    Interpolate,
+    /// The reference: the pose of the frame before (identity link).
+    Chain,
+}
+
+/// Every setting of the tracker. [`TrackConfig::preset`] gives the named presets; [`TrackConfig::set`] overrides
+/// one field by name from text, which is how flags and configuration files reach it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackConfig {
+    /// Patches per frame `M`.
+    pub patches_per_frame: usize,
+    /// Patch lifetime `r`: a new keyframe is linked to this many previous keyframes.
+    pub patch_lifetime: usize,
+    /// The newest this many keyframes are optimised; older ones are fixed.
+    pub optimization_window: usize,
+    /// Edges whose source keyframe is older than this many keyframes are dropped.
+    pub removal_window: usize,
+    /// Culling looks at the keyframe this many places before the newest.
+    pub keyframe_index: usize,
+    /// A keyframe is culled when the mean flow around it is below this (feature pixels).
+    pub keyframe_threshold: f64,
+    /// Pose prediction.
+    pub motion_model: MotionModel,
+    /// Damping of [`MotionModel::DampedLinear`].
+    pub motion_damping: f64,
+    /// Patch centre choice.
+    pub patch_selection: PatchSelection,
+    /// Before initialisation a frame is a keyframe only if the median probe flow reaches this (feature pixels).
+    pub motion_probe_threshold: f64,
+    /// Keyframes gathered before the initial optimisation.
+    pub init_keyframes: usize,
+    /// Update iterations of the initial optimisation.
+    pub init_iterations: usize,
+    /// Update iterations run at the end of the stream.
+    pub final_iterations: usize,
+    /// Gauss–Newton iterations per bundle-adjustment call.
+    pub ba_iterations: usize,
+    /// Residual seam handling in the bundle adjustment.
+    pub residual_mode: ResidualMode,
+    /// Correlation seam handling.
+    pub correlation_mode: CorrelationMode,
+    /// Feature buffer sizing.
+    pub feature_buffer: FeatureBuffer,
+    /// Posing of probe-rejected frames.
+    pub rejected_frames: RejectedFrames,
+    /// Seed of patch selection and initial depths.
+    pub seed: u64,
+}
+
+/// The preset names [`TrackConfig::preset`] accepts.
+pub const PRESETS: &str = "default, fast";
+
+/// The field names [`TrackConfig::set`] accepts.
+pub const FIELDS: &[&str] = &[
+    "patches_per_frame",
+    "patch_lifetime",
+    "optimization_window",
+    "removal_window",
+    "keyframe_index",
+    "keyframe_threshold",
+    "motion_model",
+    "motion_damping",
+    "patch_selection",
+    "motion_probe_threshold",
+    "init_keyframes",
+    "init_iterations",
+    "final_iterations",
+    "ba_iterations",
+    "residual_mode",
+    "correlation_mode",
+    "feature_buffer",
+    "rejected_frames",
+    "seed",
+];
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        Self {
+            patches_per_frame: 96,
+            patch_lifetime: 13,
+            optimization_window: 10,
+            removal_window: 22,
+            keyframe_index: 4,
+            keyframe_threshold: 15.0,
+            motion_model: MotionModel::DampedLinear,
+            motion_damping: 0.5,
+            patch_selection: PatchSelection::FeatureGradient,
+            motion_probe_threshold: 2.0,
+            init_keyframes: 8,
+            init_iterations: 12,
+            final_iterations: 12,
+            ba_iterations: 2,
+            residual_mode: ResidualMode::SeamAware,
+            correlation_mode: CorrelationMode::SeamAware,
+            feature_buffer: FeatureBuffer::Exact,
+            rejected_frames: RejectedFrames::Interpolate,
+            seed: 0,
+        }
+    }
+}
+
+fn parse_number<T: std::str::FromStr>(field: &'static str, value: &str, expected: &'static str) -> Result<T> {
+    value.trim().parse().map_err(|_| Error::InvalidConfig {
+        field: field.to_owned(),
+        value: value.to_owned(),
+        expected,
+    })
+}
+
+fn parse_choice<T: Copy>(
+    field: &'static str,
+    value: &str,
+    choices: &[(&str, T)],
+    expected: &'static str,
+) -> Result<T> {
+    let value = value.trim();
+    choices
+        .iter()
+        .find(|(name, _)| name.eq_ignore_ascii_case(value))
+        .map(|&(_, v)| v)
+        .ok_or_else(|| Error::InvalidConfig {
+            field: field.to_owned(),
+            value: value.to_owned(),
+            expected,
+        })
+}
+
+impl TrackConfig {
+    /// A named preset: `default` (360DVO's `360.yaml`: M 96, r 13, windows 10/22) or `fast` (DPVO's `fast.yaml`
+    /// sizes with 360DVO's feature-gradient patch selection: M 48, r 11, windows 7/16).
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "default" => Ok(Self::default()),
+            "fast" => Ok(Self {
+                patches_per_frame: 48,
+                patch_lifetime: 11,
+                optimization_window: 7,
+                removal_window: 16,
+                ..Self::default()
+            }),
+            _ => Err(Error::UnknownName {
+                what: "configuration preset",
+                name: name.to_owned(),
+                expected: PRESETS,
+            }),
+        }
+    }
+
+    /// Sets the field `field` (one of [`FIELDS`]) from its text form; enumerations take their names in
+    /// snake case (`feature_gradient`, `seam_aware`, …). The result is checked with [`TrackConfig::validate`].
+    pub fn set(&mut self, field: &str, value: &str) -> Result<()> {
+        const COUNT: &str = "a non-negative integer";
+        const REAL: &str = "a number";
+        match field {
+            "patches_per_frame" => self.patches_per_frame = parse_number("patches_per_frame", value, COUNT)?,
+            "patch_lifetime" => self.patch_lifetime = parse_number("patch_lifetime", value, COUNT)?,
+            "optimization_window" => {
+                self.optimization_window = parse_number("optimization_window", value, COUNT)?
+            }
+            "removal_window" => self.removal_window = parse_number("removal_window", value, COUNT)?,
+            "keyframe_index" => self.keyframe_index = parse_number("keyframe_index", value, COUNT)?,
+            "keyframe_threshold" => {
+                self.keyframe_threshold = parse_number("keyframe_threshold", value, REAL)?
+            }
+            "motion_damping" => self.motion_damping = parse_number("motion_damping", value, REAL)?,
+            "motion_probe_threshold" => {
+                self.motion_probe_threshold = parse_number("motion_probe_threshold", value, REAL)?;
+            }
+            "init_keyframes" => self.init_keyframes = parse_number("init_keyframes", value, COUNT)?,
+            "init_iterations" => self.init_iterations = parse_number("init_iterations", value, COUNT)?,
+            "final_iterations" => self.final_iterations = parse_number("final_iterations", value, COUNT)?,
+            "ba_iterations" => self.ba_iterations = parse_number("ba_iterations", value, COUNT)?,
+            "seed" => self.seed = parse_number("seed", value, COUNT)?,
+            "motion_model" => {
+                self.motion_model = parse_choice(
+                    "motion_model",
+                    value,
+                    &[
+                        ("damped_linear", MotionModel::DampedLinear),
+                        ("constant", MotionModel::Constant),
+                    ],
+                    "damped_linear or constant",
+                )?;
+            }
+            "patch_selection" => {
+                self.patch_selection = parse_choice(
+                    "patch_selection",
+                    value,
+                    &[
+                        ("feature_gradient", PatchSelection::FeatureGradient),
+                        ("image_gradient", PatchSelection::ImageGradient),
+                        ("random", PatchSelection::Random),
+                    ],
+                    "feature_gradient, image_gradient or random",
+                )?;
+            }
+            "residual_mode" => {
+                self.residual_mode = parse_choice(
+                    "residual_mode",
+                    value,
+                    &[
+                        ("reference", ResidualMode::Reference),
+                        ("seam_aware", ResidualMode::SeamAware),
+                    ],
+                    "reference or seam_aware",
+                )?;
+            }
+            "correlation_mode" => {
+                self.correlation_mode = parse_choice(
+                    "correlation_mode",
+                    value,
+                    &[
+                        ("reference", CorrelationMode::Reference),
+                        ("seam_aware", CorrelationMode::SeamAware),
+                    ],
+                    "reference or seam_aware",
+                )?;
+            }
+            "feature_buffer" => {
+                self.feature_buffer = parse_choice(
+                    "feature_buffer",
+                    value,
+                    &[
+                        ("exact", FeatureBuffer::Exact),
+                        ("reference", FeatureBuffer::Reference),
+                    ],
+                    "exact or reference",
+                )?;
+            }
+            "rejected_frames" => {
+                self.rejected_frames = parse_choice(
+                    "rejected_frames",
+                    value,
+                    &[
+                        ("interpolate", RejectedFrames::Interpolate),
+                        ("chain", RejectedFrames::Chain),
+                    ],
+                    "interpolate or chain",
+                )?;
+            }
+            _ => {
+                return Err(Error::UnknownName {
+                    what: "configuration field",
+                    name: field.to_owned(),
+                    expected: "patches_per_frame, patch_lifetime, optimization_window, removal_window, \
+                               keyframe_index, keyframe_threshold, motion_model, motion_damping, \
+                               patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
+                               final_iterations, ba_iterations, residual_mode, correlation_mode, \
+                               feature_buffer, rejected_frames, seed",
+                });
+            }
+        }
+        self.validate()
+    }
+
+    /// Checks the ranges the loop relies on.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, value: String, expected: &'static str| {
+            Err(Error::InvalidConfig {
+                field: field.to_owned(),
+                value,
+                expected,
+            })
+        };
+        if self.patches_per_frame == 0 || self.patches_per_frame > 4096 {
+            return bad(
+                "patches_per_frame",
+                self.patches_per_frame.to_string(),
+                "1 to 4096",
+            );
+        }
+        if self.patch_lifetime < 2 {
+            return bad("patch_lifetime", self.patch_lifetime.to_string(), "at least 2");
+        }
+        if self.optimization_window < 2 {
+            return bad(
+                "optimization_window",
+                self.optimization_window.to_string(),
+                "at least 2",
+            );
+        }
+        if self.keyframe_index < 2 {
+            return bad("keyframe_index", self.keyframe_index.to_string(), "at least 2");
+        }
+        if self.removal_window < self.keyframe_index + 2 {
+            return bad(
+                "removal_window",
+                self.removal_window.to_string(),
+                "at least keyframe_index + 2",
+            );
+        }
+        if self.init_keyframes < 2 || self.init_keyframes > self.removal_window {
+            return bad(
+                "init_keyframes",
+                self.init_keyframes.to_string(),
+                "2 to removal_window",
+            );
+        }
+        if !(self.keyframe_threshold.is_finite() && self.keyframe_threshold >= 0.0) {
+            return bad(
+                "keyframe_threshold",
+                self.keyframe_threshold.to_string(),
+                "a finite number ≥ 0",
+            );
+        }
+        if !(self.motion_damping.is_finite() && (0.0..=1.0).contains(&self.motion_damping)) {
+            return bad(
+                "motion_damping",
+                self.motion_damping.to_string(),
+                "a number in [0, 1]",
+            );
+        }
+        if !(self.motion_probe_threshold.is_finite() && self.motion_probe_threshold >= 0.0) {
+            return bad(
+                "motion_probe_threshold",
+                self.motion_probe_threshold.to_string(),
+                "a finite number ≥ 0",
+            );
+        }
+        Ok(())
+    }
+
+    /// Slots of the feature buffer.
+    #[must_use]
+    pub fn feature_slots(&self) -> usize {
+        match self.feature_buffer {
+            FeatureBuffer::Exact => self.removal_window + self.patch_lifetime,
+            FeatureBuffer::Reference => 32,
+        }
+    }
+
+    /// Every field as `(name, value)` text pairs, in [`FIELDS`] order; [`TrackConfig::set`] reads them back.
+    #[must_use]
+    pub fn fields(&self) -> Vec<(&'static str, String)> {
+        let name = |s: &str| s.to_owned();
+        vec![
+            ("patches_per_frame", self.patches_per_frame.to_string()),
+            ("patch_lifetime", self.patch_lifetime.to_string()),
+            ("optimization_window", self.optimization_window.to_string()),
+            ("removal_window", self.removal_window.to_string()),
+            ("keyframe_index", self.keyframe_index.to_string()),
+            ("keyframe_threshold", self.keyframe_threshold.to_string()),
+            (
+                "motion_model",
+                name(match self.motion_model {
+                    MotionModel::DampedLinear => "damped_linear",
+                    MotionModel::Constant => "constant",
+                }),
+            ),
+            ("motion_damping", self.motion_damping.to_string()),
+            (
+                "patch_selection",
+                name(match self.patch_selection {
+                    PatchSelection::FeatureGradient => "feature_gradient",
+                    PatchSelection::ImageGradient => "image_gradient",
+                    PatchSelection::Random => "random",
+                }),
+            ),
+            ("motion_probe_threshold", self.motion_probe_threshold.to_string()),
+            ("init_keyframes", self.init_keyframes.to_string()),
+            ("init_iterations", self.init_iterations.to_string()),
+            ("final_iterations", self.final_iterations.to_string()),
+            ("ba_iterations", self.ba_iterations.to_string()),
+            (
+                "residual_mode",
+                name(match self.residual_mode {
+                    ResidualMode::Reference => "reference",
+                    ResidualMode::SeamAware => "seam_aware",
+                }),
+            ),
+            (
+                "correlation_mode",
+                name(match self.correlation_mode {
+                    CorrelationMode::Reference => "reference",
+                    CorrelationMode::SeamAware => "seam_aware",
+                }),
+            ),
+            (
+                "feature_buffer",
+                name(match self.feature_buffer {
+                    FeatureBuffer::Exact => "exact",
+                    FeatureBuffer::Reference => "reference",
+                }),
+            ),
+            (
+                "rejected_frames",
+                name(match self.rejected_frames {
+                    RejectedFrames::Interpolate => "interpolate",
+                    RejectedFrames::Chain => "chain",
+                }),
+            ),
+            ("seed", self.seed.to_string()),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_match_the_reference_tables() {
+        let d = TrackConfig::preset("default").unwrap();
+        assert_eq!(
+            (
+                d.patches_per_frame,
+                d.patch_lifetime,
+                d.optimization_window,
+                d.removal_window
+            ),
+            (96, 13, 10, 22)
+        );
+        assert_eq!(d.keyframe_threshold, 15.0);
+        let f = TrackConfig::preset("fast").unwrap();
+        assert_eq!(
+            (
+                f.patches_per_frame,
+                f.patch_lifetime,
+                f.optimization_window,
+                f.removal_window
+            ),
+            (48, 11, 7, 16)
+        );
+        assert!(TrackConfig::preset("slow").is_err());
+        assert_eq!(d.feature_slots(), 35);
+    }
+
+    #[test]
+    fn fields_round_trip_through_set() {
+        let mut c = TrackConfig::preset("fast").unwrap();
+        c.patch_selection = PatchSelection::Random;
+        c.residual_mode = ResidualMode::Reference;
+        c.feature_buffer = FeatureBuffer::Reference;
+        c.rejected_frames = RejectedFrames::Chain;
+        let mut d = TrackConfig::default();
+        for (k, v) in c.fields() {
+            d.set(k, &v).unwrap();
+        }
+        assert_eq!(c, d);
+        assert_eq!(c.fields().len(), FIELDS.len());
+        for ((k, _), f) in c.fields().iter().zip(FIELDS) {
+            assert_eq!(k, f);
+        }
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let mut c = TrackConfig::default();
+        let e = c.set("patches_per_frame", "many").unwrap_err().to_string();
+        assert!(e.contains("patches_per_frame") && e.contains("many"), "{e}");
+        let e = c.set("patch_selection", "best").unwrap_err().to_string();
+        assert!(e.contains("feature_gradient"), "{e}");
+        assert!(c.set("colour", "red").is_err());
+        assert!(c.set("patches_per_frame", "0").is_err());
+    }
+}

@@ -1,0 +1,268 @@
+//! Correlation of patch features against a frame's feature pyramid (spec §5.2–§5.3): for every edge and
+//! patch pixel, the 7×7 window of bilinearly interpolated dot products around the reprojection, at two
+//! levels, in the flat layout the update operator reads.
+
+use rayon::prelude::*;
+
+use super::config::CorrelationMode;
+use super::features::{FMAP_DIM, FeatureMap, FramePyramid, LEVEL1_POOL};
+
+/// Window radius.
+pub const RADIUS: usize = 3;
+/// Window side `2R + 1`.
+pub const WINDOW: usize = 2 * RADIUS + 1;
+/// Patch side.
+pub const PATCH: usize = 3;
+/// Pixels per patch.
+pub const PATCH_PIXELS: usize = PATCH * PATCH;
+/// Correlation features per edge: `2 levels · 7 · 7 · 3 · 3`.
+pub const CORR_DIM: usize = 2 * WINDOW * WINDOW * PATCH_PIXELS;
+
+const GRID: usize = WINDOW + 1;
+
+/// Flat index of correlation feature `(alpha = x offset, beta = y offset, p, q, level)`.
+#[inline]
+#[must_use]
+pub fn corr_index(alpha: usize, beta: usize, p: usize, q: usize, level: usize) -> usize {
+    ((((alpha * WINDOW + beta) * PATCH + p) * PATCH + q) * 2) + level
+}
+
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for l in 0..8 {
+            acc[l] += ca[l] * cb[l];
+        }
+    }
+    let tail: f32 = a
+        .chunks_exact(8)
+        .remainder()
+        .iter()
+        .zip(b.chunks_exact(8).remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// Which output cells a window fills: patch pixel `(p, q)` at `level`.
+#[derive(Clone, Copy)]
+struct Cell {
+    p: usize,
+    q: usize,
+    level: usize,
+}
+
+/// The 7×7 window for one patch pixel at one level around `(x, y)`, written to `out` at `cell`'s positions.
+fn window(
+    feature: &[f32],
+    map: &FeatureMap,
+    [x, y]: [f32; 2],
+    mode: CorrelationMode,
+    cell: Cell,
+    out: &mut [f32],
+) {
+    let Cell { p, q, level } = cell;
+    if !(x.is_finite() && y.is_finite()) || x.abs() > 1e6 || y.abs() > 1e6 {
+        for alpha in 0..WINDOW {
+            for beta in 0..WINDOW {
+                out[corr_index(alpha, beta, p, q, level)] = 0.0;
+            }
+        }
+        return;
+    }
+    let (x0, y0) = (x.floor(), y.floor());
+    let (dx, dy) = (x - x0, y - y0);
+    let (x0, y0) = (x0 as i64 - RADIUS as i64, y0 as i64 - RADIUS as i64);
+    let (h, w) = (map.height as i64, map.width as i64);
+    let mut raw = [[0.0f32; GRID]; GRID];
+    for (b, row) in raw.iter_mut().enumerate() {
+        let yy = y0 + b as i64;
+        if yy < 0 || yy >= h {
+            continue;
+        }
+        for (a, cell) in row.iter_mut().enumerate() {
+            let mut xx = x0 + a as i64;
+            if xx < 0 || xx >= w {
+                match mode {
+                    CorrelationMode::Reference => continue,
+                    CorrelationMode::SeamAware => xx = xx.rem_euclid(w),
+                }
+            }
+            *cell = dot(feature, map.at(yy as usize, xx as usize));
+        }
+    }
+    let (w00, w10, w01, w11) = ((1.0 - dx) * (1.0 - dy), dx * (1.0 - dy), (1.0 - dx) * dy, dx * dy);
+    for alpha in 0..WINDOW {
+        for beta in 0..WINDOW {
+            out[corr_index(alpha, beta, p, q, level)] = w00 * raw[beta][alpha]
+                + w10 * raw[beta][alpha + 1]
+                + w01 * raw[beta + 1][alpha]
+                + w11 * raw[beta + 1][alpha + 1];
+        }
+    }
+}
+
+/// One edge's correlation input.
+#[derive(Clone, Copy, Debug)]
+pub struct CorrEdge<'a> {
+    /// The patch's level-0 features, `[p][q][128]`.
+    pub patch: &'a [f32],
+    /// The target frame's pyramid.
+    pub frame: &'a FramePyramid,
+    /// Reprojected `(x, y)` of the nine patch pixels in the target frame, row-major, feature pixels.
+    pub coords: &'a [[f32; 2]; PATCH_PIXELS],
+}
+
+/// Fills `out` (`edges.len() · CORR_DIM`) with each edge's correlation features, edges in parallel.
+pub fn correlate(edges: &[CorrEdge<'_>], mode: CorrelationMode, out: &mut [f32]) {
+    out.par_chunks_mut(CORR_DIM)
+        .zip(edges.par_iter())
+        .for_each(|(out, edge)| {
+            for p in 0..PATCH {
+                for q in 0..PATCH {
+                    let feature = &edge.patch[(p * PATCH + q) * FMAP_DIM..(p * PATCH + q + 1) * FMAP_DIM];
+                    let [x, y] = edge.coords[p * PATCH + q];
+                    window(
+                        feature,
+                        &edge.frame.level0,
+                        [x, y],
+                        mode,
+                        Cell { p, q, level: 0 },
+                        out,
+                    );
+                    let s = LEVEL1_POOL as f32;
+                    window(
+                        feature,
+                        &edge.frame.level1,
+                        [x / s, y / s],
+                        mode,
+                        Cell { p, q, level: 1 },
+                        out,
+                    );
+                }
+            }
+        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::rng;
+    use rand::RngExt;
+
+    fn random_pyramid(h: usize, w: usize, seed: u64) -> FramePyramid {
+        let mut r = rng(seed);
+        let chw: Vec<f32> = (0..FMAP_DIM * h * w)
+            .map(|_| r.random_range(-1.0f32..1.0))
+            .collect();
+        let mut p = FramePyramid::default();
+        p.fill(&chw, h, w).unwrap();
+        p
+    }
+
+    /// Bilinear sample with zero padding per corner, straight from the definition.
+    fn sample(map: &FeatureMap, x: f64, y: f64, c: usize, wrap: bool) -> f64 {
+        let (x0, y0) = (x.floor(), y.floor());
+        let mut v = 0.0;
+        for (xi, wx) in [(x0, 1.0 - (x - x0)), (x0 + 1.0, x - x0)] {
+            for (yi, wy) in [(y0, 1.0 - (y - y0)), (y0 + 1.0, y - y0)] {
+                let (mut xi, yi) = (xi as i64, yi as i64);
+                if wrap {
+                    xi = xi.rem_euclid(map.width as i64);
+                }
+                if xi >= 0 && yi >= 0 && xi < map.width as i64 && yi < map.height as i64 {
+                    v += wx * wy * f64::from(map.at(yi as usize, xi as usize)[c]);
+                }
+            }
+        }
+        v
+    }
+
+    fn check(mode: CorrelationMode, coords: [[f32; 2]; PATCH_PIXELS]) {
+        let frame = random_pyramid(16, 32, 1);
+        let mut r = rng(2);
+        let patch: Vec<f32> = (0..PATCH_PIXELS * FMAP_DIM)
+            .map(|_| r.random_range(-1.0f32..1.0))
+            .collect();
+        let edges = [CorrEdge {
+            patch: &patch,
+            frame: &frame,
+            coords: &coords,
+        }];
+        let mut out = vec![f32::NAN; CORR_DIM];
+        correlate(&edges, mode, &mut out);
+        let wrap = mode == CorrelationMode::SeamAware;
+        for p in 0..3 {
+            for q in 0..3 {
+                for level in 0..2 {
+                    let map = if level == 0 { &frame.level0 } else { &frame.level1 };
+                    let s = if level == 0 { 1.0 } else { 4.0 };
+                    let [x, y] = coords[p * 3 + q];
+                    for alpha in 0..WINDOW {
+                        for beta in 0..WINDOW {
+                            let (sx, sy) = (
+                                f64::from(x / s) + alpha as f64 - 3.0,
+                                f64::from(y / s) + beta as f64 - 3.0,
+                            );
+                            let expect: f64 = (0..FMAP_DIM)
+                                .map(|c| {
+                                    f64::from(patch[(p * 3 + q) * FMAP_DIM + c])
+                                        * sample(map, sx, sy, c, wrap)
+                                })
+                                .sum();
+                            let got = f64::from(out[corr_index(alpha, beta, p, q, level)]);
+                            assert!(
+                                (got - expect).abs() < 1e-3 * (1.0 + expect.abs()),
+                                "{got} vs {expect}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn matches_the_definition_inside_the_map() {
+        let coords = std::array::from_fn(|i| [10.3 + (i % 3) as f32, 7.6 + (i / 3) as f32]);
+        check(CorrelationMode::Reference, coords);
+        check(CorrelationMode::SeamAware, coords);
+    }
+
+    #[test]
+    fn borders_are_zero_padded_or_wrapped() {
+        // Straddles the right edge (seam) and the top row.
+        let coords = std::array::from_fn(|i| [30.7 + (i % 3) as f32, 0.4 + (i / 3) as f32]);
+        check(CorrelationMode::Reference, coords);
+        check(CorrelationMode::SeamAware, coords);
+        let coords = std::array::from_fn(|i| [-1.2 + (i % 3) as f32, 14.5 + (i / 3) as f32]);
+        check(CorrelationMode::Reference, coords);
+        check(CorrelationMode::SeamAware, coords);
+    }
+
+    #[test]
+    fn non_finite_coordinates_give_zeros() {
+        let frame = random_pyramid(16, 32, 3);
+        let patch = vec![1.0f32; PATCH_PIXELS * FMAP_DIM];
+        let coords = [[f32::NAN, 1.0]; PATCH_PIXELS];
+        let edges = [CorrEdge {
+            patch: &patch,
+            frame: &frame,
+            coords: &coords,
+        }];
+        let mut out = vec![1.0; CORR_DIM];
+        correlate(&edges, CorrelationMode::SeamAware, &mut out);
+        assert!(out.iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn layout_matches_the_reference_formula() {
+        assert_eq!(CORR_DIM, crate::net::CORR_DIM);
+        assert_eq!(corr_index(0, 0, 0, 0, 1), 1);
+        assert_eq!(corr_index(0, 0, 0, 1, 0), 2);
+        assert_eq!(corr_index(0, 1, 0, 0, 0), 18);
+        assert_eq!(corr_index(1, 0, 0, 0, 0), 7 * 18);
+        assert_eq!(corr_index(6, 6, 2, 2, 1), 881);
+    }
+}

@@ -1,0 +1,25 @@
+//! The odometry loop of spec §7 and the pieces it is made of.
+//!
+//! - [`TrackConfig`]: the presets (`default`, `fast`) and every setting by name.
+//! - [`features`], [`patchify`], [`correlation`], [`graph`]: feature pyramids, patch selection, the
+//!   correlation of §5.2, the patch graph with its hidden states.
+//! - [`Tracker`]: frames in ([`Tracker::push`]), a pose for every frame out ([`Tracker::finish`]), through a
+//!   [`crate::net::Networks`] implementation and the bundle adjustment of [`crate::ba`].
+//!
+//! Where the loop deliberately departs from the reference, the faithful behaviour stays selectable:
+//! [`FeatureBuffer::Reference`] keeps the 32-slot ring whose old edges read other frames' features,
+//! [`CorrelationMode::Reference`] zero-pads the correlation at the seam and
+//! [`crate::ba::ResidualMode::Reference`] leaves residuals (and flow magnitudes) unwrapped and
+//! [`RejectedFrames::Chain`] gives frames rejected by the motion probe the previous frame's pose.
+
+mod config;
+pub mod correlation;
+pub mod features;
+pub mod graph;
+pub mod patchify;
+mod tracker;
+
+pub use config::{
+    CorrelationMode, FIELDS, FeatureBuffer, MotionModel, PRESETS, PatchSelection, RejectedFrames, TrackConfig,
+};
+pub use tracker::{FrameOutcome, LOW_CONFIDENCE, Timings, TrackResult, TrackStats, Tracker};

@@ -1,0 +1,177 @@
+//! Choosing patch centres on a new frame and cutting the patches out of its feature maps (spec §4).
+
+use rand::RngExt;
+use rand::rngs::StdRng;
+
+use super::config::PatchSelection;
+use super::correlation::{PATCH, PATCH_PIXELS};
+use super::features::{FMAP_DIM, FeatureMap, IMAP_DIM};
+
+/// Candidates drawn per kept patch when selecting by gradient.
+pub const CANDIDATES_PER_PATCH: usize = 3;
+
+/// The feature-gradient score of §4.2 at `(row, column)`: the mean over channels of the forward-difference
+/// gradient norm; the last row and column score 0.
+#[must_use]
+pub fn feature_gradient(map: &FeatureMap, row: usize, column: usize) -> f32 {
+    if row + 1 >= map.height || column + 1 >= map.width {
+        return 0.0;
+    }
+    let (c0, cx, cy) = (
+        map.at(row, column),
+        map.at(row, column + 1),
+        map.at(row + 1, column),
+    );
+    let sum: f32 = c0
+        .iter()
+        .zip(cx)
+        .zip(cy)
+        .map(|((a, b), c)| ((b - a) * (b - a) + (c - a) * (c - a) + 1e-8).sqrt())
+        .sum();
+    sum / map.channels as f32
+}
+
+/// The image-gradient score of §4.2 at feature pixel `(row, column)`: the 4×4 mean, over the image pixels of
+/// that cell, of the forward-difference gradient norm of the channel sum. `rgb` is `height · width · 3`.
+#[must_use]
+pub fn image_gradient(rgb: &[u8], height: usize, width: usize, row: usize, column: usize) -> f32 {
+    let gray = |y: usize, x: usize| -> f32 {
+        let i = (y * width + x) * 3;
+        f32::from(rgb[i]) + f32::from(rgb[i + 1]) + f32::from(rgb[i + 2])
+    };
+    let mut sum = 0.0;
+    for y in 4 * row..4 * row + 4 {
+        for x in 4 * column..4 * column + 4 {
+            if y + 1 < height && x + 1 < width {
+                let g = gray(y, x);
+                let (gx, gy) = (gray(y, x + 1) - g, gray(y + 1, x) - g);
+                sum += (gx * gx + gy * gy).sqrt();
+            }
+        }
+    }
+    sum / 16.0
+}
+
+/// Chooses `count` patch centres `(column, row)` on an `h × w` feature grid, rows `1..h−2` and columns
+/// `1..w−2`, by `selection`. Gradient selections draw `3 · count` candidates and keep the highest scores
+/// (ties keep the earlier draw); `score` is called only for them.
+pub fn select_centres(
+    selection: PatchSelection,
+    count: usize,
+    height: usize,
+    width: usize,
+    rng: &mut StdRng,
+    mut score: impl FnMut(PatchSelection, usize, usize) -> f32,
+    out: &mut Vec<(usize, usize)>,
+) {
+    out.clear();
+    let draw = |rng: &mut StdRng| (rng.random_range(1..width - 1), rng.random_range(1..height - 1));
+    match selection {
+        PatchSelection::Random => out.extend((0..count).map(|_| draw(rng))),
+        PatchSelection::FeatureGradient | PatchSelection::ImageGradient => {
+            let mut candidates: Vec<(f32, (usize, usize))> = (0..CANDIDATES_PER_PATCH * count)
+                .map(|_| {
+                    let (x, y) = draw(rng);
+                    (score(selection, y, x), (x, y))
+                })
+                .collect();
+            candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
+            out.extend(candidates.iter().take(count).map(|&(_, c)| c));
+        }
+    }
+}
+
+/// Level-0 features of the 3×3 window centred at `(column, row)`, `[p][q][128]`, appended to `out`.
+pub fn gather_patch(map: &FeatureMap, column: usize, row: usize, out: &mut Vec<f32>) {
+    for p in 0..PATCH {
+        for q in 0..PATCH {
+            out.extend_from_slice(map.at(row + p - 1, column + q - 1));
+        }
+    }
+    debug_assert_eq!(out.len() % (PATCH_PIXELS * FMAP_DIM), 0);
+}
+
+/// The context vector at `(column, row)` of a `[384][h][w]` map, appended to `out`.
+pub fn gather_context(
+    imap_chw: &[f32],
+    height: usize,
+    width: usize,
+    column: usize,
+    row: usize,
+    out: &mut Vec<f32>,
+) {
+    let plane = height * width;
+    out.extend((0..IMAP_DIM).map(|c| imap_chw[c * plane + row * width + column]));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::rng;
+
+    #[test]
+    fn centres_stay_inside_and_follow_the_score() {
+        let mut r = rng(5);
+        let mut out = Vec::new();
+        select_centres(
+            PatchSelection::FeatureGradient,
+            20,
+            16,
+            32,
+            &mut r,
+            |_, y, x| (x + 100 * y) as f32,
+            &mut out,
+        );
+        assert_eq!(out.len(), 20);
+        assert!(
+            out.iter()
+                .all(|&(x, y)| (1..31).contains(&x) && (1..15).contains(&y))
+        );
+        let scores: Vec<usize> = out.iter().map(|&(x, y)| x + 100 * y).collect();
+        assert!(scores.windows(2).all(|w| w[0] >= w[1]));
+        // Same seed, same centres.
+        let mut again = Vec::new();
+        select_centres(
+            PatchSelection::FeatureGradient,
+            20,
+            16,
+            32,
+            &mut rng(5),
+            |_, y, x| (x + 100 * y) as f32,
+            &mut again,
+        );
+        assert_eq!(out, again);
+        select_centres(
+            PatchSelection::Random,
+            7,
+            16,
+            32,
+            &mut r,
+            |_, _, _| unreachable!(),
+            &mut out,
+        );
+        assert_eq!(out.len(), 7);
+    }
+
+    #[test]
+    fn gradients_follow_their_definitions() {
+        let mut map = FeatureMap::default();
+        let (c, h, w) = (2, 4, 5);
+        let chw: Vec<f32> = (0..c * h * w).map(|i| ((i * 7) % 11) as f32).collect();
+        map.fill_from_chw(&chw, c, h, w).unwrap();
+        let f = |ch: usize, y: usize, x: usize| chw[ch * h * w + y * w + x];
+        let expect = (0..c)
+            .map(|ch| {
+                let (a, b, d) = (f(ch, 1, 2), f(ch, 1, 3), f(ch, 2, 2));
+                ((b - a).powi(2) + (d - a).powi(2) + 1e-8).sqrt()
+            })
+            .sum::<f32>()
+            / c as f32;
+        assert!((feature_gradient(&map, 1, 2) - expect).abs() < 1e-5);
+        assert_eq!(feature_gradient(&map, 3, 1), 0.0);
+        // A horizontal ramp of slope 1 per channel: gradient 3 everywhere inside.
+        let (hh, ww) = (8, 8);
+        let rgb: Vec<u8> = (0..hh * ww).flat_map(|i| [(i % ww) as u8; 3]).collect();
+        assert!((image_gradient(&rgb, hh, ww, 0, 0) - 3.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,366 @@
+//! The odometry loop end to end on rendered sequences, driven by a small matching network written here:
+//! normalised 7×7 intensity descriptors and a soft-argmax of the correlation window, the same idea as the
+//! shipped classic model, so the loop is tested without onnxruntime.
+
+use dvo360_core::eval::{EvalOptions, evaluate};
+use dvo360_core::net::{
+    CORR_DIM, FMAP_DIM, FeatureMaps, FrameRgb, HIDDEN_DIM, IMAP_DIM, Networks, UpdateInput, UpdateOutput,
+};
+use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
+use dvo360_core::track::correlation::{WINDOW, corr_index};
+use dvo360_core::track::{FeatureBuffer, FrameOutcome, TrackConfig, Tracker};
+use dvo360_core::trajectory::Trajectory;
+
+/// Descriptor side.
+const SIDE: usize = 7;
+const TEMPERATURE: f32 = 20.0;
+
+#[derive(Default)]
+struct MatchingNetwork {
+    /// Frames encoded and update calls made.
+    encoded: usize,
+    updates: usize,
+    /// Replace every frame from this index on by black (robustness tests).
+    black_from: Option<(usize, usize)>,
+}
+
+impl Networks for MatchingNetwork {
+    type Error = dvo360_core::Error;
+
+    fn encode(&mut self, image: &FrameRgb<'_>, out: &mut FeatureMaps) -> dvo360_core::Result<()> {
+        let (h, w) = (image.height / 4, image.width / 4);
+        let black = self
+            .black_from
+            .is_some_and(|(a, b)| (a..b).contains(&self.encoded));
+        self.encoded += 1;
+        let mut gray = vec![0.0f32; h * w];
+        for y in 0..image.height {
+            for x in 0..image.width {
+                let i = (y * image.width + x) * 3;
+                let v =
+                    image.data[i..i + 3].iter().map(|&c| f32::from(c)).sum::<f32>() / (3.0 * 255.0 * 16.0);
+                gray[(y / 4) * w + x / 4] += if black { 0.0 } else { v };
+            }
+        }
+        out.height = h;
+        out.width = w;
+        out.fmap.clear();
+        out.fmap.resize(FMAP_DIM * h * w, 0.0);
+        out.imap.clear();
+        out.imap.resize(IMAP_DIM * h * w, 0.0);
+        let mut d = [0.0f32; SIDE * SIDE];
+        for y in 0..h {
+            for x in 0..w {
+                for (t, v) in d.iter_mut().enumerate() {
+                    let yy = (y as i64 + (t / SIDE) as i64 - 3).clamp(0, h as i64 - 1) as usize;
+                    let xx = (x as i64 + (t % SIDE) as i64 - 3).rem_euclid(w as i64) as usize;
+                    *v = gray[yy * w + xx];
+                }
+                let mean = d.iter().sum::<f32>() / d.len() as f32;
+                let norm = (d.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() + 1e-4).sqrt();
+                for (t, v) in d.iter().enumerate() {
+                    out.fmap[t * h * w + y * w + x] = (v - mean) / norm;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn update(&mut self, inputs: &UpdateInput<'_>, out: &mut UpdateOutput) -> dvo360_core::Result<()> {
+        self.updates += 1;
+        let e = inputs.graph.edges();
+        assert_eq!(inputs.corr.len(), e * CORR_DIM);
+        assert_eq!(inputs.net.len(), e * HIDDEN_DIM);
+        out.net.clear();
+        out.net.extend_from_slice(inputs.net);
+        out.delta.clear();
+        out.weight.clear();
+        for corr in inputs.corr.chunks_exact(CORR_DIM) {
+            let (fine, fine_peak) = soft_argmax(corr, 0);
+            let (coarse, coarse_peak) = soft_argmax(corr, 1);
+            // Coarse to fine: trust the 4x coarser level when the fine window holds no good match.
+            let delta = if fine_peak < 0.7 && coarse_peak > fine_peak {
+                [4.0 * coarse[0], 4.0 * coarse[1]]
+            } else {
+                fine
+            };
+            out.delta.extend(delta);
+            let confidence = fine_peak.clamp(0.0, 1.0);
+            out.weight.extend([confidence, confidence]);
+        }
+        Ok(())
+    }
+}
+
+/// Soft-argmax offset of the centre pixel's window at `level`, and the window's peak.
+fn soft_argmax(corr: &[f32], level: usize) -> ([f32; 2], f32) {
+    let c = |a: usize, b: usize| corr[corr_index(a, b, 1, 1, level)];
+    let peak = (0..WINDOW * WINDOW)
+        .map(|t| c(t / WINDOW, t % WINDOW))
+        .fold(f32::MIN, f32::max);
+    let (mut total, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for a in 0..WINDOW {
+        for b in 0..WINDOW {
+            let p = (TEMPERATURE * (c(a, b) - peak)).exp();
+            total += p;
+            sx += p * (a as f32 - 3.0);
+            sy += p * (b as f32 - 3.0);
+        }
+    }
+    ([sx / total, sy / total], peak)
+}
+
+struct Sequence {
+    frames: Vec<Vec<u8>>,
+    ground_truth: Trajectory,
+    size: (usize, usize),
+}
+
+fn render(scene: SceneKind, seed: u64, frames: usize, width: usize) -> Sequence {
+    let renderer = Renderer::new(RenderSettings {
+        width,
+        height: width / 2,
+        ..RenderSettings::default()
+    })
+    .unwrap();
+    let scene = Scene::new(scene, seed);
+    let motion = ProceduralMotion::new(&scene, MotionKind::Easy, seed);
+    let rendered: Vec<_> = (0..frames)
+        .map(|i| renderer.render_frame(&scene, &motion, i))
+        .collect();
+    let ground_truth = Trajectory::new(
+        rendered.iter().map(|f| f.time).collect(),
+        rendered.iter().map(|f| f.world_from_cam).collect(),
+    )
+    .unwrap();
+    Sequence {
+        frames: rendered.into_iter().map(|f| f.rgb).collect(),
+        ground_truth,
+        size: (width / 2, width),
+    }
+}
+
+fn track(
+    sequence: &Sequence,
+    config: TrackConfig,
+    network: MatchingNetwork,
+) -> dvo360_core::track::TrackResult {
+    let mut tracker = Tracker::new(config, network).unwrap();
+    let (h, w) = sequence.size;
+    for (i, rgb) in sequence.frames.iter().enumerate() {
+        let image = FrameRgb {
+            height: h,
+            width: w,
+            data: rgb,
+        };
+        tracker.push(image, sequence.ground_truth.timestamps[i]).unwrap();
+    }
+    tracker.finish().unwrap()
+}
+
+fn path_length(t: &Trajectory) -> f64 {
+    t.positions().windows(2).map(|p| (p[1] - p[0]).norm()).sum()
+}
+
+#[test]
+fn tracks_a_rendered_walk_with_every_frame_posed() {
+    let sequence = render(SceneKind::Room, 11, 60, 512);
+    let result = track(
+        &sequence,
+        TrackConfig::preset("fast").unwrap(),
+        MatchingNetwork::default(),
+    );
+    assert_eq!(result.trajectory.len(), sequence.frames.len());
+    assert!(
+        result
+            .trajectory
+            .poses
+            .iter()
+            .all(|p| p.to_array().iter().all(|v| v.is_finite()))
+    );
+    assert!(result.stats.initialized);
+    let eval = evaluate(
+        &sequence.ground_truth,
+        &result.trajectory,
+        &EvalOptions::default(),
+    )
+    .unwrap();
+    let length = path_length(&sequence.ground_truth);
+    eprintln!(
+        "ATE {:.4} m over {:.2} m ({:.2} %), stats {:?}",
+        eval.ate.rmse,
+        length,
+        100.0 * eval.ate.rmse / length,
+        result.stats
+    );
+    assert!(
+        eval.ate.rmse < 0.05 * length,
+        "ATE {} vs path {}",
+        eval.ate.rmse,
+        length
+    );
+    assert!(!result.points.is_empty());
+}
+
+#[test]
+fn both_feature_buffers_track_and_memory_is_bounded() {
+    let sequence = render(SceneKind::Street, 3, 40, 256);
+    let mut config = TrackConfig::preset("fast").unwrap();
+    config.feature_buffer = FeatureBuffer::Reference;
+    let faithful = track(&sequence, config.clone(), MatchingNetwork::default());
+    config.feature_buffer = FeatureBuffer::Exact;
+    let exact = track(&sequence, config.clone(), MatchingNetwork::default());
+    for r in [&faithful, &exact] {
+        assert_eq!(r.trajectory.len(), 40);
+        assert!(
+            r.stats.edges <= config.removal_window * config.patch_lifetime * 2 * config.patches_per_frame
+        );
+    }
+    // 32 slots versus removal_window + patch_lifetime = 27 slots of the same size.
+    let per_slot = exact.stats.feature_bytes / 27;
+    assert!(faithful.stats.feature_bytes <= 32 * per_slot + per_slot / 2);
+}
+
+fn all_finite(result: &dvo360_core::track::TrackResult) -> bool {
+    result
+        .trajectory
+        .poses
+        .iter()
+        .all(|p| p.to_array().iter().all(|v| v.is_finite()))
+}
+
+#[test]
+fn a_stretch_of_black_frames_yields_finite_poses() {
+    let sequence = render(SceneKind::Room, 11, 90, 512);
+    let network = MatchingNetwork {
+        black_from: Some((62, 72)),
+        ..MatchingNetwork::default()
+    };
+    let result = track(&sequence, TrackConfig::preset("fast").unwrap(), network);
+    assert_eq!(result.trajectory.len(), 90);
+    assert!(result.stats.initialized, "{:?}", result.stats);
+    assert!(all_finite(&result));
+    assert!(result.stats.low_confidence_frames > 0, "{:?}", result.stats);
+}
+
+#[test]
+fn a_sudden_exposure_jump_yields_finite_poses() {
+    let mut sequence = render(SceneKind::Room, 11, 90, 512);
+    for frame in &mut sequence.frames[60..] {
+        for v in frame.iter_mut() {
+            *v = (f32::from(*v) * 1.8).min(255.0) as u8;
+        }
+    }
+    let result = track(
+        &sequence,
+        TrackConfig::preset("fast").unwrap(),
+        MatchingNetwork::default(),
+    );
+    assert_eq!(result.trajectory.len(), 90);
+    assert!(all_finite(&result));
+    let eval = evaluate(
+        &sequence.ground_truth,
+        &result.trajectory,
+        &EvalOptions::default(),
+    )
+    .unwrap();
+    assert!(
+        eval.ate.rmse < 0.15 * path_length(&sequence.ground_truth),
+        "{:?}",
+        eval.ate
+    );
+}
+
+#[test]
+fn still_frames_are_rejected_by_the_probe() {
+    let mut sequence = render(SceneKind::Room, 2, 12, 256);
+    // Frames 1..5 repeat frame 0: no motion, so the probe rejects them.
+    for i in 1..5 {
+        sequence.frames[i] = sequence.frames[0].clone();
+    }
+    let mut config = TrackConfig::preset("fast").unwrap();
+    config.rejected_frames = dvo360_core::track::RejectedFrames::Chain;
+    let mut tracker = Tracker::new(config, MatchingNetwork::default()).unwrap();
+    let (h, w) = sequence.size;
+    let mut outcomes = Vec::new();
+    for (i, rgb) in sequence.frames.iter().enumerate() {
+        let image = FrameRgb {
+            height: h,
+            width: w,
+            data: rgb,
+        };
+        outcomes.push(tracker.push(image, i as f64).unwrap());
+    }
+    assert_eq!(outcomes[0], FrameOutcome::Keyframe);
+    assert!(
+        outcomes[1..5].iter().all(|&o| o == FrameOutcome::Rejected),
+        "{outcomes:?}"
+    );
+    let result = tracker.finish().unwrap();
+    assert_eq!(result.trajectory.len(), 12);
+    // Rejected frames share the pose of the frame they hang off.
+    let p = &result.trajectory.poses;
+    assert!((p[1].translation - p[0].translation).norm() < 1e-12);
+}
+
+#[test]
+fn bad_frames_are_errors() {
+    let mut tracker = Tracker::new(TrackConfig::default(), MatchingNetwork::default()).unwrap();
+    let data = vec![0u8; 64 * 32 * 3];
+    let e = tracker
+        .push(
+            FrameRgb {
+                height: 30,
+                width: 64,
+                data: &data,
+            },
+            0.0,
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("multiples of 16"), "{e}");
+    let e = tracker
+        .push(
+            FrameRgb {
+                height: 32,
+                width: 64,
+                data: &data[1..],
+            },
+            0.0,
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("bytes"), "{e}");
+    tracker
+        .push(
+            FrameRgb {
+                height: 32,
+                width: 64,
+                data: &data,
+            },
+            1.0,
+        )
+        .unwrap();
+    let e = tracker
+        .push(
+            FrameRgb {
+                height: 32,
+                width: 64,
+                data: &data,
+            },
+            1.0,
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("timestamp"), "{e}");
+    let big = vec![0u8; 128 * 64 * 3];
+    assert!(
+        tracker
+            .push(
+                FrameRgb {
+                    height: 64,
+                    width: 128,
+                    data: &big
+                },
+                2.0
+            )
+            .is_err()
+    );
+}
