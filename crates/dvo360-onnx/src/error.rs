@@ -1,0 +1,101 @@
+//! The error type of dvo360-onnx.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong loading or running a model. Each variant names the file or graph involved.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum OnnxError {
+    /// The onnxruntime shared library could not be found or loaded.
+    #[error("onnxruntime library {}: {message}", path.display())]
+    Library {
+        /// The library path tried.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A file of the model folder does not exist or cannot be read.
+    #[error("{}: cannot read: {message}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error, rendered.
+        message: String,
+    },
+    /// `model.json` is not valid JSON.
+    #[error("{}: not valid JSON: {message}", path.display())]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value in `model.json`, or in an ONNX file's header, is not what this runtime supports.
+    #[error("{}: {field}: expected {expected}, found {found}", path.display())]
+    Mismatch {
+        /// The file.
+        path: PathBuf,
+        /// Which value, e.g. `dims.fmap` or `opset`.
+        field: String,
+        /// What is supported.
+        expected: String,
+        /// What the file holds.
+        found: String,
+    },
+    /// An ONNX file is not a readable ONNX model.
+    #[error("{}: not a valid ONNX model: {message}", path.display())]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// onnxruntime refused to build a session for a graph.
+    #[error("{}: onnxruntime cannot load it: {message}", path.display())]
+    Session {
+        /// The file.
+        path: PathBuf,
+        /// onnxruntime's message.
+        message: String,
+    },
+    /// The requested execution provider is not in the loaded onnxruntime library.
+    #[error("execution provider {provider} is not available in the loaded onnxruntime (it has: {available})")]
+    ProviderUnavailable {
+        /// The provider requested.
+        provider: &'static str,
+        /// The providers the library has.
+        available: String,
+    },
+    /// An execution-provider name that is not `auto`, `cpu` or `cuda`.
+    #[error("unknown execution provider {name:?}: expected auto, cpu or cuda")]
+    UnknownProvider {
+        /// The name given.
+        name: String,
+    },
+    /// Running a graph failed.
+    #[error("{graph} graph: onnxruntime run failed: {message}")]
+    Run {
+        /// `encoder` or `update`.
+        graph: &'static str,
+        /// onnxruntime's message.
+        message: String,
+    },
+    /// A graph returned an output of an unexpected shape.
+    #[error("{graph} graph: output {output} has shape {found:?}, expected {expected:?}")]
+    OutputShape {
+        /// `encoder` or `update`.
+        graph: &'static str,
+        /// The output's name.
+        output: &'static str,
+        /// The shape required.
+        expected: Vec<i64>,
+        /// The shape returned.
+        found: Vec<i64>,
+    },
+    /// Invalid inputs, as reported by dvo360-core.
+    #[error(transparent)]
+    Core(#[from] dvo360_core::Error),
+}
+
+/// Result with [`OnnxError`].
+pub type Result<T, E = OnnxError> = std::result::Result<T, E>;

@@ -1,0 +1,22 @@
+//! # dvo360-onnx
+//!
+//! The learned networks of dvo360 — the DAS-Feat encoder and the update operator — run through onnxruntime:
+//! [`OnnxNetworks`] implements [`dvo360_core::net::Networks`] for a model folder written by
+//! `python -m export` (or the training-free `models/classic`), following the ONNX contract of
+//! `export/README.md`.
+//!
+//! - [`model`]: `model.json` and the checks that a folder's files fit the contract (dims, opset, IR version,
+//!   every input and output's name, type and shape) before any session runs.
+//! - [`OnnxNetworks`]: both sessions built once, intra-op threads configurable, execution provider
+//!   `auto | cpu | cuda`, the stem sampling index computed once per frame size, buffers reused.
+//!
+//! The onnxruntime library is loaded at run time from [`OnnxConfig::library`] or `ORT_DYLIB_PATH`.
+
+#![deny(missing_docs)]
+
+mod error;
+pub mod model;
+mod networks;
+
+pub use error::{OnnxError, Result};
+pub use networks::{ActiveProvider, ExecutionProvider, ORT_DYLIB_ENV, OnnxConfig, OnnxNetworks};

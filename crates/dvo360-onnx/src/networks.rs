@@ -1,0 +1,400 @@
+//! [`OnnxNetworks`]: the [`Networks`] implementation on onnxruntime sessions.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::OnceLock;
+
+use dvo360_core::net::{
+    self, CORR_DIM, EdgeGraph, FEATURE_STRIDE, FMAP_DIM, FeatureMaps, FrameRgb, HIDDEN_DIM, IMAP_DIM,
+    Networks, STEM_TAPS, UpdateInput, UpdateOutput,
+};
+use ort::environment::Environment;
+use ort::ep::{CUDA, ExecutionProvider as _, ExecutionProviderDispatch};
+use ort::session::{Session, SessionOutputs};
+use ort::value::TensorRef;
+
+use crate::error::{OnnxError, Result};
+use crate::model::{self, ModelInfo};
+
+/// Environment variable naming the onnxruntime shared library (set by `.cargo/config.toml` and `make`).
+pub const ORT_DYLIB_ENV: &str = "ORT_DYLIB_PATH";
+
+/// Where the graphs run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ExecutionProvider {
+    /// CUDA when the loaded onnxruntime has it and it starts, otherwise the CPU (with one line on stderr).
+    #[default]
+    Auto,
+    /// The CPU.
+    Cpu,
+    /// CUDA, or an error.
+    Cuda,
+}
+
+impl FromStr for ExecutionProvider {
+    type Err = OnnxError;
+
+    fn from_str(name: &str) -> Result<Self> {
+        match name {
+            "auto" => Ok(Self::Auto),
+            "cpu" => Ok(Self::Cpu),
+            "cuda" => Ok(Self::Cuda),
+            _ => Err(OnnxError::UnknownProvider {
+                name: name.to_string(),
+            }),
+        }
+    }
+}
+
+impl fmt::Display for ExecutionProvider {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Auto => "auto",
+            Self::Cpu => "cpu",
+            Self::Cuda => "cuda",
+        })
+    }
+}
+
+/// How to load a model.
+#[derive(Debug, Clone, Default)]
+pub struct OnnxConfig {
+    /// Threads onnxruntime uses inside one operator; 0 lets onnxruntime choose (one per core).
+    pub intra_op_threads: usize,
+    /// Where the graphs run.
+    pub execution_provider: ExecutionProvider,
+    /// The onnxruntime library; `None` reads [`ORT_DYLIB_ENV`]. Only the first load in a process loads it.
+    pub library: Option<PathBuf>,
+}
+
+/// The process-wide onnxruntime environment (onnxruntime allows one per process).
+static ENVIRONMENT: OnceLock<std::result::Result<Environment, (PathBuf, String)>> = OnceLock::new();
+
+fn environment(library: Option<&Path>) -> Result<&'static Environment> {
+    let made = ENVIRONMENT.get_or_init(|| {
+        let path = match library {
+            Some(path) => path.to_path_buf(),
+            None => match std::env::var_os(ORT_DYLIB_ENV).filter(|v| !v.is_empty()) {
+                Some(value) => PathBuf::from(value),
+                None => {
+                    return Err((
+                        PathBuf::from(format!("${ORT_DYLIB_ENV}")),
+                        "not set: point it at a libonnxruntime.so".to_string(),
+                    ));
+                }
+            },
+        };
+        if !path.is_file() {
+            return Err((path, "no such file".to_string()));
+        }
+        let builder = ort::init_from(&path).map_err(|e| (path.clone(), e.to_string()))?;
+        builder
+            .with_name("dvo360")
+            .build()
+            .map_err(|e| (path.clone(), e.to_string()))
+    });
+    made.as_ref().map_err(|(path, message)| OnnxError::Library {
+        path: path.clone(),
+        message: message.clone(),
+    })
+}
+
+/// The execution provider a loaded model actually runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActiveProvider {
+    /// onnxruntime's CPU provider.
+    Cpu,
+    /// onnxruntime's CUDA provider.
+    Cuda,
+}
+
+/// The stem index of the last frame size seen.
+#[derive(Debug)]
+struct StemCache {
+    height: usize,
+    width: usize,
+    h1: usize,
+    w1: usize,
+    index: Vec<i32>,
+}
+
+/// The DAS-Feat encoder and the update operator of one model folder, on onnxruntime.
+///
+/// Both sessions are built once by [`OnnxNetworks::load`]. The normalised image, the stem index (recomputed
+/// only when the frame size changes) and the output vectors of the caller are reused from call to call.
+pub struct OnnxNetworks {
+    info: ModelInfo,
+    provider: ActiveProvider,
+    encoder: Session,
+    update: Session,
+    stem: Option<StemCache>,
+    image: Vec<f32>,
+}
+
+impl fmt::Debug for OnnxNetworks {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("OnnxNetworks")
+            .field("model", &self.info.dir)
+            .field("provider", &self.provider)
+            .finish_non_exhaustive()
+    }
+}
+
+impl OnnxNetworks {
+    /// Loads the model in `dir` (`model.json`, `encoder.onnx`, `update.onnx`), checking `model.json`, each
+    /// file's ONNX header and each graph's declared inputs and outputs against the contract.
+    pub fn load(dir: &Path, config: &OnnxConfig) -> Result<Self> {
+        let info = ModelInfo::read(dir)?;
+        let encoder_bytes = model::read_onnx(&info.encoder)?;
+        let update_bytes = model::read_onnx(&info.update)?;
+        let env = environment(config.library.as_deref())?;
+        let providers = choose_provider(config.execution_provider)?;
+        let build = |path: &Path, bytes: &[u8], cuda: bool| -> Result<Session> {
+            let session_error = |message: String| OnnxError::Session {
+                path: path.to_path_buf(),
+                message,
+            };
+            let mut builder = Session::builder(env).map_err(|e| session_error(e.to_string()))?;
+            if config.intra_op_threads > 0 {
+                builder = builder
+                    .with_intra_threads(config.intra_op_threads)
+                    .map_err(|e| session_error(e.to_string()))?;
+            }
+            if cuda {
+                builder = builder
+                    .with_execution_providers([cuda_dispatch()])
+                    .map_err(|e| session_error(e.to_string()))?;
+            }
+            builder
+                .commit_from_memory(bytes)
+                .map_err(|e| session_error(e.to_string()))
+        };
+        let both = |cuda: bool| -> Result<(Session, Session)> {
+            Ok((
+                build(&info.encoder, &encoder_bytes, cuda)?,
+                build(&info.update, &update_bytes, cuda)?,
+            ))
+        };
+        let (provider, (encoder, update)) = match providers {
+            Choice::Cpu => (ActiveProvider::Cpu, both(false)?),
+            Choice::Cuda => (ActiveProvider::Cuda, both(true)?),
+            Choice::CudaOrCpu => match both(true) {
+                Ok(sessions) => (ActiveProvider::Cuda, sessions),
+                Err(err) => {
+                    eprintln!(
+                        "dvo360-onnx: the CUDA execution provider did not start ({err}); using the CPU"
+                    );
+                    (ActiveProvider::Cpu, both(false)?)
+                }
+            },
+        };
+        model::check_tensors(&info.encoder, "input", encoder.inputs(), model::ENCODER_INPUTS)?;
+        model::check_tensors(&info.encoder, "output", encoder.outputs(), model::ENCODER_OUTPUTS)?;
+        model::check_tensors(&info.update, "input", update.inputs(), model::UPDATE_INPUTS)?;
+        model::check_tensors(&info.update, "output", update.outputs(), model::UPDATE_OUTPUTS)?;
+        Ok(Self {
+            info,
+            provider,
+            encoder,
+            update,
+            stem: None,
+            image: Vec::new(),
+        })
+    }
+
+    /// What `model.json` says about the loaded model.
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    /// The execution provider the sessions run on.
+    pub fn provider(&self) -> ActiveProvider {
+        self.provider
+    }
+
+    /// Runs the encoder on an already normalised frame: `image` is `[3, height, width]`, BGR planes,
+    /// `2 * I / 255 - 0.5` ([`net::normalise_bgr`]).
+    pub fn encode_normalised(
+        &mut self,
+        image: &[f32],
+        height: usize,
+        width: usize,
+        out: &mut FeatureMaps,
+    ) -> Result<()> {
+        if image.len() != 3 * height * width {
+            return Err(dvo360_core::Error::LengthMismatch {
+                what: "normalised image (3 * height * width)",
+                expected: 3 * height * width,
+                found: image.len(),
+            }
+            .into());
+        }
+        if height == 0
+            || width == 0
+            || !height.is_multiple_of(net::SIZE_MULTIPLE)
+            || !width.is_multiple_of(net::SIZE_MULTIPLE)
+        {
+            return Err(dvo360_core::Error::InvalidImageSize {
+                width,
+                height,
+                expected: "non-zero multiples of 16 on both sides",
+            }
+            .into());
+        }
+        if self
+            .stem
+            .as_ref()
+            .is_none_or(|s| (s.height, s.width) != (height, width))
+        {
+            let (h1, w1) = net::stem_size(height, width);
+            self.stem = Some(StemCache {
+                height,
+                width,
+                h1,
+                w1,
+                index: net::stem_index(height, width)?,
+            });
+        }
+        let Some(stem) = self.stem.as_ref() else {
+            return Ok(());
+        };
+        let run_error = |e: ort::Error| OnnxError::Run {
+            graph: "encoder",
+            message: e.to_string(),
+        };
+        let image = TensorRef::from_array_view(([1, 3, height, width], image)).map_err(run_error)?;
+        let index = TensorRef::from_array_view(([STEM_TAPS, stem.h1, stem.w1], stem.index.as_slice()))
+            .map_err(run_error)?;
+        let outputs = self.encoder.run(ort::inputs![image, index]).map_err(run_error)?;
+        let (h, w) = (height / FEATURE_STRIDE, width / FEATURE_STRIDE);
+        out.height = h;
+        out.width = w;
+        copy_output(&outputs, "encoder", "fmap", &[1, FMAP_DIM, h, w], &mut out.fmap)?;
+        copy_output(&outputs, "encoder", "imap", &[1, IMAP_DIM, h, w], &mut out.imap)?;
+        Ok(())
+    }
+}
+
+impl Networks for OnnxNetworks {
+    type Error = OnnxError;
+
+    fn encode(&mut self, frame: &FrameRgb<'_>, out: &mut FeatureMaps) -> Result<()> {
+        let mut image = std::mem::take(&mut self.image);
+        let result = net::normalise_bgr(frame, &mut image)
+            .map_err(OnnxError::from)
+            .and_then(|()| self.encode_normalised(&image, frame.height, frame.width, out));
+        self.image = image;
+        result
+    }
+
+    fn update(&mut self, input: &UpdateInput<'_>, out: &mut UpdateOutput) -> Result<()> {
+        let edges = input.validate()?;
+        let graph: &EdgeGraph = input.graph;
+        let run_error = |e: ort::Error| OnnxError::Run {
+            graph: "update",
+            message: e.to_string(),
+        };
+        let (kk, ij) = (graph.kk(), graph.ij());
+        let (gk, lk, gij, lij) = (kk.groups(), kk.max_size(), ij.groups(), ij.max_size());
+        let outputs = self
+            .update
+            .run(ort::inputs![
+                f32s(vec![edges, HIDDEN_DIM], input.net).map_err(run_error)?,
+                f32s(vec![edges, IMAP_DIM], input.inp).map_err(run_error)?,
+                f32s(vec![edges, CORR_DIM], input.corr).map_err(run_error)?,
+                i64s(vec![edges], graph.ix()).map_err(run_error)?,
+                i64s(vec![edges], graph.jx()).map_err(run_error)?,
+                f32s(vec![edges, 1], graph.ix_mask()).map_err(run_error)?,
+                f32s(vec![edges, 1], graph.jx_mask()).map_err(run_error)?,
+                i64s(vec![edges], kk.group()).map_err(run_error)?,
+                i64s(vec![gk, lk], kk.members()).map_err(run_error)?,
+                f32s(vec![gk, lk, 1], kk.member_mask()).map_err(run_error)?,
+                i64s(vec![edges], ij.group()).map_err(run_error)?,
+                i64s(vec![gij, lij], ij.members()).map_err(run_error)?,
+                f32s(vec![gij, lij, 1], ij.member_mask()).map_err(run_error)?,
+            ])
+            .map_err(run_error)?;
+        copy_output(&outputs, "update", "net_out", &[edges, HIDDEN_DIM], &mut out.net)?;
+        copy_output(&outputs, "update", "delta", &[edges, 2], &mut out.delta)?;
+        copy_output(&outputs, "update", "weight", &[edges, 2], &mut out.weight)?;
+        Ok(())
+    }
+}
+
+enum Choice {
+    Cpu,
+    Cuda,
+    CudaOrCpu,
+}
+
+fn cuda_dispatch() -> ExecutionProviderDispatch {
+    CUDA::default().build().error_on_failure()
+}
+
+fn choose_provider(requested: ExecutionProvider) -> Result<Choice> {
+    let available = CUDA::is_available().unwrap_or(false);
+    match (requested, available) {
+        (ExecutionProvider::Cpu, _) => Ok(Choice::Cpu),
+        (ExecutionProvider::Cuda, true) => Ok(Choice::Cuda),
+        (ExecutionProvider::Cuda, false) => Err(OnnxError::ProviderUnavailable {
+            provider: "CUDAExecutionProvider",
+            available: available_providers(),
+        }),
+        (ExecutionProvider::Auto, true) => Ok(Choice::CudaOrCpu),
+        (ExecutionProvider::Auto, false) => {
+            eprintln!(
+                "dvo360-onnx: the loaded onnxruntime has no CUDA execution provider (it has: {}); using the CPU",
+                available_providers()
+            );
+            Ok(Choice::Cpu)
+        }
+    }
+}
+
+/// The providers of the loaded library that this crate can use, for messages.
+fn available_providers() -> String {
+    if CUDA::is_available().unwrap_or(false) {
+        "CPUExecutionProvider, CUDAExecutionProvider".to_string()
+    } else {
+        "CPUExecutionProvider".to_string()
+    }
+}
+
+fn f32s(shape: Vec<usize>, data: &[f32]) -> ort::Result<TensorRef<'_, f32>> {
+    TensorRef::from_array_view((shape, data))
+}
+
+fn i64s(shape: Vec<usize>, data: &[i64]) -> ort::Result<TensorRef<'_, i64>> {
+    TensorRef::from_array_view((shape, data))
+}
+
+/// Copies output `name` into `out` after checking its shape.
+fn copy_output(
+    outputs: &SessionOutputs<'_>,
+    graph: &'static str,
+    name: &'static str,
+    expected: &[usize],
+    out: &mut Vec<f32>,
+) -> Result<()> {
+    let value = outputs.get(name).ok_or_else(|| OnnxError::Run {
+        graph,
+        message: format!("no output {name}"),
+    })?;
+    let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| OnnxError::Run {
+        graph,
+        message: e.to_string(),
+    })?;
+    let expected: Vec<i64> = expected.iter().map(|&d| d as i64).collect();
+    if shape.to_vec() != expected {
+        return Err(OnnxError::OutputShape {
+            graph,
+            output: name,
+            expected,
+            found: shape.to_vec(),
+        });
+    }
+    out.clear();
+    out.extend_from_slice(data);
+    Ok(())
+}
