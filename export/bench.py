@@ -1,8 +1,10 @@
 """``python -m export.bench MODEL_DIR``: onnxruntime CPU timings of a model's update and encoder graphs.
 
 The update runs on the most recent ``E`` edges of the reference's sliding-window graph (96 patches per frame,
-lifetime 13); the share of the SoftAgg segment operators (ScatterND and the Gathers that read groups back) comes
-from onnxruntime's profiler.
+lifetime 13); the share of each operator type comes from onnxruntime's profiler. For the learned networks the
+achieved rate is the multiply-adds of the convolutions and linear layers (x2) over the median time, next to the
+machine's float32 GEMM rate measured with onnxruntime's own ``MatMul`` on 2048 x 2048 matrices with the same
+thread count. ``--markdown`` prints the table instead of one JSON line per measurement.
 """
 
 import argparse
@@ -20,6 +22,41 @@ from .sphereconv import flat_stem_index
 
 PATCHES = 96
 LIFETIME = 13
+GEMM_SIZE = 2048
+DIM, CORR, HID = 32, 882, 384
+
+
+def encoder_flops(height: int, width: int) -> int:
+    """Multiply-adds x2 of both DAS-Feat encoders' convolutions on an ``height x width`` frame."""
+    h1, w1 = -(-height // 2), -(-width // 2)
+    h, w = -(-h1 // 2), -(-w1 // 2)
+    macs = 0
+    for out in (128, 384):
+        macs += h1 * w1 * (DIM * 3 * 49 + 4 * DIM * DIM * 9)  # stem and layer1
+        macs += h * w * (2 * DIM * DIM * 9 + 2 * DIM * DIM + 3 * (2 * DIM) ** 2 * 9 + out * 2 * DIM)  # layer2, head
+    return 2 * macs
+
+
+def update_flops(edges: int, groups: dict[str, int]) -> int:
+    """Multiply-adds x2 of the update's linear layers: 17 square ones per edge plus corr and heads, ``h`` per group."""
+    per_edge = CORR * HID + 2 * HID * HID + 4 * HID * HID + 4 * HID * HID + 6 * HID * HID + 4 * HID
+    return 2 * (edges * per_edge + (groups["kk"] + groups["ij"]) * HID * HID)
+
+
+def gemm_rate(threads: int) -> float:
+    """float32 GFLOP/s of onnxruntime's CPU MatMul on ``GEMM_SIZE``-square matrices."""
+    from onnx import TensorProto, helper
+
+    value = [helper.make_tensor_value_info(n, TensorProto.FLOAT, [GEMM_SIZE, GEMM_SIZE]) for n in "abc"]
+    graph = helper.make_graph([helper.make_node("MatMul", ["a", "b"], ["c"])], "gemm", value[:2], value[2:])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=8)
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    sess = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(0)
+    feeds = {n: rng.standard_normal((GEMM_SIZE, GEMM_SIZE), dtype=np.float32) for n in "ab"}
+    seconds = _median_time(lambda: sess.run(None, feeds), 5)
+    return 2 * GEMM_SIZE**3 / seconds / 1e9
 
 
 def session(path: Path, threads: int, profile_dir: str | None = None) -> ort.InferenceSession:
@@ -72,7 +109,14 @@ def bench_update(path: Path, edges: int, threads: int, repeats: int) -> dict:
         prof.run(None, feeds)
         shares = _op_shares(prof.end_profiling())
     groups = {"kk": int(feeds["kk_group"].max()) + 1, "ij": int(feeds["ij_group"].max()) + 1}
-    return {"edges": edges, "groups": groups, "median_s": round(seconds, 5), "op_share": shares}
+    flops = update_flops(edges, groups)
+    return {
+        "edges": edges,
+        "groups": groups,
+        "median_s": round(seconds, 5),
+        "gflops": round(flops / seconds / 1e9, 1),
+        "op_share": shares,
+    }
 
 
 def bench_encoder(path: Path, height: int, width: int, threads: int, repeats: int) -> dict:
@@ -87,6 +131,7 @@ def bench_encoder(path: Path, height: int, width: int, threads: int, repeats: in
         "height": height,
         "width": width,
         "median_s": round(seconds, 4),
+        "gflops": round(encoder_flops(height, width) / seconds / 1e9, 1),
         "stem_index_bytes": feeds["stem_index"].nbytes,
     }
 
@@ -97,13 +142,29 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--edges", type=int, nargs="*", default=[2400, 13500, 45000])
-    parser.add_argument("--sizes", nargs="*", default=["512x1024"], help="encoder input sizes HxW")
+    parser.add_argument(
+        "--sizes", nargs="*", default=["256x512", "480x960", "960x1920"], help="encoder input sizes HxW"
+    )
+    parser.add_argument("--markdown", action="store_true", help="print a table")
     args = parser.parse_args(argv)
-    for edges in args.edges:
-        print(json.dumps(bench_update(args.model / "update.onnx", edges, args.threads, args.repeats)))
+    gemm = gemm_rate(args.threads)
+    rows = [bench_update(args.model / "update.onnx", edges, args.threads, args.repeats) for edges in args.edges]
     for size in args.sizes:
         height, width = (int(v) for v in size.split("x"))
-        print(json.dumps(bench_encoder(args.model / "encoder.onnx", height, width, args.threads, args.repeats)))
+        rows.append(bench_encoder(args.model / "encoder.onnx", height, width, args.threads, args.repeats))
+    if not args.markdown:
+        print(json.dumps({"gemm_gflops": round(gemm, 1), "threads": args.threads}))
+        for row in rows:
+            print(json.dumps(row))
+        return
+    print(f"onnxruntime {ort.__version__} CPU EP, {args.threads} intra-op threads; sgemm {gemm:.1f} GFLOP/s\n")
+    print("| graph | size | median | GFLOP/s | % of sgemm |")
+    print("|---|---|---|---|---|")
+    for row in rows:
+        size = f"E = {row['edges']:,}" if "edges" in row else f"{row['width']}x{row['height']}"
+        graph = "update" if "edges" in row else "encoder"
+        share = f"{100 * row['gflops'] / gemm:.0f} %"
+        print(f"| {graph} | {size} | {row['median_s']:.3f} s | {row['gflops']} | {share} |")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 Written (all ``.npy``, little-endian, C order):
 
 - ``stem_index_32x64.npy``: the encoder's ``stem_index`` for a 32x64 input;
-- ``encoder_image.npy``: two normalised 32x64 BGR frames, the second the first rolled right by 4 pixels;
+- ``encoder_frame_rgb.npy``: two 32x64 RGB ``uint8`` HWC frames, the second the first rolled right by 4 pixels;
+  ``encoder_image.npy``: the same frames as the encoder's input, BGR planes, ``2 * (I / 255) - 0.5`` in float32;
 - ``corr_*.npy``: a two-level correlation case (``gmap``, ``fmaps``, ``coords``, ``ii``, ``jj`` -> ``corr``) on
   the classic model's matching features of those frames;
 - ``update{c}_*.npy``, ``c`` = 0, 1, 2: three edge graphs, each as its edges (``ii``, ``jj``, ``kk``) and the
@@ -42,13 +43,18 @@ RANDOM_INIT_SEED = 0
 RELATIVE_TOLERANCE = 1e-4  # max |a - b| / max |b|, per tensor
 
 
-def fixture_image(rng: np.random.Generator) -> np.ndarray:
-    """Two normalised frames ``(2, 3, H, W)``: smooth random texture, then the same rolled right by 4 pixels."""
-    noise = rng.standard_normal((3, HEIGHT // 4, WIDTH // 4))
-    texture = np.kron(noise, np.ones((4, 4))) + 0.3 * rng.standard_normal((3, HEIGHT, WIDTH))
-    raw = np.clip(128 + 50 * texture, 0, 255)
-    frames = np.stack([raw, np.roll(raw, SHIFT, axis=2)])
-    return (2 * frames / 255 - 0.5).astype(np.float32)
+def fixture_frames(rng: np.random.Generator) -> np.ndarray:
+    """Two RGB ``uint8`` frames ``(2, H, W, 3)``: smooth random texture, then the same rolled right by 4 pixels."""
+    noise = rng.standard_normal((HEIGHT // 4, WIDTH // 4, 3))
+    texture = np.kron(noise, np.ones((4, 4, 1))) + 0.3 * rng.standard_normal((HEIGHT, WIDTH, 3))
+    raw = np.clip(np.rint(128 + 50 * texture), 0, 255).astype(np.uint8)
+    return np.stack([raw, np.roll(raw, SHIFT, axis=1)])
+
+
+def normalise_bgr(frames: np.ndarray) -> np.ndarray:
+    """The encoder input of RGB ``uint8`` frames ``(N, H, W, 3)``: ``(N, 3, H, W)`` BGR, as the runtime does it."""
+    value = frames[..., ::-1].transpose(0, 3, 1, 2).astype(np.float32)
+    return (np.float32(2) * (value / np.float32(255)) - np.float32(0.5)).astype(np.float32)
 
 
 # Nine patches (centre x, y on the 16x8 feature grid; source frame) and the frames each is seen in. Some are seen
@@ -79,7 +85,8 @@ def run(model_dir: Path, feeds: dict[str, np.ndarray], names: tuple[str, ...]) -
 def fixture_inputs(classic_dir: Path = CLASSIC) -> dict[str, np.ndarray]:
     """Every input array, keyed by file stem; correlation uses the classic model's ``fmap``."""
     rng = np.random.default_rng(SEED)
-    image = fixture_image(rng)
+    frames = fixture_frames(rng)
+    image = normalise_bgr(frames)
     stem_index = flat_stem_index(HEIGHT, WIDTH)
     fmaps = run(classic_dir / "encoder.onnx", {"image": image, "stem_index": stem_index}, ("fmap",))[0]
     ii, jj, kk = edge_graph()
@@ -90,6 +97,7 @@ def fixture_inputs(classic_dir: Path = CLASSIC) -> dict[str, np.ndarray]:
     corr = correlation(gmap, fmaps, coords, kk, jj)
     arrays = {
         "stem_index_32x64": stem_index,
+        "encoder_frame_rgb": frames,
         "encoder_image": image,
         "corr_gmap": gmap,
         "corr_fmaps": fmaps,
