@@ -148,6 +148,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--markdown", action="store_true", help="print a table")
     args = parser.parse_args(argv)
     gemm = gemm_rate(args.threads)
+    learned = json.loads((args.model / "model.json").read_text()).get("kind") == "learned"
     rows = [bench_update(args.model / "update.onnx", edges, args.threads, args.repeats) for edges in args.edges]
     for size in args.sizes:
         height, width = (int(v) for v in size.split("x"))
@@ -163,8 +164,9 @@ def main(argv: list[str] | None = None) -> None:
     for row in rows:
         size = f"E = {row['edges']:,}" if "edges" in row else f"{row['width']}x{row['height']}"
         graph = "update" if "edges" in row else "encoder"
-        share = f"{100 * row['gflops'] / gemm:.0f} %"
-        print(f"| {graph} | {size} | {row['median_s']:.3f} s | {row['gflops']} | {share} |")
+        # The FLOP counts are those of the learned networks; other models report time only.
+        rate, share = (f"{row['gflops']}", f"{100 * row['gflops'] / gemm:.0f} %") if learned else ("-", "-")
+        print(f"| {graph} | {size} | {row['median_s']:.3f} s | {rate} | {share} |")
 
 
 if __name__ == "__main__":
