@@ -10,6 +10,10 @@ use super::scene::{Object, Scene};
 /// Share of light that reaches every surface; the rest comes from the scene's light by Lambert's law.
 const AMBIENT: f32 = 0.45;
 
+/// Light bounced back onto surfaces that face away from the light, as a share of the direct light: without
+/// it a ceiling sees only the ambient share, and its texture's contrast with it.
+const FILL: f32 = 0.5;
+
 /// Most supersamples a pixel resolves (the largest pattern has four).
 pub(crate) const MAX_SAMPLES: usize = 4;
 
@@ -108,7 +112,8 @@ fn shade(scene: &Scene, ray: &Ray, (t, code): Hit, angle: f32) -> V3 {
     if object.material.emissive {
         return albedo;
     }
-    let light = AMBIENT + (1.0 - AMBIENT) * surface.normal.dot(&scene.light).max(0.0);
+    let facing_light = surface.normal.dot(&scene.light);
+    let light = AMBIENT + (1.0 - AMBIENT) * facing_light.max(-FILL * facing_light);
     let colour = albedo * light;
     match scene.haze {
         Some((distance, haze)) => haze.lerp(&colour, (-t / distance).exp()),

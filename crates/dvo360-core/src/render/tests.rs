@@ -50,7 +50,7 @@ fn ray_sphere(dir: &Vector3<f64>, centre: &Vector3<f64>, radius: f64) -> Option<
 fn a_marker_lands_where_the_camera_model_projects_it() {
     let r = renderer(256);
     let k = r.intrinsics();
-    let (w, h) = (256, 128);
+    let w = 256;
     let point = Vector3::new(0.7, -1.1, 4.0);
     let radius = 0.15;
     let mut scene = Scene::empty();
@@ -120,7 +120,6 @@ fn a_marker_lands_where_the_camera_model_projects_it() {
             "case {case}: centroid off by ({cx}, {cy})"
         );
         assert!(frame.inverse_range.iter().any(|&v| v > 0.0));
-        let _ = h;
     }
 }
 
@@ -254,8 +253,46 @@ fn gradient_energy(frame: &Frame) -> f64 {
     sum / ((h - 1) * w) as f64
 }
 
+/// Side of the blocks over which texture is measured, pixels: about a tracking patch at 512×256.
+const BLOCK: usize = 16;
+
+/// The share of `BLOCK × BLOCK` blocks that show a surface in at least half their pixels and whose mean luma
+/// gradient (central differences, wrapping in longitude) is below `flat` grey levels per pixel, and the mean
+/// gradient over the whole frame.
+fn flatness(frame: &Frame, flat: f64) -> (f64, f64) {
+    let (w, h) = (frame.width, frame.height);
+    let luma: Vec<f64> = frame
+        .rgb
+        .chunks(3)
+        .map(|p| 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]))
+        .collect();
+    let gradient = |x: usize, y: usize| {
+        let gx = luma[y * w + (x + 1) % w] - luma[y * w + (x + w - 1) % w];
+        let gy = luma[(y + 1).min(h - 1) * w + x] - luma[y.saturating_sub(1) * w + x];
+        0.5 * (gx * gx + gy * gy).sqrt()
+    };
+    let (mut blocks, mut flat_blocks, mut total) = (0, 0, 0.0);
+    for by in (0..h).step_by(BLOCK) {
+        for bx in (0..w).step_by(BLOCK) {
+            let (mut sum, mut surface) = (0.0, 0);
+            for y in by..by + BLOCK {
+                for x in bx..bx + BLOCK {
+                    sum += gradient(x, y);
+                    surface += usize::from(frame.inverse_range[y * w + x] > 0.0);
+                }
+            }
+            total += sum;
+            if 2 * surface >= BLOCK * BLOCK {
+                blocks += 1;
+                flat_blocks += usize::from(sum / ((BLOCK * BLOCK) as f64) < flat);
+            }
+        }
+    }
+    (flat_blocks as f64 / blocks.max(1) as f64, total / (w * h) as f64)
+}
+
 #[test]
-fn every_scene_has_depth_variety_and_texture() {
+fn every_scene_has_depth_variety() {
     let r = renderer(256);
     for (kind, seed) in SceneKind::ALL
         .into_iter()
@@ -273,14 +310,31 @@ fn every_scene_has_depth_variety_and_texture() {
                 .collect();
             ranges.sort_by(f32::total_cmp);
             let (near, far) = (quantile(&ranges, 0.1), quantile(&ranges, 0.9));
-            let energy = gradient_energy(&frame);
-            eprintln!("{kind} {seed} {index}: p10 {near} p90 {far} energy {energy}");
-            let _ = (
-                far > 2.5 * near,
-                "{kind} frame {index}: ranges p10 {near} p90 {far}",
+            let spread = if kind == SceneKind::Room { 2.2 } else { 5.0 };
+            assert!(
+                far > spread * near,
+                "{kind} seed {seed} frame {index}: ranges p10 {near} p90 {far}"
             );
-            let _ = (energy > 6.0, "{kind} frame {index}: gradient energy {energy}");
         }
+    }
+}
+
+/// At 512×256, gradients are everywhere: few patch-sized blocks of surface are flat.
+#[test]
+fn every_scene_is_textured_at_512x256() {
+    let r = renderer(512);
+    for (kind, seed) in SceneKind::ALL
+        .into_iter()
+        .flat_map(|k| (0..4).map(move |s| (k, s)))
+    {
+        let scene = Scene::new(kind, seed);
+        let motion = ProceduralMotion::new(&scene, MotionKind::Easy, seed);
+        let frame = r.render_frame(&scene, &motion, 15);
+        let (flat, mean) = flatness(&frame, 2.0);
+        assert!(
+            flat <= 0.15 && mean >= 5.0,
+            "{kind} seed {seed}: {flat:.3} of the surface blocks are flat, mean gradient {mean:.2}"
+        );
     }
 }
 

@@ -9,15 +9,26 @@ use rand::RngExt;
 use super::geometry::V3;
 
 /// Octaves of value noise at most; finer ones would be below a pixel at every distance the scenes show.
-const MAX_OCTAVES: usize = 4;
+const MAX_OCTAVES: usize = 5;
 
 /// Amplitude ratio of successive octaves: above the 1/2 of smooth "natural" noise, so that the fine octaves,
 /// which give trackers their corners, carry weight.
 const PERSISTENCE: f32 = 0.6;
 
-/// Sum of the octave amplitudes, `½ (1 + p + p² + p³)`, which keeps [`fbm`] within `[0, 1]`.
-const AMPLITUDES: f32 =
-    0.5 * (1.0 + PERSISTENCE + PERSISTENCE * PERSISTENCE + PERSISTENCE * PERSISTENCE * PERSISTENCE);
+/// Sum of the octave amplitudes, `½ (1 + p + p² + p³ + p⁴)`, which keeps [`fbm`] within `[0, 1]`.
+const AMPLITUDES: f32 = 0.5
+    * (1.0
+        + PERSISTENCE
+        + PERSISTENCE * PERSISTENCE
+        + PERSISTENCE * PERSISTENCE * PERSISTENCE
+        + PERSISTENCE * PERSISTENCE * PERSISTENCE * PERSISTENCE);
+
+/// Range of the grain's frequency (1/m): periods of 3–8 cm, a few pixels at the distances of a room at
+/// 512×256, so that surfaces show gradients between the features of their pattern.
+const GRAIN_FREQUENCY: (f32, f32) = (12.0, 30.0);
+
+/// Strength of the grain: the brightness factor is `1 + GRAIN · (grain − ½)`, grain in `[0, 1]`.
+const GRAIN: f32 = 1.6;
 
 /// An integer lattice hash (multiply–xorshift rounds on a mix of the cell and the seed): uniform bits.
 #[inline]
@@ -131,6 +142,8 @@ pub(crate) struct Material {
     noise_frequency: f32,
     /// Stretch of the noise about its mean (sums of value noise crowd around it).
     contrast: f32,
+    /// Frequency (1/m) of the fine grain that modulates the brightness of every lit surface.
+    grain_frequency: f32,
     seed: u32,
     /// Lit surfaces are shaded by the scene's light; emissive ones show their base colour as is.
     pub emissive: bool,
@@ -171,6 +184,7 @@ impl Material {
             pattern: Pattern::Plain,
             noise_frequency: 1.0,
             contrast: 1.0,
+            grain_frequency: 1.0,
             seed: 0,
             emissive: true,
         }
@@ -184,11 +198,11 @@ impl Material {
             Role::Floor => ((0.05, 0.12), (0.3, 0.7), (0.25, 0.6)),
             Role::Furniture => ((0.0, 1.0), (0.3, 0.8), (0.3, 0.85)),
             Role::Facade => ((0.0, 0.15), (0.15, 0.6), (0.35, 0.85)),
-            Role::Road => ((0.55, 0.65), (0.0, 0.1), (0.25, 0.5)),
+            Role::Road => ((0.55, 0.65), (0.0, 0.1), (0.35, 0.6)),
             Role::Vehicle => ((0.0, 1.0), (0.5, 0.95), (0.3, 0.9)),
             Role::Bark => ((0.05, 0.1), (0.3, 0.6), (0.15, 0.45)),
             Role::Foliage => ((0.22, 0.38), (0.4, 0.8), (0.2, 0.55)),
-            Role::Soil => ((0.06, 0.2), (0.3, 0.6), (0.2, 0.5)),
+            Role::Soil => ((0.06, 0.2), (0.3, 0.6), (0.35, 0.65)),
             Role::Rock => ((0.05, 0.15), (0.0, 0.2), (0.35, 0.7)),
             Role::Metal => ((0.5, 0.7), (0.0, 0.2), (0.3, 0.8)),
         };
@@ -251,16 +265,18 @@ impl Material {
         // The base noise is the main texture of plain surfaces: give them more of it.
         let noise_frequency = match pattern {
             Pattern::Plain => size(3.0, 8.0),
-            _ => size(0.5, 3.0),
+            _ => size(1.0, 4.0),
         };
         // Without a pattern the noise is all there is to track: give it more contrast.
         let contrast = if pattern == Pattern::Plain { 3.0 } else { 2.2 };
+        let grain_frequency = size(GRAIN_FREQUENCY.0, GRAIN_FREQUENCY.1);
         let seed = rng.random::<u32>();
         Self {
             colours,
             pattern,
             noise_frequency,
             contrast,
+            grain_frequency,
             seed,
             emissive: false,
         }
@@ -277,8 +293,10 @@ impl Material {
         let n = (0.5 + self.contrast * (fbm(uv[0] * f, uv[1] * f, self.seed, footprint * f) - 0.5))
             .clamp(0.0, 1.0);
         let (mask, shade) = self.pattern.eval(uv, footprint, self.seed);
+        let g = self.grain_frequency;
+        let grain = fbm(uv[0] * g, uv[1] * g, self.seed ^ 0x62a1, footprint * g);
         let colour = base.lerp(&alt, n).lerp(&accent, mask);
-        colour * (shade * (0.6 + 0.8 * n))
+        colour * (shade * (0.6 + 0.8 * n) * (1.0 + GRAIN * (grain - 0.5)).max(0.0))
     }
 }
 
