@@ -158,6 +158,12 @@ pub enum Error {
         /// What FFmpeg said.
         source: ffmpeg_next::Error,
     },
+    /// No container format matches the output file's name.
+    #[error("{path}: no video container matches this file name (expected an extension FFmpeg writes, such as .mp4, .mkv or .avi)", path = .path.display())]
+    NoMuxer {
+        /// The output file.
+        path: PathBuf,
+    },
     /// This FFmpeg has no encoder for the requested codec.
     #[error("{path}: this FFmpeg has no {codec} encoder", path = .path.display())]
     NoEncoder {

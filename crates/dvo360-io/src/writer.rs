@@ -127,7 +127,13 @@ impl VideoWriter {
             source,
         };
 
-        let mut output = ff::format::output(path).map_err(create_error)?;
+        let mut output = ff::format::output(path).map_err(|source| match source {
+            // FFmpeg's answer when no muxer claims the file name.
+            ff::Error::Other { errno } if errno == ff::error::EINVAL => Error::NoMuxer {
+                path: path.to_path_buf(),
+            },
+            source => create_error(source),
+        })?;
         let global_header = output.format().flags().contains(ff::format::Flags::GLOBAL_HEADER);
         let rate = ff::Rational::from(fps);
         let encoder_time_base = rate.invert();

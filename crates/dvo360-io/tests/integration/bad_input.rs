@@ -315,6 +315,12 @@ fn options_and_writer_arguments_outside_their_domain_are_rejected() {
 
     let unknown = dir.join("out.not-a-container");
     let err = VideoWriter::create(&unknown, W, H, 10.0).unwrap_err();
-    assert!(matches!(err, Error::Encode { stage: "create", .. }), "{err}");
+    assert!(matches!(err, Error::NoMuxer { .. }), "{err}");
     mentions(&err, &unknown);
+    assert!(err.to_string().contains(".mp4"), "{err}");
+
+    let unwritable = dir.join("no/such/folder/out.mp4");
+    let err = VideoWriter::create(&unwritable, W, H, 10.0).unwrap_err();
+    assert!(matches!(err, Error::Encode { stage: "create", .. }), "{err}");
+    mentions(&err, &unwritable);
 }
