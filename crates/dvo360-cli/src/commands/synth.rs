@@ -1,4 +1,5 @@
-//! `dvo360 synth`: a synthetic 360° sequence with ground truth — PNG frames, inverse-range maps, poses.
+//! `dvo360 synth`: a synthetic 360° sequence with ground truth — PNG frames, inverse-range maps, poses,
+//! and optionally the same frames as a video.
 
 use std::fs::{self, File};
 use std::io::{BufReader, BufWriter, Write};
@@ -14,6 +15,7 @@ use dvo360_core::render::{
     SampledMotion, Scene, SceneKind,
 };
 use dvo360_core::trajectory::{Trajectory, tum};
+use dvo360_io::{VideoCodec, VideoWriter};
 
 /// Frames rendered when neither `--frames` nor a motion file says how many.
 const DEFAULT_FRAMES: usize = 150;
@@ -48,6 +50,9 @@ pub struct SynthArgs {
     /// Frames per second; frame i is at time i / fps.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
+    /// Also encode the frames as a video at --fps (H.264 when this FFmpeg has it, else MPEG-4 part 2).
+    #[arg(long, value_name = "OUT.mp4")]
+    video: Option<PathBuf>,
 }
 
 /// Where the camera's poses come from.
@@ -98,17 +103,36 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
     for dir in [&frames_dir, &range_dir] {
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
+    if let Some(parent) = args.video.as_deref().and_then(Path::parent)
+        && !parent.as_os_str().is_empty()
+    {
+        fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    }
     let started = Instant::now();
     let mut timestamps = Vec::with_capacity(frames);
     let mut poses = Vec::with_capacity(frames);
     // Encoding and writing one frame overlaps with rendering the next.
     let (sender, receiver) = mpsc::sync_channel::<(usize, Frame)>(2);
-    std::thread::scope(|scope| -> Result<()> {
-        let writer = scope.spawn(|| -> Result<()> {
+    let codec = std::thread::scope(|scope| -> Result<Option<VideoCodec>> {
+        let writer = scope.spawn(|| -> Result<Option<VideoCodec>> {
+            // The encoder is not `Send`: it lives on this thread from creation to the end of the file.
+            let mut video = match &args.video {
+                Some(path) => Some(VideoWriter::create(path, width, height, args.fps)?),
+                None => None,
+            };
             for (index, frame) in receiver {
                 write_frame(&frames_dir, &range_dir, index, &frame)?;
+                if let Some(video) = video.as_mut() {
+                    video.write_rgb(&frame.rgb)?;
+                }
             }
-            Ok(())
+            video
+                .map(|video| {
+                    let codec = video.codec();
+                    video.finish().map(|()| codec)
+                })
+                .transpose()
+                .map_err(anyhow::Error::from)
         });
         for index in 0..frames {
             let frame = renderer.render_frame(&scene, source.motion(), index);
@@ -134,7 +158,7 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
     let settings_path = args.out.join("settings.json");
     fs::write(
         &settings_path,
-        settings_json(&renderer, kind, &source, frames, args.seed),
+        settings_json(&renderer, kind, &source, frames, args.seed, args.video.as_deref()),
     )
     .with_context(|| format!("cannot write {}", settings_path.display()))?;
     let seconds = started.elapsed().as_secs_f64();
@@ -144,6 +168,9 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
         args.out.display(),
         frames as f64 / seconds.max(1e-9)
     );
+    if let (Some(path), Some(codec)) = (&args.video, codec) {
+        println!("wrote the video {} ({})", path.display(), codec.encoder_name());
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -238,7 +265,14 @@ fn npy_f32(values: &[f32], rows: usize, columns: usize) -> Vec<u8> {
     out
 }
 
-fn settings_json(renderer: &Renderer, scene: SceneKind, source: &Source, frames: usize, seed: u64) -> String {
+fn settings_json(
+    renderer: &Renderer,
+    scene: SceneKind,
+    source: &Source,
+    frames: usize,
+    seed: u64,
+    video: Option<&Path>,
+) -> String {
     let s = renderer.settings();
     let k = renderer.intrinsics();
     let motion = match source {
@@ -257,11 +291,12 @@ fn settings_json(renderer: &Renderer, scene: SceneKind, source: &Source, frames:
         None => "null".to_owned(),
     };
     let supersampling = format!("{:?}", s.supersampling);
+    let video = video.map_or_else(|| "null".to_owned(), |p| json_string(&p.display().to_string()));
     format!(
         "{{\n  \"dvo360\": \"{}\",\n  \"scene\": \"{scene}\",\n  \"motion\": {motion},\n  \"seed\": {seed},\n  \
          \"frames\": {frames},\n  \"fps\": {},\n  \"width\": {},\n  \"height\": {},\n  \
          \"intrinsics\": {{\"fx\": {}, \"fy\": {}, \"cx\": {}, \"cy\": {}}},\n  \
-         \"supersampling\": {},\n  \"exposure\": {exposure},\n  \"motion_blur\": {blur},\n  \
+         \"supersampling\": {},\n  \"exposure\": {exposure},\n  \"motion_blur\": {blur},\n  \"video\": {video},\n  \
          \"pixel_centres\": \"pixel (x, y) samples the bearing of image coordinate (x + 0.5, y + 0.5)\",\n  \
          \"world_frame\": \"x right, y down, z forward; ground plane y = 0\",\n  \
          \"poses\": \"groundtruth.tum: world_from_cam, timestamp tx ty tz qx qy qz qw, timestamp = index / fps\",\n  \
