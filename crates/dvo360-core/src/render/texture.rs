@@ -27,8 +27,9 @@ const AMPLITUDES: f32 = 0.5
 /// 512×256, so that surfaces show gradients between the features of their pattern.
 const GRAIN_FREQUENCY: (f32, f32) = (12.0, 30.0);
 
-/// Strength of the grain: the brightness factor is `1 + GRAIN · (grain − ½)`, grain in `[0, 1]`.
-const GRAIN: f32 = 1.6;
+/// Strength of the grain: the brightness factor is `1 + GRAIN · (grain − ½)`, grain (one octave of value
+/// noise) in `[0, 1)`.
+const GRAIN: f32 = 1.2;
 
 /// An integer lattice hash (multiply–xorshift rounds on a mix of the cell and the seed): uniform bits.
 #[inline]
@@ -294,7 +295,13 @@ impl Material {
             .clamp(0.0, 1.0);
         let (mask, shade) = self.pattern.eval(uv, footprint, self.seed);
         let g = self.grain_frequency;
-        let grain = fbm(uv[0] * g, uv[1] * g, self.seed ^ 0x62a1, footprint * g);
+        // One octave, faded like those of `fbm` as its period nears two footprints.
+        let keep = (1.0 - 2.0 * (footprint * g - 0.25)).clamp(0.0, 1.0);
+        let grain = if keep > 0.0 {
+            0.5 + keep * (value_noise(uv[0] * g, uv[1] * g, self.seed ^ 0x62a1) - 0.5)
+        } else {
+            0.5
+        };
         let colour = base.lerp(&alt, n).lerp(&accent, mask);
         colour * (shade * (0.6 + 0.8 * n) * (1.0 + GRAIN * (grain - 0.5)).max(0.0))
     }
