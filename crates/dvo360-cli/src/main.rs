@@ -1,6 +1,9 @@
 //! `dvo360`: monocular 360° visual odometry from the command line.
 
 mod commands;
+mod models;
+mod plot;
+mod ply;
 mod runtime;
 
 use std::process::ExitCode;
@@ -17,6 +20,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Track an equirectangular video, image folder or image list: a camera pose for every frame.
+    Track(Box<commands::track::TrackArgs>),
     /// Report the runtime environment: versions, the ONNX Runtime library and whether it loads.
     Info(commands::info::InfoArgs),
     /// Render a synthetic 360° sequence with ground truth: frames, inverse-range maps, poses.
@@ -30,6 +35,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Track(args) => commands::track::run(&args),
         Command::Info(args) => commands::info::run(&args),
         Command::Synth(args) => commands::synth::run(&args),
         Command::Eval(args) => commands::eval::run(&args),

@@ -56,14 +56,7 @@ pub fn locate_onnxruntime() -> Result<Located> {
             source: Source::Environment,
         });
     }
-    let mut roots: Vec<PathBuf> = Vec::new();
-    if let Ok(exe) = std::env::current_exe() {
-        roots.extend(exe.ancestors().skip(1).map(Path::to_path_buf));
-    }
-    if let Ok(cwd) = std::env::current_dir() {
-        roots.extend(cwd.ancestors().map(Path::to_path_buf));
-    }
-    for root in roots {
+    for root in search_roots() {
         let candidate = root.join(VENV_LINK);
         if candidate.is_file() {
             return Ok(Located {
@@ -86,4 +79,17 @@ pub fn load_onnxruntime(located: &Located) -> Result<String> {
         .build()
         .context("creating an ONNX Runtime environment")?;
     Ok(ort::info().to_string())
+}
+
+/// The folders searched for files of the repository: those above the executable (a `target/<profile>/dvo360`
+/// inside it), then those above the working directory.
+pub fn search_roots() -> Vec<PathBuf> {
+    let mut roots: Vec<PathBuf> = Vec::new();
+    if let Ok(exe) = std::env::current_exe() {
+        roots.extend(exe.ancestors().skip(1).map(Path::to_path_buf));
+    }
+    if let Ok(cwd) = std::env::current_dir() {
+        roots.extend(cwd.ancestors().map(Path::to_path_buf));
+    }
+    roots
 }

@@ -90,7 +90,7 @@ fn parse_delta(text: &str) -> Result<usize, String> {
 }
 
 /// Reads a trajectory file, EuRoC CSV by extension and TUM otherwise.
-fn load(path: &Path) -> Result<Trajectory> {
+pub fn load(path: &Path) -> Result<Trajectory> {
     let file = File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     let name = path.display().to_string();
     let reader = BufReader::new(file);

@@ -4,3 +4,4 @@ pub mod eval;
 pub mod frames;
 pub mod info;
 pub mod synth;
+pub mod track;

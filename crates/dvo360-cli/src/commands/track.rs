@@ -1,0 +1,532 @@
+//! `dvo360 track`: equirectangular frames in, a camera pose for every frame out.
+
+use std::fs::{self, File};
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use dvo360_core::ba::{CpuAssembly, HessianAssembly};
+use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
+use dvo360_core::net::{FrameRgb, Networks};
+use dvo360_core::track::{TrackConfig, TrackResult, TrackStats, Tracker};
+use dvo360_core::trajectory::{Trajectory, kitti, tum};
+use dvo360_gpu::{AdapterChoice, GpuAssembly, GpuContext};
+use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
+use dvo360_onnx::{ExecutionProvider, OnnxConfig, OnnxNetworks};
+use serde_json::json;
+
+use crate::{models, plot, ply};
+
+/// Exit code when the run was interrupted (Ctrl-C); the trajectory so far is written.
+pub const EXIT_INTERRUPTED: u8 = 130;
+/// Exit code when a frame could not be read or tracked mid-run; the trajectory so far is written.
+pub const EXIT_PARTIAL: u8 = 3;
+
+/// Arguments of `dvo360 track`.
+#[derive(Args, Debug)]
+pub struct TrackArgs {
+    /// A video file, a folder of images, or a `.txt` list of images.
+    input: PathBuf,
+    /// Model folder (model.json, encoder.onnx, update.onnx) [default: the best model shipped in models/].
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+    /// Configuration: a preset (default, fast) or a TOML file of `field = value` lines, which may start from
+    /// a preset with `preset = "fast"`.
+    #[arg(long, default_value = "default", value_name = "PRESET|FILE")]
+    config: String,
+    /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
+    #[arg(long = "set", value_name = "FIELD=VALUE")]
+    overrides: Vec<String>,
+    /// Resize frames to WIDTHxHEIGHT before cropping to multiples of 16 [default: videos halved, images kept].
+    #[arg(long, value_name = "WxH")]
+    size: Option<Size>,
+    /// Accept frames that are not 2:1.
+    #[arg(long)]
+    allow_aspect: bool,
+    /// Frame rate for inputs without timestamps.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Trajectory output, TUM format (`timestamp tx ty tz qx qy qz qw`, world_from_cam).
+    #[arg(long, default_value = "trajectory.tum", value_name = "FILE")]
+    out: PathBuf,
+    /// Also write the trajectory as KITTI 3x4 matrices.
+    #[arg(long, value_name = "FILE")]
+    kitti: Option<PathBuf>,
+    /// Write the patch points (world frame, coloured) as a binary PLY.
+    #[arg(long, value_name = "FILE")]
+    ply: Option<PathBuf>,
+    /// Write a plot of the trajectory (top view and x/y/z over time) as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    plot: Option<PathBuf>,
+    /// Ground truth (TUM, or EuRoC CSV): print ATE/RPE and overlay it on the plot.
+    #[arg(long, value_name = "FILE")]
+    gt: Option<PathBuf>,
+    /// Write run statistics (configuration, timings, counters, evaluation) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+    /// Bundle-adjustment assembly: the CPU, the GPU (any adapter, CPU adapters included), or the GPU when a
+    /// hardware adapter exists.
+    #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
+    ba: BaBackend,
+    /// Where the networks run.
+    #[arg(long, default_value = "auto", value_name = "auto|cpu|cuda")]
+    provider: ExecutionProvider,
+    /// Worker threads for the tracker and onnxruntime (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// No progress display.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Where the bundle adjustment's normal equations are assembled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BaBackend {
+    /// A hardware GPU if one exists, else the CPU.
+    Auto,
+    /// The CPU (faer).
+    Cpu,
+    /// The GPU through wgpu; any adapter, CPU adapters such as lavapipe included.
+    Gpu,
+}
+
+/// Tracks the input and writes the outputs.
+pub fn run(args: &TrackArgs) -> Result<ExitCode> {
+    let config = load_config(&args.config, &args.overrides)?;
+    let model_dir = match &args.model {
+        Some(dir) => dir.clone(),
+        None => models::default_model()?,
+    };
+    if args.threads > 0 {
+        // The global pool may already exist only if something else built it; then its size stands.
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(args.threads)
+            .build_global();
+    }
+    let networks = OnnxNetworks::load(
+        &model_dir,
+        &OnnxConfig {
+            intra_op_threads: args.threads,
+            execution_provider: args.provider,
+            library: crate::runtime::locate_onnxruntime().ok().map(|l| l.path),
+        },
+    )
+    .with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let reference = args.gt.as_deref().map(crate::commands::eval::load).transpose()?;
+    let options = SourceOptions {
+        size: args.size.map_or(WorkingSize::Reference, WorkingSize::Exact),
+        allow_aspect: args.allow_aspect,
+        fps: args.fps,
+        ..SourceOptions::default()
+    };
+    let source = dvo360_io::open(&args.input, &options)?;
+
+    let run = Run {
+        args,
+        model_dir: &model_dir,
+        reference: reference.as_ref(),
+    };
+    match backend(args.ba)? {
+        Backend::Cpu => run.track(
+            Tracker::with_assembly(config, networks, CpuAssembly::default())?,
+            source,
+        ),
+        Backend::Gpu(context) => run.track(
+            Tracker::with_assembly(config, networks, GpuAssembly::new(context))?,
+            source,
+        ),
+    }
+}
+
+enum Backend {
+    Cpu,
+    Gpu(Arc<GpuContext>),
+}
+
+fn backend(choice: BaBackend) -> Result<Backend> {
+    match choice {
+        BaBackend::Cpu => Ok(Backend::Cpu),
+        BaBackend::Gpu => {
+            let context =
+                GpuContext::new(AdapterChoice::Any).context("--ba gpu: no GPU adapter could be created")?;
+            Ok(Backend::Gpu(Arc::new(context)))
+        }
+        BaBackend::Auto => match GpuContext::new(AdapterChoice::Hardware) {
+            Ok(context) => Ok(Backend::Gpu(Arc::new(context))),
+            Err(error) => {
+                eprintln!("dvo360: bundle adjustment on the CPU (no hardware GPU adapter: {error})");
+                Ok(Backend::Cpu)
+            }
+        },
+    }
+}
+
+/// Reads `--config` (a preset name or a TOML file) and applies the `--set` overrides.
+pub fn load_config(config: &str, overrides: &[String]) -> Result<TrackConfig> {
+    let mut out = if Path::new(config).is_file() {
+        let text =
+            fs::read_to_string(config).with_context(|| format!("reading the configuration {config}"))?;
+        let table: toml::Table = text
+            .parse()
+            .with_context(|| format!("{config}: not a valid TOML file"))?;
+        let mut out = match table.get("preset") {
+            Some(toml::Value::String(name)) => {
+                TrackConfig::preset(name).with_context(|| format!("{config}: preset"))?
+            }
+            Some(other) => bail!("{config}: preset = {other:?}: expected a preset name in quotes"),
+            None => TrackConfig::default(),
+        };
+        for (key, value) in table.iter().filter(|(k, _)| k.as_str() != "preset") {
+            let text = match value {
+                toml::Value::String(s) => s.clone(),
+                toml::Value::Integer(i) => i.to_string(),
+                toml::Value::Float(f) => f.to_string(),
+                toml::Value::Boolean(b) => b.to_string(),
+                other => bail!("{config}: {key} = {other:?}: expected a number or a name"),
+            };
+            out.set(key, &text).with_context(|| config.to_owned())?;
+        }
+        out
+    } else if config.ends_with(".toml") {
+        bail!("configuration file {config} does not exist");
+    } else {
+        TrackConfig::preset(config)?
+    };
+    for item in overrides {
+        let (key, value) = item
+            .split_once('=')
+            .with_context(|| format!("--set {item}: expected FIELD=VALUE"))?;
+        out.set(key.trim(), value.trim())
+            .with_context(|| format!("--set {item}"))?;
+    }
+    Ok(out)
+}
+
+struct Run<'a> {
+    args: &'a TrackArgs,
+    model_dir: &'a Path,
+    reference: Option<&'a Trajectory>,
+}
+
+/// How the frame loop ended.
+enum Ending {
+    Complete,
+    Interrupted,
+    Failed(anyhow::Error),
+}
+
+impl Run<'_> {
+    fn track<N: Networks, A: HessianAssembly>(
+        &self,
+        mut tracker: Tracker<N, A>,
+        mut source: dvo360_io::Source,
+    ) -> Result<ExitCode> {
+        let interrupted = Arc::new(AtomicBool::new(false));
+        {
+            let flag = Arc::clone(&interrupted);
+            // A second handler cannot be installed (only in tests that call run twice); tracking goes on.
+            let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+        }
+        let mut progress = Progress::new(
+            !self.args.quiet && std::io::stderr().is_terminal(),
+            source.remaining_hint(),
+        );
+        let started = Instant::now();
+        let mut read_time = Duration::ZERO;
+        let ending = loop {
+            if interrupted.load(Ordering::SeqCst) {
+                break Ending::Interrupted;
+            }
+            let t = Instant::now();
+            let frame = match source.next_frame() {
+                Ok(Some(frame)) => frame,
+                Ok(None) => break Ending::Complete,
+                Err(error) => break Ending::Failed(error.into()),
+            };
+            read_time += t.elapsed();
+            let image = FrameRgb {
+                width: frame.width,
+                height: frame.height,
+                data: &frame.rgb,
+            };
+            if let Err(error) = tracker.push(image, frame.timestamp_secs) {
+                break Ending::Failed(anyhow::Error::new(error).context(format!(
+                    "{}: frame {} (t = {} s)",
+                    self.args.input.display(),
+                    frame.index,
+                    frame.timestamp_secs
+                )));
+            }
+            progress.tick(tracker.frames());
+        };
+        progress.finish();
+        let frames = tracker.frames();
+        if frames == 0 {
+            return match ending {
+                Ending::Failed(error) => Err(error),
+                _ => bail!("{}: no frames", self.args.input.display()),
+            };
+        }
+        let config = tracker.config().clone();
+        let result = match &ending {
+            Ending::Complete => tracker.finish()?,
+            // Partial: the poses so far without the final iterations.
+            _ => TrackResult {
+                trajectory: tracker.trajectory()?,
+                points: Vec::new(),
+                stats: tracker.stats(),
+            },
+        };
+        let wall = started.elapsed();
+        let evaluation = self.write_outputs(&config, &result, wall, read_time)?;
+        self.report(&result, wall, evaluation.as_ref());
+        Ok(match ending {
+            Ending::Complete => ExitCode::SUCCESS,
+            Ending::Interrupted => {
+                eprintln!(
+                    "dvo360: interrupted after {frames} frames; the trajectory so far is in {}",
+                    self.args.out.display()
+                );
+                ExitCode::from(EXIT_INTERRUPTED)
+            }
+            Ending::Failed(error) => {
+                eprintln!(
+                    "dvo360: error: {error:#}\ndvo360: stopped after {frames} frames; the trajectory so far is in {}",
+                    self.args.out.display()
+                );
+                ExitCode::from(EXIT_PARTIAL)
+            }
+        })
+    }
+
+    fn write_outputs(
+        &self,
+        config: &TrackConfig,
+        result: &TrackResult,
+        wall: Duration,
+        read_time: Duration,
+    ) -> Result<Option<Evaluation>> {
+        let args = self.args;
+        write_text(&args.out, &tum::format(&result.trajectory))?;
+        if let Some(path) = &args.kitti {
+            write_text(path, &kitti::format(&result.trajectory))?;
+        }
+        if let Some(path) = &args.ply {
+            ply::write_ply(path, &result.points)?;
+        }
+        let evaluation = match self.reference {
+            Some(reference) => Some(
+                evaluate(reference, &result.trajectory, &EvalOptions::default())
+                    .context("evaluating against the ground truth")?,
+            ),
+            None => None,
+        };
+        if let Some(path) = &args.plot {
+            let aligned = match (self.reference, &evaluation) {
+                (Some(reference), Some(e)) => Some(Trajectory {
+                    timestamps: reference.timestamps.clone(),
+                    // The alignment maps the estimate onto the reference; its inverse brings the reference
+                    // into the estimate's frame.
+                    poses: reference
+                        .poses
+                        .iter()
+                        .map(|p| e.transform.inverse().act_pose(p))
+                        .collect(),
+                }),
+                _ => None,
+            };
+            let mut lines = vec![format!(
+                "{}  ({} frames)",
+                args.input.display(),
+                result.trajectory.len()
+            )];
+            if let Some(e) = &evaluation {
+                let length = path_length(self.reference.map_or(&result.trajectory, |r| r));
+                lines.push(format!(
+                    "ATE {:.4} m ({:.2} % of {:.2} m path)",
+                    e.ate.rmse,
+                    100.0 * e.ate.rmse / length.max(f64::MIN_POSITIVE),
+                    length
+                ));
+            }
+            plot::write_plot(path, &result.trajectory, aligned.as_ref(), &lines)?;
+        }
+        if let Some(path) = &args.stats {
+            let value = stats_json(
+                config,
+                &result.stats,
+                self.model_dir,
+                args,
+                wall,
+                read_time,
+                evaluation.as_ref(),
+            );
+            let text = serde_json::to_string_pretty(&value).context("formatting the statistics")?;
+            write_text(path, &(text + "\n"))?;
+        }
+        Ok(evaluation)
+    }
+
+    fn report(&self, result: &TrackResult, wall: Duration, evaluation: Option<&Evaluation>) {
+        let s = &result.stats;
+        println!(
+            "tracked {} frames in {:.1} s ({:.1} frames/s): {} keyframes, {} culled, {} low-confidence frames",
+            s.frames,
+            wall.as_secs_f64(),
+            s.frames as f64 / wall.as_secs_f64().max(1e-9),
+            s.keyframes_accepted,
+            s.keyframes_culled,
+            s.low_confidence_frames
+        );
+        println!("trajectory: {}", self.args.out.display());
+        if let (Some(e), Some(reference)) = (evaluation, self.reference) {
+            let length = path_length(reference);
+            println!(
+                "ATE (Sim3) rmse {:.4} m ({:.2} % of the {:.2} m path), RPE {:.4} m/frame, {:.3} deg/frame, coverage {:.1} %",
+                e.ate.rmse,
+                100.0 * e.ate.rmse / length.max(f64::MIN_POSITIVE),
+                length,
+                e.rpe_translation.rmse,
+                e.rpe_rotation_deg.rmse,
+                100.0 * e.coverage
+            );
+        }
+    }
+}
+
+fn path_length(trajectory: &Trajectory) -> f64 {
+    trajectory
+        .positions()
+        .windows(2)
+        .map(|p| (p[1] - p[0]).norm())
+        .sum()
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut out = BufWriter::new(file);
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+fn millis(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// Peak resident memory of this process in bytes (Linux), if known.
+fn peak_memory() -> Option<u64> {
+    let status = fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn stats_json(
+    config: &TrackConfig,
+    stats: &TrackStats,
+    model: &Path,
+    args: &TrackArgs,
+    wall: Duration,
+    read_time: Duration,
+    evaluation: Option<&Evaluation>,
+) -> serde_json::Value {
+    let t = &stats.timings;
+    let config_map: serde_json::Map<String, serde_json::Value> = config
+        .fields()
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), json!(v)))
+        .collect();
+    let frames = stats.frames.max(1) as f64;
+    json!({
+        "input": args.input.display().to_string(),
+        "model": model.display().to_string(),
+        "config": config_map,
+        "ba": format!("{:?}", args.ba).to_lowercase(),
+        "frames": stats.frames,
+        "keyframes": stats.keyframes,
+        "keyframes_accepted": stats.keyframes_accepted,
+        "keyframes_culled": stats.keyframes_culled,
+        "frames_rejected_by_probe": stats.frames_rejected,
+        "low_confidence_frames": stats.low_confidence_frames,
+        "initialized": stats.initialized,
+        "edges": stats.edges,
+        "max_edges": stats.max_edges,
+        "updates": stats.updates,
+        "ba_cholesky_failures": stats.ba_cholesky_failures,
+        "ba_rollbacks": stats.ba_rollbacks,
+        "feature_buffer_bytes": stats.feature_bytes,
+        "peak_memory_bytes": peak_memory(),
+        "wall_s": wall.as_secs_f64(),
+        "frames_per_s": stats.frames as f64 / wall.as_secs_f64().max(1e-9),
+        "timing_ms": {
+            "read": millis(read_time),
+            "encoder": millis(t.encoder),
+            "patchify": millis(t.patchify),
+            "correlation": millis(t.correlation),
+            "update": millis(t.update),
+            "ba": millis(t.bundle_adjustment),
+            "bookkeeping": millis(t.bookkeeping),
+        },
+        "timing_ms_per_frame": {
+            "read": millis(read_time) / frames,
+            "encoder": millis(t.encoder) / frames,
+            "patchify": millis(t.patchify) / frames,
+            "correlation": millis(t.correlation) / frames,
+            "update": millis(t.update) / frames,
+            "ba": millis(t.bundle_adjustment) / frames,
+            "bookkeeping": millis(t.bookkeeping) / frames,
+        },
+        "evaluation": evaluation.map(|e| json!({
+            "ate_rmse_m": e.ate.rmse,
+            "ate_mean_m": e.ate.mean,
+            "ate_median_m": e.ate.median,
+            "ate_max_m": e.ate.max,
+            "rpe_translation_rmse_m": e.rpe_translation.rmse,
+            "rpe_rotation_rmse_deg": e.rpe_rotation_deg.rmse,
+            "coverage": e.coverage,
+            "scale": e.transform.scale,
+        })),
+    })
+}
+
+/// A one-line progress display on a terminal.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl Progress {
+    fn new(enabled: bool, total: Option<usize>) -> Self {
+        let bar = enabled.then(|| {
+            let bar = match total {
+                Some(n) => indicatif::ProgressBar::new(n as u64),
+                None => indicatif::ProgressBar::new_spinner(),
+            };
+            let style = indicatif::ProgressStyle::with_template(
+                "{spinner} {pos}/{len} frames [{elapsed_precise}<{eta_precise}] {per_sec}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+            bar.set_style(style);
+            bar
+        });
+        Self { bar }
+    }
+
+    fn tick(&mut self, frames: usize) {
+        if let Some(bar) = &self.bar {
+            bar.set_position(frames as u64);
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}

@@ -1,0 +1,247 @@
+//! End-to-end tests of `dvo360 track` with the shipped classic model: an image folder and a video rendered by
+//! `dvo360 synth`, the outputs, the GPU assembly (lavapipe in CI) against the CPU one, a mid-run failure that keeps the poses
+//! so far, and bad arguments.
+//!
+//! The sequence is 512×256 (the resolution the classic model is validated at), 64 frames of the easy walk in
+//! the room scene with seed 21; the accuracy bounds (ATE ≤ 12 % of the path, 15 % from the H.264 video) are
+//! loose because on so short a walk the frames before initialisation weigh much; a broken loop gives 50 % or more.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use dvo360_core::trajectory::{Trajectory, tum};
+
+fn dvo360() -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_dvo360"));
+    // The repository's models/ and .venv/ are found above the executable.
+    command.env_remove("DVO360_MODELS");
+    command
+}
+
+fn run(command: &mut Command) -> Output {
+    let output = command.output().expect("dvo360 runs");
+    eprintln!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    output
+}
+
+fn scratch(label: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dvo360-cli-track-{}-{label}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The rendered sequence, shared by the tests of this binary.
+fn sequence() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch("sequence");
+        let out = run(dvo360()
+            .arg("synth")
+            .arg(&dir)
+            .args([
+                "--scene", "room", "--frames", "64", "--seed", "21", "--size", "512x256",
+            ])
+            .arg("--video")
+            .arg(dir.join("walk.mp4")));
+        assert!(out.status.success());
+        dir
+    })
+}
+
+fn read(path: &Path) -> Trajectory {
+    tum::parse(
+        &std::fs::read_to_string(path).unwrap(),
+        &path.display().to_string(),
+    )
+    .unwrap()
+}
+
+fn ate_percent(stdout: &str) -> f64 {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("ATE"))
+        .expect("an ATE line");
+    let start = line.find("m (").unwrap() + 3;
+    line[start..].split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn tracks_an_image_folder_and_writes_every_output() {
+    let seq = sequence();
+    let out = scratch("folder");
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .args(["--config", "fast", "--ba", "cpu"])
+        .arg("--gt")
+        .arg(seq.join("groundtruth.tum"))
+        .arg("--out")
+        .arg(out.join("est.tum"))
+        .arg("--kitti")
+        .arg(out.join("est.kitti"))
+        .arg("--ply")
+        .arg(out.join("points.ply"))
+        .arg("--plot")
+        .arg(out.join("plot.png"))
+        .arg("--stats")
+        .arg(out.join("stats.json")));
+    assert!(output.status.success());
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let ate = ate_percent(&stdout);
+    assert!(ate < 12.0, "ATE {ate} % of the path");
+
+    let estimate = read(&out.join("est.tum"));
+    let truth = read(&seq.join("groundtruth.tum"));
+    assert_eq!(estimate.len(), truth.len());
+    assert_eq!(estimate.timestamps, truth.timestamps);
+    assert_eq!(
+        std::fs::read_to_string(out.join("est.kitti"))
+            .unwrap()
+            .lines()
+            .count(),
+        64
+    );
+    assert!(
+        std::fs::read(out.join("points.ply"))
+            .unwrap()
+            .starts_with(b"ply\n")
+    );
+    assert!(image::open(out.join("plot.png")).is_ok());
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    assert_eq!(stats["frames"], 64);
+    assert_eq!(stats["config"]["patches_per_frame"], "48");
+    for module in [
+        "encoder",
+        "patchify",
+        "correlation",
+        "update",
+        "ba",
+        "bookkeeping",
+    ] {
+        assert!(stats["timing_ms"][module].as_f64().unwrap() >= 0.0, "{module}");
+    }
+    assert!(stats["peak_memory_bytes"].as_u64().unwrap() > 0);
+    assert!(stats["evaluation"]["ate_rmse_m"].as_f64().unwrap() > 0.0);
+
+    // The same run with the GPU assembly. Single-precision normal equations agree with the CPU's to ~1e-6
+    // relative, but keyframe decisions branch on thresholds, so trajectories drift apart slowly: the bound is
+    // one percentage point of the path length.
+    if dvo360_gpu::GpuContext::new(dvo360_gpu::AdapterChoice::Any).is_err() {
+        eprintln!("SKIPPED the GPU comparison: no GPU adapter at all can be created here");
+        return;
+    }
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .args(["--config", "fast", "--ba", "gpu"])
+        .arg("--gt")
+        .arg(seq.join("groundtruth.tum"))
+        .arg("--out")
+        .arg(out.join("gpu.tum")));
+    assert!(output.status.success());
+    assert_eq!(read(&out.join("gpu.tum")).len(), 64);
+    let gpu = ate_percent(&String::from_utf8_lossy(&output.stdout));
+    assert!((gpu - ate).abs() <= 1.0, "ATE {gpu} % (gpu) vs {ate} % (cpu)");
+}
+
+#[test]
+fn tracks_a_video() {
+    let seq = sequence();
+    let out = scratch("video");
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("walk.mp4"))
+        .args(["--config", "fast", "--size", "512x256", "--ba", "cpu"])
+        .arg("--gt")
+        .arg(seq.join("groundtruth.tum"))
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert!(output.status.success());
+    assert_eq!(read(&out.join("est.tum")).len(), 64);
+    let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
+    assert!(ate < 15.0, "ATE {ate} % of the path");
+}
+
+#[test]
+fn a_frame_that_fails_mid_run_keeps_the_poses_so_far() {
+    let seq = sequence();
+    let out = scratch("partial");
+    let frames = out.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in 0..40 {
+        let name = format!("{i:06}.png");
+        std::fs::copy(seq.join("frames").join(&name), frames.join(&name)).unwrap();
+    }
+    std::fs::write(frames.join("000040.png"), b"not a png").unwrap();
+    let output = run(dvo360()
+        .arg("track")
+        .arg(&frames)
+        .args(["--config", "fast", "--ba", "cpu"])
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert_eq!(output.status.code(), Some(3));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("000040.png"), "{stderr}");
+    assert_eq!(read(&out.join("est.tum")).len(), 40);
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    let seq = sequence();
+    let out = scratch("bad");
+    let fails_with = |args: &[&str], needle: &str| {
+        let output = run(dvo360()
+            .arg("track")
+            .args(args)
+            .arg("--out")
+            .arg(out.join("x.tum")));
+        assert!(!output.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    };
+    let frames = seq.join("frames");
+    let frames = frames.to_str().unwrap();
+    fails_with(&["/nonexistent/video.mp4"], "/nonexistent/video.mp4");
+    fails_with(&[frames, "--config", "slow"], "slow");
+    fails_with(&[frames, "--config", "missing.toml"], "missing.toml");
+    fails_with(&[frames, "--set", "patches_per_frame=lots"], "patches_per_frame");
+    fails_with(&[frames, "--set", "colour=red"], "colour");
+    fails_with(&[frames, "--model", "/nonexistent/model"], "model.json");
+    let config = out.join("bad.toml");
+    std::fs::write(&config, "preset = \"fast\"\npatch_lifetime = \"long\"\n").unwrap();
+    fails_with(&[frames, "--config", config.to_str().unwrap()], "patch_lifetime");
+}
+
+#[test]
+fn a_toml_configuration_starts_from_a_preset() {
+    let seq = sequence();
+    let out = scratch("toml");
+    let config = out.join("c.toml");
+    std::fs::write(&config, "preset = \"fast\"\npatches_per_frame = 32\nseed = 3\n").unwrap();
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .arg("--config")
+        .arg(&config)
+        .args(["--set", "patch_lifetime=9", "--ba", "cpu", "--quiet"])
+        .arg("--out")
+        .arg(out.join("est.tum"))
+        .arg("--stats")
+        .arg(out.join("stats.json")));
+    assert!(output.status.success());
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    assert_eq!(stats["config"]["patches_per_frame"], "32");
+    assert_eq!(stats["config"]["patch_lifetime"], "9");
+    assert_eq!(stats["config"]["optimization_window"], "7");
+    assert_eq!(stats["config"]["seed"], "3");
+}
