@@ -29,12 +29,19 @@ setup-python: setup-system
 build: setup
 	cargo build --release -p dvo360-cli
 
+# The built-in example: a rendered 200-frame walk through the room scene (512x256, easy motion, seed 7), tracked
+# with the default model and the fast configuration, then evaluated against its ground truth.
+DEMO_OUT := demo-out
+DEMO_SEQ := $(DEMO_OUT)/sequence
+
 demo: build
-	@./target/release/dvo360 info
-	@echo
-	@echo "make demo: tracking (dvo360 track) is not available yet; this installation can only report its" >&2
-	@echo "runtime with 'dvo360 info'." >&2
-	@exit 1
+	@mkdir -p $(DEMO_OUT)
+	./target/release/dvo360 synth $(DEMO_SEQ) --scene room --motion easy --frames 200 --size 512x256 --seed 7
+	./target/release/dvo360 track $(DEMO_SEQ)/frames --config fast --gt $(DEMO_SEQ)/groundtruth.tum \
+		--out $(DEMO_OUT)/trajectory.tum --plot $(DEMO_OUT)/trajectory.png --stats $(DEMO_OUT)/stats.json \
+		--ply $(DEMO_OUT)/points.ply
+	./target/release/dvo360 eval $(DEMO_SEQ)/groundtruth.tum $(DEMO_OUT)/trajectory.tum
+	@echo "demo: trajectory, plot, points and statistics are in $(DEMO_OUT)/"
 
 lint: setup
 	cargo fmt --all -- --check
