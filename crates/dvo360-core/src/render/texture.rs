@@ -8,20 +8,24 @@ use rand::RngExt;
 
 use super::geometry::V3;
 
-/// Octaves of value noise at most; finer ones would be below a pixel at every distance the scenes show.
-const MAX_OCTAVES: usize = 5;
+/// Octaves of value noise at most: the grain (see [`GRAIN_FREQUENCY`]) carries the finer detail.
+const MAX_OCTAVES: usize = 3;
 
 /// Amplitude ratio of successive octaves: above the 1/2 of smooth "natural" noise, so that the fine octaves,
 /// which give trackers their corners, carry weight.
 const PERSISTENCE: f32 = 0.6;
 
-/// Sum of the octave amplitudes, `½ (1 + p + p² + p³ + p⁴)`, which keeps [`fbm`] within `[0, 1]`.
-const AMPLITUDES: f32 = 0.5
-    * (1.0
-        + PERSISTENCE
-        + PERSISTENCE * PERSISTENCE
-        + PERSISTENCE * PERSISTENCE * PERSISTENCE
-        + PERSISTENCE * PERSISTENCE * PERSISTENCE * PERSISTENCE);
+/// Sum of the octave amplitudes, `½ (1 + p + p² + …)` over [`MAX_OCTAVES`] terms, which keeps [`fbm`] within
+/// `[0, 1]`.
+const AMPLITUDES: f32 = {
+    let (mut sum, mut amplitude, mut octave) = (0.0, 0.5, 0);
+    while octave < MAX_OCTAVES {
+        sum += amplitude;
+        amplitude *= PERSISTENCE;
+        octave += 1;
+    }
+    sum
+};
 
 /// Range of the grain's frequency (1/m): periods of 3–8 cm, a few pixels at the distances of a room at
 /// 512×256, so that surfaces show gradients between the features of their pattern.
