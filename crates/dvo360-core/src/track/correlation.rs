@@ -2,6 +2,7 @@
 //! patch pixel, the 7×7 window of bilinearly interpolated dot products around the reprojection, at two
 //! levels, in the flat layout the update operator reads.
 
+use pulp::{Arch, Simd, WithSimd};
 use rayon::prelude::*;
 
 use super::config::CorrelationMode;
@@ -27,22 +28,25 @@ pub fn corr_index(alpha: usize, beta: usize, p: usize, q: usize, level: usize) -
     ((((alpha * WINDOW + beta) * PATCH + p) * PATCH + q) * 2) + level
 }
 
-#[inline]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
-        for l in 0..8 {
-            acc[l] += ca[l] * cb[l];
-        }
+/// Edges per parallel task.
+const EDGES_PER_TASK: usize = 32;
+
+/// The dot product of two feature vectors, in the widest SIMD the CPU offers (two accumulators).
+#[inline(always)]
+fn dot<S: Simd>(simd: S, a: &[f32], b: &[f32]) -> f32 {
+    let (va, ta) = S::as_simd_f32s(a);
+    let (vb, tb) = S::as_simd_f32s(b);
+    let (mut acc0, mut acc1) = (simd.splat_f32s(0.0), simd.splat_f32s(0.0));
+    let mut pairs = va.chunks_exact(2).zip(vb.chunks_exact(2));
+    for (x, y) in &mut pairs {
+        acc0 = simd.mul_add_f32s(x[0], y[0], acc0);
+        acc1 = simd.mul_add_f32s(x[1], y[1], acc1);
     }
-    let tail: f32 = a
-        .chunks_exact(8)
-        .remainder()
-        .iter()
-        .zip(b.chunks_exact(8).remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    acc.iter().sum::<f32>() + tail
+    if va.len() % 2 == 1 {
+        acc0 = simd.mul_add_f32s(va[va.len() - 1], vb[vb.len() - 1], acc0);
+    }
+    let tail: f32 = ta.iter().zip(tb).map(|(x, y)| x * y).sum();
+    simd.reduce_sum_f32s(simd.add_f32s(acc0, acc1)) + tail
 }
 
 /// Which output cells a window fills: patch pixel `(p, q)` at `level`.
@@ -54,7 +58,9 @@ struct Cell {
 }
 
 /// The 7×7 window for one patch pixel at one level around `(x, y)`, written to `out` at `cell`'s positions.
-fn window(
+#[inline(always)]
+fn window<S: Simd>(
+    simd: S,
     feature: &[f32],
     map: &FeatureMap,
     [x, y]: [f32; 2],
@@ -89,7 +95,7 @@ fn window(
                     CorrelationMode::SeamAware => xx = xx.rem_euclid(w),
                 }
             }
-            *cell = dot(feature, map.at(yy as usize, xx as usize));
+            *cell = dot(simd, feature, map.at(yy as usize, xx as usize));
         }
     }
     let (w00, w10, w01, w11) = ((1.0 - dx) * (1.0 - dy), dx * (1.0 - dy), (1.0 - dx) * dy, dx * dy);
@@ -114,35 +120,49 @@ pub struct CorrEdge<'a> {
     pub coords: &'a [[f32; 2]; PATCH_PIXELS],
 }
 
-/// Fills `out` (`edges.len() · CORR_DIM`) with each edge's correlation features, edges in parallel.
-pub fn correlate(edges: &[CorrEdge<'_>], mode: CorrelationMode, out: &mut [f32]) {
-    out.par_chunks_mut(CORR_DIM)
-        .zip(edges.par_iter())
-        .for_each(|(out, edge)| {
+/// The correlation of a run of edges, monomorphised for one SIMD instruction set.
+struct Task<'a, 'e> {
+    edges: &'a [CorrEdge<'e>],
+    mode: CorrelationMode,
+    out: &'a mut [f32],
+}
+
+impl WithSimd for Task<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        for (out, edge) in self.out.chunks_exact_mut(CORR_DIM).zip(self.edges) {
             for p in 0..PATCH {
                 for q in 0..PATCH {
                     let feature = &edge.patch[(p * PATCH + q) * FMAP_DIM..(p * PATCH + q + 1) * FMAP_DIM];
                     let [x, y] = edge.coords[p * PATCH + q];
-                    window(
-                        feature,
-                        &edge.frame.level0,
-                        [x, y],
-                        mode,
-                        Cell { p, q, level: 0 },
-                        out,
-                    );
+                    let level0 = Cell { p, q, level: 0 };
+                    window(simd, feature, &edge.frame.level0, [x, y], self.mode, level0, out);
                     let s = LEVEL1_POOL as f32;
+                    let level1 = Cell { p, q, level: 1 };
                     window(
+                        simd,
                         feature,
                         &edge.frame.level1,
                         [x / s, y / s],
-                        mode,
-                        Cell { p, q, level: 1 },
+                        self.mode,
+                        level1,
                         out,
                     );
                 }
             }
-        });
+        }
+    }
+}
+
+/// Fills `out` (`edges.len() · CORR_DIM`) with each edge's correlation features, edges in parallel, dot
+/// products in the widest SIMD the CPU offers (so the last bits depend on the instruction set).
+pub fn correlate(edges: &[CorrEdge<'_>], mode: CorrelationMode, out: &mut [f32]) {
+    let arch = Arch::new();
+    out.par_chunks_mut(CORR_DIM * EDGES_PER_TASK)
+        .zip(edges.par_chunks(EDGES_PER_TASK))
+        .for_each(|(out, edges)| arch.dispatch(Task { edges, mode, out }));
 }
 
 #[cfg(test)]
