@@ -1,7 +1,7 @@
 """`dvo360 eval` agrees with evo.
 
-Seeded smooth ground-truth trajectories and perturbed, scaled and rotated estimates (with dropped frames and
-timestamp jitter) are written as TUM files; `dvo360 eval --json` must match what evo's Python API computes
+Seeded smooth ground-truth trajectories, and ground truth rendered by `dvo360 synth`, with perturbed, scaled
+and rotated estimates (with dropped frames and timestamp jitter) are written as TUM files; `dvo360 eval --json` must match what evo's Python API computes
 for `evo_ape tum GT EST -as` and `evo_rpe tum GT EST -as --delta N --delta_unit f` (with `-r trans_part` and
 `-r angle_deg`), and their SE(3) (`-a`) and unaligned variants, to 1e-6 relative.
 """
@@ -194,3 +194,28 @@ def test_euroc_ground_truth_matches_evo(dvo360_bin, tmp_path):
     est_path = write_tum(tmp_path / "est.txt", est)
     ours = dvo360_eval(dvo360_bin, gt_path, est_path, "sim3", 3, tmp_path)
     assert_agrees(ours, evo_eval(gt_path, est_path, "sim3", 3))
+
+
+def read_tum(path: Path) -> Poses:
+    rows = np.loadtxt(path, comments="#", ndmin=2)
+    return Poses(rows[:, 0], rows[:, 1:4], Rotation.from_quat(rows[:, 4:8]))
+
+
+@pytest.mark.parametrize("motion", ["easy", "hard"])
+def test_rendered_sequence_matches_evo(dvo360_bin, tmp_path, motion):
+    """Ground truth from `dvo360 synth` (easy and hard motions), estimates perturbed and scaled from it."""
+    seq = tmp_path / "seq"
+    proc = subprocess.run(
+        [str(dvo360_bin), "synth", str(seq), "--size", "128x64", "--frames", "40", "--motion", motion, "--seed", "4"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    gt = read_tum(seq / "groundtruth.tum")
+    rng = np.random.default_rng(17)
+    est = perturbed_estimate(rng, gt, scale=3.1, drop=0.1, jitter=0.002, gap=4)
+    est_path = write_tum(tmp_path / "est.txt", est)
+    gt_path = seq / "groundtruth.tum"
+    for align, delta in [("sim3", 1), ("se3", 1), ("sim3", 5)]:
+        ours = dvo360_eval(dvo360_bin, gt_path, est_path, align, delta, tmp_path)
+        assert_agrees(ours, evo_eval(gt_path, est_path, align, delta))
