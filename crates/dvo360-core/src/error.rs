@@ -160,6 +160,14 @@ pub enum Error {
         /// What is accepted.
         expected: &'static str,
     },
+    /// A configuration file is not valid TOML.
+    #[error("{input}: not a valid TOML file: {message}")]
+    ConfigSyntax {
+        /// The name of the file as the caller gave it.
+        input: String,
+        /// The parser's message.
+        message: String,
+    },
     /// A pluggable backend (for example the GPU assembly) failed; the message is the backend's own error.
     #[error("{backend} backend: {message}")]
     Backend {

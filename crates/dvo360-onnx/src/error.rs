@@ -14,6 +14,27 @@ pub enum OnnxError {
         /// What went wrong.
         message: String,
     },
+    /// No onnxruntime library was found.
+    #[error(
+        "no onnxruntime library: set ORT_DYLIB_PATH to a libonnxruntime.so, or run `make setup` in the \
+         repository to create .venv/ort/libonnxruntime.so"
+    )]
+    NoLibrary,
+    /// `DVO360_MODELS` names a folder without the default model.
+    #[error("DVO360_MODELS: {} has no model.json", dir.display())]
+    ModelsEnv {
+        /// The default model's folder under `DVO360_MODELS`.
+        dir: PathBuf,
+    },
+    /// No default model was found under the search roots; the caller names a model folder instead.
+    #[error(
+        "no default model: models/{name}/model.json was not found above the executable, the working directory \
+         or the other search folders"
+    )]
+    NoDefaultModel {
+        /// The default model's name.
+        name: &'static str,
+    },
     /// A file of the model folder does not exist or cannot be read.
     #[error("{}: cannot read: {message}", path.display())]
     Read {

@@ -10,11 +10,14 @@
 //! - [`OnnxNetworks`]: both sessions built once, intra-op threads configurable, execution provider
 //!   `auto | cpu | cuda`, the stem sampling index computed once per frame size, buffers reused.
 //!
+//! - [`locate`]: the default model in `models/` and the onnxruntime library linked by the set-up.
+//!
 //! The onnxruntime library is loaded at run time from [`OnnxConfig::library`] or `ORT_DYLIB_PATH`.
 
 #![deny(missing_docs)]
 
 mod error;
+pub mod locate;
 pub mod model;
 mod networks;
 

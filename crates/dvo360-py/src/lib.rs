@@ -1,15 +1,36 @@
-//! Python bindings for dvo360, importable as `dvo360_rs`.
+//! Python bindings for dvo360, importable as `dvo360_rs` (this crate is its extension `dvo360_rs._native`).
 //!
-//! A thin layer over dvo360-core: no algorithm lives here. The tracking API arrives with the tracking
-//! pipeline; for now the module reports its version.
+//! A thin layer over dvo360-core, dvo360-onnx, dvo360-io and dvo360-gpu: no algorithm lives here.
+//!
+//! - [`track::track`]: a video, image folder or image list in, a `TrackResult` out (poses, points, stats).
+//! - [`track::Odometry`]: frames pushed one at a time from any Python source.
+//! - [`synth::render`]: rendered sequences with ground truth as numpy arrays.
+//! - [`eval::evaluate`]: ATE and RPE as `dvo360 eval` computes them.
+//!
+//! Every call that computes runs without the GIL. Errors become Python exceptions ([`error`]); arrays are
+//! checked for dtype, shape and contiguity ([`arrays`]).
 
 #![deny(missing_docs)]
 
+pub mod arrays;
+pub mod error;
+pub mod eval;
+pub mod runtime;
+pub mod synth;
+pub mod track;
+
 use pyo3::prelude::*;
 
-/// The `dvo360_rs` extension module.
+/// The `dvo360_rs._native` extension module.
 #[pymodule]
+#[pyo3(name = "_native")]
 fn dvo360_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_function(wrap_pyfunction!(track::track, m)?)?;
+    m.add_class::<track::Odometry>()?;
+    m.add_class::<track::TrackResult>()?;
+    m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(synth::render, m)?)?;
+    m.add_class::<synth::SynthSequence>()?;
     Ok(())
 }

@@ -171,27 +171,7 @@ pub fn load_config(config: &str, overrides: &[String]) -> Result<TrackConfig> {
     let mut out = if Path::new(config).is_file() {
         let text =
             fs::read_to_string(config).with_context(|| format!("reading the configuration {config}"))?;
-        let table: toml::Table = text
-            .parse()
-            .with_context(|| format!("{config}: not a valid TOML file"))?;
-        let mut out = match table.get("preset") {
-            Some(toml::Value::String(name)) => {
-                TrackConfig::preset(name).with_context(|| format!("{config}: preset"))?
-            }
-            Some(other) => bail!("{config}: preset = {other:?}: expected a preset name in quotes"),
-            None => TrackConfig::default(),
-        };
-        for (key, value) in table.iter().filter(|(k, _)| k.as_str() != "preset") {
-            let text = match value {
-                toml::Value::String(s) => s.clone(),
-                toml::Value::Integer(i) => i.to_string(),
-                toml::Value::Float(f) => f.to_string(),
-                toml::Value::Boolean(b) => b.to_string(),
-                other => bail!("{config}: {key} = {other:?}: expected a number or a name"),
-            };
-            out.set(key, &text).with_context(|| config.to_owned())?;
-        }
-        out
+        TrackConfig::from_toml(&text, config).with_context(|| config.to_owned())?
     } else if config.ends_with(".toml") {
         bail!("configuration file {config} does not exist");
     } else {

@@ -13,6 +13,7 @@
 //! [`RejectedFrames::Chain`] gives frames rejected by the motion probe the previous frame's pose.
 
 mod config;
+mod config_toml;
 pub mod correlation;
 pub mod features;
 pub mod graph;

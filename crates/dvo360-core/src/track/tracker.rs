@@ -321,16 +321,25 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
         let t = Instant::now();
         let trajectory = self.trajectory()?;
-        let mut points = std::mem::take(&mut self.points);
-        for kf in self.patch_base..self.n {
-            self.append_points(kf, &mut points);
-        }
+        let points = self.points();
         self.stats.timings.bookkeeping += t.elapsed();
         Ok(TrackResult {
             trajectory,
             points,
             stats: self.stats(),
         })
+    }
+
+    /// The patch points so far, world frame with their frame's colour: those of removed keyframes as they
+    /// were at removal, those of live keyframes at their current estimate ([`Tracker::finish`] returns them
+    /// after the final iterations).
+    #[must_use]
+    pub fn points(&self) -> Vec<([f64; 3], [u8; 3])> {
+        let mut points = self.points.clone();
+        for kf in self.patch_base..self.n {
+            self.append_points(kf, &mut points);
+        }
+        points
     }
 
     /// The poses so far, as [`Tracker::finish`] would return them without the final iterations.

@@ -1,0 +1,356 @@
+//! `track()` over a video, image folder or image list, the streaming `Odometry`, and their result.
+
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use dvo360_core::net::FrameRgb;
+use dvo360_core::track::{FrameOutcome, TrackConfig, TrackStats};
+use dvo360_core::trajectory::{Trajectory, tum};
+use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
+use numpy::{PyArray1, PyArray2};
+use pyo3::exceptions::{PyOSError, PyRuntimeError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+use crate::runtime::{AnyTracker, Ba, ModelChoice, load_config};
+use crate::{arrays, error};
+
+/// The result of a run: a pose for every frame, the patch points and the run's statistics.
+#[pyclass(module = "dvo360_rs", frozen)]
+pub struct TrackResult {
+    /// Timestamps `[N]`, seconds.
+    #[pyo3(get)]
+    timestamps: Py<PyArray1<f64>>,
+    /// Poses `[N, 7]`: `tx ty tz qx qy qz qw`, `world_from_cam`.
+    #[pyo3(get)]
+    poses: Py<PyArray2<f64>>,
+    /// World points `[P, 3]` of the keyframes' patch centres.
+    #[pyo3(get)]
+    points: Py<PyArray2<f64>>,
+    /// Their colours `[P, 3]`, `uint8` RGB.
+    #[pyo3(get)]
+    colors: Py<PyArray2<u8>>,
+    /// Configuration, backend, counters and timings.
+    #[pyo3(get)]
+    stats: Py<PyDict>,
+    trajectory: Trajectory,
+}
+
+impl TrackResult {
+    /// The trajectory behind `timestamps` and `poses`.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+}
+
+#[pymethods]
+impl TrackResult {
+    /// Writes the trajectory in TUM format (`timestamp tx ty tz qx qy qz qw`, `world_from_cam`).
+    fn save_tum(&self, path: PathBuf) -> PyResult<()> {
+        std::fs::write(&path, tum::format(&self.trajectory))
+            .map_err(|e| PyOSError::new_err(format!("cannot write {}: {e}", path.display())))
+    }
+
+    fn __len__(&self) -> usize {
+        self.trajectory.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!("TrackResult(frames={})", self.trajectory.len())
+    }
+}
+
+/// What a finished or partial run hands to Python.
+struct Outcome {
+    trajectory: Trajectory,
+    points: Vec<([f64; 3], [u8; 3])>,
+    stats: TrackStats,
+    config: TrackConfig,
+    backend: &'static str,
+    model: PathBuf,
+    wall: Duration,
+}
+
+impl Outcome {
+    fn into_result(self, py: Python<'_>, input: Option<&str>) -> PyResult<TrackResult> {
+        let (timestamps, poses) = arrays::trajectory(py, &self.trajectory)?;
+        let (points, colors) = arrays::points(py, &self.points)?;
+        let stats = stats_dict(py, &self, input)?;
+        Ok(TrackResult {
+            timestamps: timestamps.unbind(),
+            poses: poses.unbind(),
+            points: points.unbind(),
+            colors: colors.unbind(),
+            stats: stats.unbind(),
+            trajectory: self.trajectory,
+        })
+    }
+}
+
+fn millis(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// The statistics under the names `dvo360 track --stats` uses.
+fn stats_dict<'py>(py: Python<'py>, o: &Outcome, input: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
+    let s = &o.stats;
+    let d = PyDict::new(py);
+    if let Some(input) = input {
+        d.set_item("input", input)?;
+    }
+    d.set_item("model", o.model.display().to_string())?;
+    let config = PyDict::new(py);
+    for (key, value) in o.config.fields() {
+        config.set_item(key, value)?;
+    }
+    d.set_item("config", config)?;
+    d.set_item("ba", o.backend)?;
+    d.set_item("frames", s.frames)?;
+    d.set_item("keyframes", s.keyframes)?;
+    d.set_item("keyframes_accepted", s.keyframes_accepted)?;
+    d.set_item("keyframes_culled", s.keyframes_culled)?;
+    d.set_item("frames_rejected_by_probe", s.frames_rejected)?;
+    d.set_item("low_confidence_frames", s.low_confidence_frames)?;
+    d.set_item("initialized", s.initialized)?;
+    d.set_item("edges", s.edges)?;
+    d.set_item("max_edges", s.max_edges)?;
+    d.set_item("updates", s.updates)?;
+    d.set_item("ba_cholesky_failures", s.ba_cholesky_failures)?;
+    d.set_item("ba_rollbacks", s.ba_rollbacks)?;
+    d.set_item("feature_buffer_bytes", s.feature_bytes)?;
+    d.set_item("wall_s", o.wall.as_secs_f64())?;
+    d.set_item("frames_per_s", s.frames as f64 / o.wall.as_secs_f64().max(1e-9))?;
+    let t = &s.timings;
+    let timing = PyDict::new(py);
+    for (key, value) in [
+        ("encoder", t.encoder),
+        ("patchify", t.patchify),
+        ("correlation", t.correlation),
+        ("update", t.update),
+        ("ba", t.bundle_adjustment),
+        ("bookkeeping", t.bookkeeping),
+    ] {
+        timing.set_item(key, millis(value))?;
+    }
+    d.set_item("timing_ms", timing)?;
+    Ok(d)
+}
+
+/// `size` as `"WxH"` or `(width, height)`.
+fn parse_size(size: &Bound<'_, PyAny>) -> PyResult<Size> {
+    if let Ok((width, height)) = size.extract::<(usize, usize)>() {
+        return Ok(Size::new(width, height));
+    }
+    let text: String = size
+        .extract()
+        .map_err(|_| error::value("size: expected \"WxH\" or (width, height)"))?;
+    Size::from_str(&text).map_err(error::io)
+}
+
+/// Tracks a video file, a folder of images or a `.txt` list of images and returns a pose for every frame.
+#[pyfunction]
+#[pyo3(signature = (
+    path, *, model=None, config=PathBuf::from("fast"), overrides=None, size=None, ba="auto",
+    provider="auto", threads=0, fps=30.0, allow_aspect=false
+))]
+#[allow(clippy::too_many_arguments)]
+pub fn track(
+    py: Python<'_>,
+    path: PathBuf,
+    model: Option<PathBuf>,
+    config: PathBuf,
+    overrides: Option<&Bound<'_, PyDict>>,
+    size: Option<&Bound<'_, PyAny>>,
+    ba: &str,
+    provider: &str,
+    threads: usize,
+    fps: f64,
+    allow_aspect: bool,
+) -> PyResult<TrackResult> {
+    let config = load_config(&config, overrides)?;
+    let ba = Ba::parse(ba)?;
+    let choice = ModelChoice::new(py, model, provider, threads)?;
+    let options = SourceOptions {
+        size: size
+            .map(parse_size)
+            .transpose()?
+            .map_or(WorkingSize::Reference, WorkingSize::Exact),
+        allow_aspect,
+        fps,
+        ..SourceOptions::default()
+    };
+    let input = path.display().to_string();
+    let outcome = py.detach(|| -> PyResult<Outcome> {
+        let started = Instant::now();
+        let (networks, model) = choice.load()?;
+        let mut source = dvo360_io::open(&path, &options).map_err(error::io)?;
+        let mut tracker = AnyTracker::new(config, networks, ba)?;
+        while let Some(frame) = source.next_frame().map_err(error::io)? {
+            Python::attach(|py| py.check_signals())?;
+            let image = FrameRgb {
+                width: frame.width,
+                height: frame.height,
+                data: &frame.rgb,
+            };
+            tracker.push(image, frame.timestamp_secs).map_err(|e| {
+                let context = format!("{input}: frame {} (t = {} s)", frame.index, frame.timestamp_secs);
+                error::core_in(&context, e)
+            })?;
+        }
+        let config = tracker.config().clone();
+        let backend = tracker.backend();
+        let result = tracker.finish().map_err(error::core)?;
+        Ok(Outcome {
+            trajectory: result.trajectory,
+            points: result.points,
+            stats: result.stats,
+            config,
+            backend,
+            model,
+            wall: started.elapsed(),
+        })
+    })?;
+    outcome.into_result(py, Some(&input))
+}
+
+/// Streaming odometry: push frames from any source, read the trajectory at any time.
+#[pyclass(module = "dvo360_rs")]
+pub struct Odometry {
+    /// `None` once finished or closed.
+    tracker: Mutex<Option<AnyTracker>>,
+    model: PathBuf,
+    started: Instant,
+}
+
+impl Odometry {
+    fn lock(&self) -> PyResult<MutexGuard<'_, Option<AnyTracker>>> {
+        self.tracker
+            .lock()
+            .map_err(|_| PyRuntimeError::new_err("Odometry: a previous call panicked; create a new one"))
+    }
+
+    /// Runs `f` on the open tracker without the GIL.
+    fn with_tracker<T: Send>(
+        &self,
+        py: Python<'_>,
+        f: impl FnOnce(&mut AnyTracker) -> PyResult<T> + Send,
+    ) -> PyResult<T> {
+        py.detach(|| {
+            let mut guard = self.lock()?;
+            let tracker = guard.as_mut().ok_or_else(|| {
+                PyRuntimeError::new_err("Odometry is closed (finish() or close() was called)")
+            })?;
+            f(tracker)
+        })
+    }
+}
+
+#[pymethods]
+impl Odometry {
+    /// Loads the model and prepares a tracker; see `track` for the options.
+    #[new]
+    #[pyo3(signature = (*, model=None, config=PathBuf::from("fast"), overrides=None, ba="auto", provider="auto", threads=0))]
+    fn new(
+        py: Python<'_>,
+        model: Option<PathBuf>,
+        config: PathBuf,
+        overrides: Option<&Bound<'_, PyDict>>,
+        ba: &str,
+        provider: &str,
+        threads: usize,
+    ) -> PyResult<Self> {
+        let config = load_config(&config, overrides)?;
+        let ba = Ba::parse(ba)?;
+        let choice = ModelChoice::new(py, model, provider, threads)?;
+        let (tracker, model) = py.detach(|| -> PyResult<_> {
+            let (networks, model) = choice.load()?;
+            Ok((AnyTracker::new(config, networks, ba)?, model))
+        })?;
+        Ok(Self {
+            tracker: Mutex::new(Some(tracker)),
+            model,
+            started: Instant::now(),
+        })
+    }
+
+    /// Tracks one RGB frame `[H, W, 3]` `uint8` taken at `timestamp` seconds (after the previous one's).
+    /// Returns whether it became a keyframe (`False`: rejected by the motion probe before initialisation).
+    fn push(&self, py: Python<'_>, image: &Bound<'_, PyAny>, timestamp: f64) -> PyResult<bool> {
+        let (width, height, data) = arrays::image(image)?;
+        self.with_tracker(py, |tracker| {
+            let frame = FrameRgb {
+                width,
+                height,
+                data: &data,
+            };
+            let outcome = tracker.push(frame, timestamp).map_err(error::core)?;
+            Ok(outcome == FrameOutcome::Keyframe)
+        })
+    }
+
+    /// The poses so far: `(timestamps [N], poses [N, 7])`, before the final iterations of `finish()`.
+    fn trajectory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let trajectory = self.with_tracker(py, |t| t.trajectory().map_err(error::core))?;
+        let (timestamps, poses) = arrays::trajectory(py, &trajectory)?;
+        PyTuple::new(py, [timestamps.into_any(), poses.into_any()])
+    }
+
+    /// The patch points so far, world frame, `[P, 3]`.
+    fn points<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let points = self.with_tracker(py, |t| Ok(t.points()))?;
+        Ok(arrays::points(py, &points)?.0)
+    }
+
+    /// Frames pushed so far.
+    #[getter]
+    fn frames(&self, py: Python<'_>) -> PyResult<usize> {
+        self.with_tracker(py, |t| Ok(t.frames()))
+    }
+
+    /// Runs the final iterations and returns the result; the odometry is closed afterwards.
+    fn finish(&self, py: Python<'_>) -> PyResult<TrackResult> {
+        let wall = self.started.elapsed();
+        let outcome = py.detach(|| -> PyResult<Outcome> {
+            let tracker = self.lock()?.take().ok_or_else(|| {
+                PyRuntimeError::new_err("Odometry is closed (finish() or close() was called)")
+            })?;
+            let config = tracker.config().clone();
+            let backend = tracker.backend();
+            let result = tracker.finish().map_err(error::core)?;
+            Ok(Outcome {
+                trajectory: result.trajectory,
+                points: result.points,
+                stats: result.stats,
+                config,
+                backend,
+                model: self.model.clone(),
+                wall,
+            })
+        })?;
+        outcome.into_result(py, None)
+    }
+
+    /// Releases the tracker and its networks; later calls raise `RuntimeError`.
+    fn close(&self) -> PyResult<()> {
+        self.lock()?.take();
+        Ok(())
+    }
+
+    /// Whether `finish()` or `close()` was called.
+    #[getter]
+    fn closed(&self) -> PyResult<bool> {
+        Ok(self.lock()?.is_none())
+    }
+
+    fn __enter__(slf: Py<Self>) -> Py<Self> {
+        slf
+    }
+
+    #[pyo3(signature = (*_exc))]
+    fn __exit__(&self, _exc: &Bound<'_, PyTuple>) -> PyResult<bool> {
+        self.close()?;
+        Ok(false)
+    }
+}
