@@ -245,3 +245,35 @@ fn a_toml_configuration_starts_from_a_preset() {
     assert_eq!(stats["config"]["optimization_window"], "7");
     assert_eq!(stats["config"]["seed"], "3");
 }
+
+#[test]
+fn ctrl_c_writes_the_trajectory_so_far() {
+    let seq = sequence();
+    let out = scratch("interrupt");
+    let child = dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .args(["--config", "default", "--ba", "cpu", "--threads", "1", "--quiet"])
+        .arg("--out")
+        .arg(out.join("est.tum"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Long enough to load the model and track some frames, short of the whole sequence (~30 s on one thread).
+    std::thread::sleep(std::time::Duration::from_secs(6));
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let output = child.wait_with_output().unwrap();
+    eprintln!("{}", String::from_utf8_lossy(&output.stderr));
+    assert_eq!(output.status.code(), Some(130));
+    let partial = read(&out.join("est.tum"));
+    assert!(
+        !partial.is_empty() && partial.len() < 64,
+        "{} poses",
+        partial.len()
+    );
+}
