@@ -32,3 +32,17 @@ pub fn ba_problem(edges: usize, patches_per_frame: usize) -> BaProblemData {
         ..BaSpec::default()
     })
 }
+
+/// The criterion settings of every bench: `samples` samples over `measure` (after criterion's warm-up), or a
+/// few milliseconds of each under [`smoke`].
+#[must_use]
+pub fn criterion_config(samples: usize, measure: std::time::Duration) -> criterion::Criterion {
+    let c = criterion::Criterion::default();
+    if smoke() {
+        c.sample_size(10)
+            .warm_up_time(std::time::Duration::from_millis(50))
+            .measurement_time(std::time::Duration::from_millis(100))
+    } else {
+        c.sample_size(samples).measurement_time(measure)
+    }
+}

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use dvo360_benches::{BA_SIZES, FRAMES, FREE_POSES, ba_problem, smoke};
+use dvo360_benches::{BA_SIZES, FRAMES, FREE_POSES, ba_problem, criterion_config, smoke};
 use dvo360_core::ba::{
     BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns, PoseWindow,
     ResidualParams,
@@ -94,14 +94,7 @@ fn ba_call(c: &mut Criterion) {
 }
 
 fn config() -> Criterion {
-    let c = Criterion::default();
-    if smoke() {
-        c.sample_size(10)
-            .warm_up_time(Duration::from_millis(50))
-            .measurement_time(Duration::from_millis(100))
-    } else {
-        c.sample_size(20).measurement_time(Duration::from_secs(4))
-    }
+    criterion_config(20, Duration::from_secs(4))
 }
 
 criterion_group! { name = benches; config = config(); targets = assembly, ba_call }

@@ -6,7 +6,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use dvo360_benches::{BA_SIZES, smoke};
+use dvo360_benches::{BA_SIZES, criterion_config, smoke};
 use dvo360_core::synthetic::rng;
 use dvo360_core::track::CorrelationMode;
 use dvo360_core::track::correlation::{CORR_DIM, CorrEdge, PATCH_PIXELS, correlate};
@@ -63,16 +63,7 @@ fn correlation(c: &mut Criterion) {
 }
 
 fn config() -> Criterion {
-    let c = Criterion::default().configure_from_args();
-    if smoke() {
-        c.sample_size(10)
-            .warm_up_time(Duration::from_millis(10))
-            .measurement_time(Duration::from_millis(50))
-    } else {
-        c.sample_size(20)
-            .warm_up_time(Duration::from_secs(1))
-            .measurement_time(Duration::from_secs(4))
-    }
+    criterion_config(20, Duration::from_secs(4))
 }
 
 criterion_group! {

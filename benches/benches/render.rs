@@ -5,7 +5,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use dvo360_benches::smoke;
+use dvo360_benches::{criterion_config, smoke};
 use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 
 /// Frames of the motion cycled through: five seconds at 30 frames/s.
@@ -38,14 +38,7 @@ fn render(c: &mut Criterion) {
 }
 
 fn config() -> Criterion {
-    let c = Criterion::default();
-    if smoke() {
-        c.sample_size(10)
-            .warm_up_time(Duration::from_millis(50))
-            .measurement_time(Duration::from_millis(100))
-    } else {
-        c.sample_size(30).measurement_time(Duration::from_secs(5))
-    }
+    criterion_config(30, Duration::from_secs(5))
 }
 
 criterion_group! { name = benches; config = config(); targets = render }
