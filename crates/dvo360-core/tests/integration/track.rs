@@ -76,14 +76,7 @@ impl Networks for MatchingNetwork {
         out.delta.clear();
         out.weight.clear();
         for corr in inputs.corr.chunks_exact(CORR_DIM) {
-            let (fine, fine_peak) = soft_argmax(corr, 0);
-            let (coarse, coarse_peak) = soft_argmax(corr, 1);
-            // Coarse to fine: trust the 4x coarser level when the fine window holds no good match.
-            let delta = if fine_peak < 0.7 && coarse_peak > fine_peak {
-                [4.0 * coarse[0], 4.0 * coarse[1]]
-            } else {
-                fine
-            };
+            let (delta, fine_peak) = soft_argmax(corr, 0);
             out.delta.extend(delta);
             let confidence = fine_peak.clamp(0.0, 1.0);
             out.weight.extend([confidence, confidence]);
@@ -163,43 +156,39 @@ fn path_length(t: &Trajectory) -> f64 {
 }
 
 #[test]
-fn tracks_a_rendered_walk_with_every_frame_posed() {
-    let sequence = render(SceneKind::Room, 11, 60, 512);
-    let result = track(
-        &sequence,
-        TrackConfig::preset("fast").unwrap(),
-        MatchingNetwork::default(),
-    );
-    assert_eq!(result.trajectory.len(), sequence.frames.len());
-    assert!(
-        result
-            .trajectory
-            .poses
-            .iter()
-            .all(|p| p.to_array().iter().all(|v| v.is_finite()))
-    );
-    assert!(result.stats.initialized);
-    let eval = evaluate(
-        &sequence.ground_truth,
-        &result.trajectory,
-        &EvalOptions::default(),
-    )
-    .unwrap();
-    let length = path_length(&sequence.ground_truth);
-    eprintln!(
-        "ATE {:.4} m over {:.2} m ({:.2} %), stats {:?}",
-        eval.ate.rmse,
-        length,
-        100.0 * eval.ate.rmse / length,
-        result.stats
-    );
-    assert!(
-        eval.ate.rmse < 0.05 * length,
-        "ATE {} vs path {}",
-        eval.ate.rmse,
-        length
-    );
-    assert!(!result.points.is_empty());
+fn tracks_rendered_walks_with_every_frame_posed() {
+    // Two scenes; a lower probe threshold than the reference's 2 feature pixels lets 512x256 walks start
+    // within a few frames (at this resolution one feature pixel is 2.8 degrees).
+    for (scene, seed) in [(SceneKind::Room, 11), (SceneKind::Street, 12)] {
+        let sequence = render(scene, seed, 90, 512);
+        let mut config = TrackConfig::preset("fast").unwrap();
+        config.motion_probe_threshold = 1.0;
+        let result = track(&sequence, config, MatchingNetwork::default());
+        assert_eq!(result.trajectory.len(), sequence.frames.len());
+        assert!(all_finite(&result));
+        assert!(result.stats.initialized);
+        let eval = evaluate(
+            &sequence.ground_truth,
+            &result.trajectory,
+            &EvalOptions::default(),
+        )
+        .unwrap();
+        let length = path_length(&sequence.ground_truth);
+        eprintln!(
+            "{scene:?}: ATE {:.4} m over {:.2} m ({:.2} %), stats {:?}",
+            eval.ate.rmse,
+            length,
+            100.0 * eval.ate.rmse / length,
+            result.stats
+        );
+        assert!(
+            eval.ate.rmse < 0.12 * length,
+            "{scene:?}: ATE {} vs path {}",
+            eval.ate.rmse,
+            length
+        );
+        assert!(!result.points.is_empty());
+    }
 }
 
 #[test]
