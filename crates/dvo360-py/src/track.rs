@@ -74,6 +74,22 @@ struct Outcome {
 }
 
 impl Outcome {
+    /// Runs the tracker's final iterations and keeps what the result object reports.
+    fn finish(tracker: AnyTracker, model: PathBuf, wall: Duration) -> PyResult<Self> {
+        let config = tracker.config().clone();
+        let backend = tracker.backend();
+        let result = tracker.finish().map_err(error::core)?;
+        Ok(Self {
+            trajectory: result.trajectory,
+            points: result.points,
+            stats: result.stats,
+            config,
+            backend,
+            model,
+            wall,
+        })
+    }
+
     fn into_result(self, py: Python<'_>, input: Option<&str>) -> PyResult<TrackResult> {
         let (timestamps, poses) = arrays::trajectory(py, &self.trajectory)?;
         let (points, colors) = arrays::points(py, &self.points)?;
@@ -199,18 +215,7 @@ pub fn track(
                 error::core_in(&context, e)
             })?;
         }
-        let config = tracker.config().clone();
-        let backend = tracker.backend();
-        let result = tracker.finish().map_err(error::core)?;
-        Ok(Outcome {
-            trajectory: result.trajectory,
-            points: result.points,
-            stats: result.stats,
-            config,
-            backend,
-            model,
-            wall: started.elapsed(),
-        })
+        Outcome::finish(tracker, model, started.elapsed())
     })?;
     outcome.into_result(py, Some(&input))
 }
@@ -316,18 +321,7 @@ impl Odometry {
             let tracker = self.lock()?.take().ok_or_else(|| {
                 PyRuntimeError::new_err("Odometry is closed (finish() or close() was called)")
             })?;
-            let config = tracker.config().clone();
-            let backend = tracker.backend();
-            let result = tracker.finish().map_err(error::core)?;
-            Ok(Outcome {
-                trajectory: result.trajectory,
-                points: result.points,
-                stats: result.stats,
-                config,
-                backend,
-                model: self.model.clone(),
-                wall,
-            })
+            Outcome::finish(tracker, self.model.clone(), wall)
         })?;
         outcome.into_result(py, None)
     }

@@ -19,10 +19,7 @@ pub fn write<W: Write>(trajectory: &Trajectory, mut out: W) -> std::io::Result<(
 /// The KITTI text of `trajectory`; see [`write()`].
 #[must_use]
 pub fn format(trajectory: &Trajectory) -> String {
-    let mut out = Vec::new();
-    // Writing to a Vec cannot fail, and the formatted numbers are ASCII.
-    let _ = write(trajectory, &mut out);
-    String::from_utf8_lossy(&out).into_owned()
+    super::format_with(trajectory, |t, out| write(t, out))
 }
 
 #[cfg(test)]

@@ -80,6 +80,17 @@ impl Trajectory {
     }
 }
 
+/// The text a writer such as [`tum::write`] produces, as a `String`.
+pub(crate) fn format_with(
+    trajectory: &Trajectory,
+    write: fn(&Trajectory, &mut Vec<u8>) -> std::io::Result<()>,
+) -> String {
+    let mut out = Vec::new();
+    // Writing to a Vec cannot fail, and the formatted numbers are ASCII.
+    let _ = write(trajectory, &mut out);
+    String::from_utf8_lossy(&out).into_owned()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
