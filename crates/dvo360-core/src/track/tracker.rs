@@ -144,6 +144,9 @@ struct Scratch {
     targets: Vec<[f64; 2]>,
     weights: Vec<[f64; 2]>,
     edges: Vec<Edge>,
+    /// The state before a BA call, restored if the call fails.
+    saved_poses: Vec<Se3>,
+    saved_patches: Vec<Patch>,
 }
 
 /// The odometry loop. Push frames with [`Tracker::push`], then call [`Tracker::finish`].
@@ -556,9 +559,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     fn correlate_edges(&mut self, ii: &[usize], jj: &[usize], kk: &[usize]) {
         let m = self.config.patches_per_frame;
         let slots = self.slots.len();
-        let coords: Vec<[[f32; 2]; PATCH_PIXELS]> = (0..kk.len())
-            .map(|e| self.reproject(ii[e], jj[e], kk[e]))
-            .collect();
+        // The previous call's buffer, refilled.
+        let mut coords = std::mem::take(&mut self.scratch.coords);
+        coords.clear();
+        coords.extend((0..kk.len()).map(|e| self.reproject(ii[e], jj[e], kk[e])));
         let stride = PATCH_PIXELS * FMAP_DIM;
         let edges: Vec<CorrEdge<'_>> = (0..kk.len())
             .map(|e| {
@@ -717,8 +721,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             ..ResidualParams::default()
         };
         params.damping.depth = BA_LAMBDA;
-        let saved_poses = self.poses[t0..n].to_vec();
-        let saved_patches = self.patches.clone();
+        self.scratch.saved_poses.clear();
+        self.scratch.saved_poses.extend_from_slice(&self.poses[t0..n]);
+        self.scratch.saved_patches.clear();
+        self.scratch.saved_patches.extend_from_slice(&self.patches);
         let observations = Observations {
             edges: &self.scratch.edges,
             targets: &self.scratch.targets,
@@ -742,8 +748,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 }
             }
             _ => {
-                self.poses[t0..n].copy_from_slice(&saved_poses);
-                self.patches = saved_patches;
+                self.poses[t0..n].copy_from_slice(&self.scratch.saved_poses);
+                self.patches.copy_from_slice(&self.scratch.saved_patches);
                 self.stats.ba_rollbacks += 1;
             }
         }
