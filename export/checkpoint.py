@@ -6,7 +6,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .encoder import DasFeat
+from .encoder import IMAP_DIM, DasFeat
 from .update import Update
 
 DROPPED_KEY = "update.lmbda"  # a training-only parameter the reference drops before loading
@@ -14,12 +14,16 @@ PREFIX = "module."  # DataParallel prefix, stripped by the reference
 
 
 class VONet(nn.Module):
-    """Module tree with the reference's names: ``patchify.{fnet,inet}.*`` and ``update.*`` (98 tensors)."""
+    """Module tree with the reference's names: ``patchify.{fnet,inet}.*`` and ``update.*`` (94 tensors).
 
-    def __init__(self):
+    ``dim`` is the width of the context features and of the update operator (the reference's 384); the
+    matching features keep 128 channels.
+    """
+
+    def __init__(self, dim: int = IMAP_DIM):
         super().__init__()
-        self.patchify = DasFeat()
-        self.update = Update()
+        self.patchify = DasFeat(imap_dim=dim)
+        self.update = Update(dim)
 
 
 class CheckpointError(ValueError):

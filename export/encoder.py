@@ -75,10 +75,10 @@ class DasFeat(nn.Module):
     already divided by 4.
     """
 
-    def __init__(self):
+    def __init__(self, fmap_dim: int = FMAP_DIM, imap_dim: int = IMAP_DIM):
         super().__init__()
-        self.fnet = SphericalEncoder(FMAP_DIM, "instance")
-        self.inet = SphericalEncoder(IMAP_DIM, "none")
+        self.fnet = SphericalEncoder(fmap_dim, "instance")
+        self.inet = SphericalEncoder(imap_dim, "none")
 
     def forward_stem(self, stem: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Both maps from already gathered stem samples ``(N, 3, 49, h1, w1)``."""
