@@ -2,15 +2,17 @@
 
     python -m export --checkpoint 360dvo.pth --out models/360dvo
     python -m export --random-init 0 --out /tmp/random0
+    python -m export --random-init 0 --dim 128 --fmap-dim 64 --out /tmp/random0-128
 """
 
 import argparse
 import sys
 from pathlib import Path
 
-from .checkpoint import CheckpointError, load_checkpoint, random_init
+from . import contract
+from .checkpoint import CheckpointError, load_checkpoint
 from .contract import sha256_file
-from .onnx_export import export_model, random_init_source
+from .onnx_export import export_model, random_init_source, random_model
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -18,11 +20,25 @@ def main(argv: list[str] | None = None) -> int:
     weights = parser.add_mutually_exclusive_group(required=True)
     weights.add_argument("--checkpoint", type=Path, help="official 360DVO state dict (e.g. 360dvo.pth)")
     weights.add_argument("--random-init", type=int, metavar="SEED", help="random weights, for tests")
+    parser.add_argument(
+        "--dim",
+        type=int,
+        metavar="D",
+        help=f"with --random-init: context (imap) and update width (default {contract.HIDDEN_DIM})",
+    )
+    parser.add_argument(
+        "--fmap-dim",
+        type=int,
+        metavar="F",
+        help=f"with --random-init: matching-feature (fmap) width (default {contract.FMAP_DIM})",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder, e.g. models/NAME")
     parser.add_argument("--name", help="model name in model.json (default: the output folder's name)")
     args = parser.parse_args(argv)
 
     if args.checkpoint is not None:
+        if args.dim is not None or args.fmap_dim is not None:
+            parser.error("--dim and --fmap-dim apply to --random-init only (a checkpoint has the reference's widths)")
         try:
             model = load_checkpoint(args.checkpoint)
         except CheckpointError as err:
@@ -30,13 +46,19 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         source = {"checkpoint": str(args.checkpoint), "sha256": sha256_file(args.checkpoint)}
     else:
-        model = random_init(args.random_init)
-        source = random_init_source(args.random_init)
+        dim = contract.HIDDEN_DIM if args.dim is None else args.dim
+        fmap_dim = contract.FMAP_DIM if args.fmap_dim is None else args.fmap_dim
+        for flag, value in (("--dim", dim), ("--fmap-dim", fmap_dim)):
+            if value < 1:
+                parser.error(f"{flag} {value}: expected a positive width")
+        model = random_model(args.random_init, dim, fmap_dim)
+        source = random_init_source(args.random_init, contract.ModelDims(fmap_dim, dim, dim))
 
-    meta = export_model(model, args.out, args.name or args.out.resolve().name, source)
+    meta = export_model(model, args.out, source, name=args.name)
     for graph in meta["graphs"].values():
         print(f"wrote {args.out / graph['file']}  sha256 {graph['sha256']}")
-    print(f"wrote {args.out / 'model.json'}")
+    dims = meta["dims"]
+    print(f"wrote {args.out / 'model.json'}  dims fmap {dims['fmap']}, imap {dims['imap']}, hidden {dims['hidden']}")
     return 0
 
 

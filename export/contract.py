@@ -1,11 +1,13 @@
 """The ONNX contract shared by every dvo360 model (learned or classic): names, dtypes, symbolic shapes, metadata.
 
 See ``export/README.md`` for the meaning of each tensor. ``describe_graph`` reads the declared inputs and outputs
-back from a written file, so ``model.json`` states exactly what the graphs declare.
+back from a written file, so ``model.json`` states exactly what the graphs declare. A model's channel widths are its
+own (``ModelDims``; the reference's are ``REFERENCE_DIMS``); only the correlation width is fixed.
 """
 
 import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import onnx
@@ -14,10 +16,46 @@ OPSET = 18
 IR_VERSION = 8  # the IR version that introduced opset 18; onnxruntime 1.31 reads IR <= 13
 MODEL_FORMAT = 1
 
+# The reference model's widths; a model trained at another width states its own in model.json's ``dims``.
 FMAP_DIM = 128
 IMAP_DIM = 384
 HIDDEN_DIM = 384
-CORR_DIM = 882
+CORR_DIM = 882  # 2 levels x 7x7 window x 3x3 patch pixels: the same for every model
+
+
+@dataclass(frozen=True)
+class ModelDims:
+    """Channel widths of a model: ``fmap`` ``N x fmap x h x w``, ``imap`` ``N x imap x h x w``, hidden state
+    ``E x hidden``. ``imap`` must equal ``hidden``: the update adds ``inp`` to ``net``."""
+
+    fmap: int
+    imap: int
+    hidden: int
+
+    def check(self, what: str) -> None:
+        """Raise ``ValueError`` naming ``what`` unless every width is a positive integer and imap == hidden."""
+        widths = {"fmap": self.fmap, "imap": self.imap, "hidden": self.hidden}
+        bad = {k: v for k, v in widths.items() if not isinstance(v, int) or isinstance(v, bool) or v < 1}
+        if bad:
+            raise ValueError(f"{what}: widths must be positive integers, got {bad}")
+        if self.imap != self.hidden:
+            raise ValueError(
+                f"{what}: imap width {self.imap} differs from hidden width {self.hidden}; "
+                "the update adds inp to net, so they must be equal"
+            )
+
+    def as_json(self) -> dict:
+        """``model.json``'s ``dims``: the three widths and the correlation width."""
+        return {"fmap": self.fmap, "imap": self.imap, "hidden": self.hidden, "corr": CORR_DIM}
+
+
+REFERENCE_DIMS = ModelDims(FMAP_DIM, IMAP_DIM, HIDDEN_DIM)
+
+# The width each graph tensor's channel axis (axis 1) must have: a ModelDims field, or "corr" for CORR_DIM.
+CHANNEL_WIDTHS = {
+    "encoder": {"fmap": "fmap", "imap": "imap"},
+    "update": {"net": "hidden", "inp": "imap", "corr": "corr", "net_out": "hidden"},
+}
 
 ENCODER_INPUTS = ("image", "stem_index")
 ENCODER_OUTPUTS = ("fmap", "imap")
@@ -107,8 +145,40 @@ def check_interface(path: Path, inputs: tuple[str, ...], outputs: tuple[str, ...
         raise RuntimeError(f"{path}: IR version {model.ir_version} is newer than onnxruntime 1.31 reads")
 
 
-def write_model_json(out_dir: Path, name: str, kind: str, description: str, source: dict, extra: dict) -> dict:
-    """Write ``out_dir/model.json`` describing ``encoder.onnx`` and ``update.onnx`` in ``out_dir``."""
+def check_dims(graphs: dict, dims: ModelDims, out_dir: Path) -> None:
+    """Raise ``ValueError`` unless every channel axis the graphs declare (``describe_graph`` of ``encoder`` and
+    ``update``) has the width ``dims`` gives it; the message names the file, the tensor, expected and found."""
+    widths = dims.as_json()
+    for graph, tensors in CHANNEL_WIDTHS.items():
+        desc = graphs[graph]
+        declared = {v["name"]: v["shape"] for v in desc["inputs"] + desc["outputs"]}
+        for tensor, field in tensors.items():
+            shape = declared.get(tensor)
+            found = shape[1] if shape is not None and len(shape) > 1 else None
+            if found != widths[field]:
+                raise ValueError(
+                    f"{Path(out_dir) / desc['file']}: {tensor} has {found} channels (shape {shape}), "
+                    f"expected dims.{field} = {widths[field]}"
+                )
+
+
+def write_model_json(
+    out_dir: Path,
+    name: str,
+    kind: str,
+    description: str,
+    source: dict,
+    extra: dict,
+    dims: ModelDims = REFERENCE_DIMS,
+) -> dict:
+    """Write ``out_dir/model.json`` describing ``encoder.onnx`` and ``update.onnx`` in ``out_dir``, a model of
+    widths ``dims`` (checked against the graphs' declared shapes)."""
+    dims.check(f"model {name!r}")
+    graphs = {
+        "encoder": describe_graph(out_dir / "encoder.onnx"),
+        "update": describe_graph(out_dir / "update.onnx"),
+    }
+    check_dims(graphs, dims, out_dir)
     meta = {
         "format": "dvo360-model",
         "format_version": MODEL_FORMAT,
@@ -123,7 +193,7 @@ def write_model_json(out_dir: Path, name: str, kind: str, description: str, sour
             "size_multiple": 16,
         },
         "feature_stride": 4,
-        "dims": {"fmap": FMAP_DIM, "imap": IMAP_DIM, "hidden": HIDDEN_DIM, "corr": CORR_DIM},
+        "dims": dims.as_json(),
         "patch_size": 3,
         "correlation": {
             "radius": 3,
@@ -138,10 +208,7 @@ def write_model_json(out_dir: Path, name: str, kind: str, description: str, sour
             "r, c in -3..3, for stem output (a, b); export.sphereconv.flat_stem_index",
         },
         "onnx": {"opset": OPSET, "ir_version": IR_VERSION, "dimensions": DIMENSIONS},
-        "graphs": {
-            "encoder": describe_graph(out_dir / "encoder.onnx"),
-            "update": describe_graph(out_dir / "update.onnx"),
-        },
+        "graphs": graphs,
         **extra,
     }
     (out_dir / "model.json").write_text(json.dumps(meta, indent=2) + "\n")

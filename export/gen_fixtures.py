@@ -11,12 +11,15 @@ Written (all ``.npy``, little-endian, C order):
   update graph's thirteen inputs. Case 0 is hand-made (edges without neighbours and single-edge groups included)
   with the correlation case above as ``corr``; cases 1 and 2 are shuffled, thinned sliding-window graphs with
   random dense inputs;
-- ``classic/`` and ``random_init_0/``: each model's encoder and update outputs for those inputs.
+- ``classic/`` and ``random_init_0/``: each model's encoder and update outputs for those inputs;
+  ``random_init_0_d64_f32/``: the same for a random model of other widths (context/update 64, matching 32), whose
+  update reads the first 64 columns of each case's ``net`` and ``inp``.
 
-``manifest.json`` lists every array with its shape and dtype, the models (``models/classic``, and
-``python -m export --random-init 0``), the tolerances, and checksums of the ``int32`` stem tables of larger
-resolutions, so that a runtime can check its own tables without storing them: ``sum`` is the plain sum of the
-entries, ``weighted`` is ``sum((i + 1) * t[i]) mod 2**64`` over the flat C-order position ``i``.
+``manifest.json`` lists every array with its shape and dtype, the models (``models/classic``,
+``python -m export --random-init 0`` and ``... --dim 64 --fmap-dim 32`` with its dims), the tolerances, and
+checksums of the ``int32`` stem tables of larger resolutions, so that a runtime can check its own tables without
+storing them: ``sum`` is the plain sum of the entries, ``weighted`` is ``sum((i + 1) * t[i]) mod 2**64`` over the
+flat C-order position ``i``.
 """
 
 import argparse
@@ -40,6 +43,7 @@ SHIFT = 4
 HASHED_SIZES = ((512, 1024), (960, 1920))
 SEED = 0
 RANDOM_INIT_SEED = 0
+NARROW_DIM, NARROW_FMAP_DIM = 64, 32  # widths of the fixtures' non-reference random model
 RELATIVE_TOLERANCE = 1e-4  # max |a - b| / max |b|, per tensor
 
 
@@ -133,7 +137,9 @@ def update_case_names(inputs: dict[str, np.ndarray]) -> list[str]:
 
 
 def model_outputs(model_dir: Path, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Encoder and update outputs of the model in ``model_dir`` on the fixture inputs, keyed by file stem."""
+    """Encoder and update outputs of the model in ``model_dir`` on the fixture inputs, keyed by file stem; a model
+    narrower than the reference reads the first ``dims.hidden`` columns of ``net`` and ``inp``."""
+    hidden = json.loads((model_dir / "model.json").read_text())["dims"]["hidden"]
     encoder = run(
         model_dir / "encoder.onnx",
         {"image": inputs["encoder_image"], "stem_index": inputs["stem_index_32x64"]},
@@ -142,6 +148,7 @@ def model_outputs(model_dir: Path, inputs: dict[str, np.ndarray]) -> dict[str, n
     outputs = {f"encoder_{n}": a for n, a in zip(contract.ENCODER_OUTPUTS, encoder)}
     for case in update_case_names(inputs):
         feeds = {name: inputs[f"{case}_{name}"] for name in contract.UPDATE_INPUTS}
+        feeds |= {name: np.ascontiguousarray(feeds[name][:, :hidden]) for name in ("net", "inp")}
         update = run(model_dir / "update.onnx", feeds, contract.UPDATE_OUTPUTS)
         outputs |= {f"{case}_{n}": a for n, a in zip(contract.UPDATE_OUTPUTS, update)}
     return outputs
@@ -161,11 +168,14 @@ def _describe(arrays: dict[str, np.ndarray], prefix: str = "") -> dict:
     return {f"{prefix}{k}.npy": {"shape": list(v.shape), "dtype": v.dtype.name} for k, v in arrays.items()}
 
 
-def write(out: Path, random_init_dir: Path) -> None:
-    """Write all fixtures and ``manifest.json`` into ``out``; ``random_init_dir`` holds the seed-0 export."""
+def write(out: Path, random_init_dir: Path, narrow_dir: Path) -> None:
+    """Write all fixtures and ``manifest.json`` into ``out``; ``random_init_dir`` holds the seed-0 export,
+    ``narrow_dir`` the seed-0 export at the narrow widths."""
     inputs = fixture_inputs()
     random_name = f"random_init_{RANDOM_INIT_SEED}"
-    outputs = {"classic": model_outputs(CLASSIC, inputs), random_name: model_outputs(random_init_dir, inputs)}
+    narrow_name = f"{random_name}_d{NARROW_DIM}_f{NARROW_FMAP_DIM}"
+    model_dirs = {"classic": CLASSIC, random_name: random_init_dir, narrow_name: narrow_dir}
+    outputs = {model: model_outputs(model_dir, inputs) for model, model_dir in model_dirs.items()}
     out.mkdir(parents=True, exist_ok=True)
     for name, array in inputs.items():
         np.save(out / f"{name}.npy", array)
@@ -175,11 +185,18 @@ def write(out: Path, random_init_dir: Path) -> None:
         for name, array in arrays.items():
             np.save(out / model / f"{name}.npy", array)
         files |= _describe(arrays, f"{model}/")
-    made_by = {"classic": "models/classic", random_name: f"python -m export --random-init {RANDOM_INIT_SEED}"}
+    made_by = {
+        "classic": "models/classic",
+        random_name: f"python -m export --random-init {RANDOM_INIT_SEED}",
+        narrow_name: f"python -m export --random-init {RANDOM_INIT_SEED} --dim {NARROW_DIM} "
+        f"--fmap-dim {NARROW_FMAP_DIM}",
+    }
     models = {}
-    for (model, command), model_dir in zip(made_by.items(), (CLASSIC, random_init_dir)):
-        graphs = json.loads((model_dir / "model.json").read_text())["graphs"]
-        models[model] = {"made_by": command, "onnx_sha256": {name: g["sha256"] for name, g in graphs.items()}}
+    for model, command in made_by.items():
+        meta = json.loads((model_dirs[model] / "model.json").read_text())
+        models[model] = {"made_by": command, "onnx_sha256": {name: g["sha256"] for name, g in meta["graphs"].items()}}
+        if model == narrow_name:
+            models[model]["dims"] = meta["dims"]
     manifest = {
         "generator": "python -m export.gen_fixtures",
         "seed": SEED,
@@ -197,12 +214,14 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m export.gen_fixtures", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
-    from .checkpoint import random_init
-    from .onnx_export import export_model, random_init_source
+    from .onnx_export import export_model, model_dims, random_init_source, random_model
 
     with tempfile.TemporaryDirectory() as tmp:
-        export_model(random_init(RANDOM_INIT_SEED), Path(tmp), "random-init", random_init_source(RANDOM_INIT_SEED))
-        write(args.out, Path(tmp))
+        reference, narrow = Path(tmp) / "reference", Path(tmp) / "narrow"
+        export_model(random_model(RANDOM_INIT_SEED), reference, random_init_source(RANDOM_INIT_SEED))
+        model = random_model(RANDOM_INIT_SEED, NARROW_DIM, NARROW_FMAP_DIM)
+        export_model(model, narrow, random_init_source(RANDOM_INIT_SEED, model_dims(model)))
+        write(args.out, reference, narrow)
     print(f"wrote {args.out}")
 
 

@@ -1,4 +1,9 @@
-"""Export of a ``VONet`` to ``encoder.onnx``, ``update.onnx`` and ``model.json`` (the contract of ``contract.py``)."""
+"""Export of a ``VONet`` of any width to ``encoder.onnx``, ``update.onnx`` and ``model.json`` (the contract of
+``contract.py``).
+
+``export_model(model, out, source)`` is the entry point for code that has a model in hand (a training script
+exporting its checkpoints); ``python -m export`` calls it for official checkpoints and random models.
+"""
 
 import warnings
 from pathlib import Path
@@ -6,9 +11,11 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
+from torch import nn
 
 from . import contract
-from .checkpoint import VONet
+from .checkpoint import VONet, random_init
+from .encoder import DasFeat
 from .graph import sliding_window_edges, update_inputs
 from .sphereconv import flat_stem_index
 
@@ -39,14 +46,31 @@ def _save(torch_module: torch.nn.Module, args: tuple, path: Path, inputs, output
     contract.check_interface(path, tuple(inputs), tuple(outputs))
 
 
-def trace_update_inputs() -> tuple[torch.Tensor, ...]:
-    """A small random edge graph in the update graph's input order (used for tracing)."""
+def model_dims(model: VONet) -> contract.ModelDims:
+    """The widths of ``model``, read from its layers: ``fmap`` and ``imap`` are the output channels of ``fnet`` and
+    ``inet``, ``hidden`` the update's state width. Raises ``ValueError`` if they cannot run (imap != hidden, or an
+    update whose correlation input is not 882 wide)."""
+    dims = contract.ModelDims(
+        fmap=model.patchify.fnet.conv2.out_channels,
+        imap=model.patchify.inet.conv2.out_channels,
+        hidden=model.update.norm.normalized_shape[0],
+    )
+    dims.check("VONet")
+    corr_width = model.update.corr[0].in_features
+    if corr_width != contract.CORR_DIM:
+        raise ValueError(f"VONet: the update reads {corr_width} correlation features, expected {contract.CORR_DIM}")
+    return dims
+
+
+def trace_update_inputs(dims: contract.ModelDims = contract.REFERENCE_DIMS) -> tuple[torch.Tensor, ...]:
+    """A small random edge graph in the update graph's input order for a model of widths ``dims`` (used for
+    tracing)."""
     ii, jj, kk = sliding_window_edges(TRACE_FRAMES, 4, 13)
     rng = np.random.default_rng(0)
     edges = len(kk)
     dense = {
-        "net": rng.standard_normal((edges, contract.HIDDEN_DIM)),
-        "inp": rng.standard_normal((edges, contract.HIDDEN_DIM)),
+        "net": rng.standard_normal((edges, dims.hidden)),
+        "inp": rng.standard_normal((edges, dims.imap)),
         "corr": rng.standard_normal((edges, contract.CORR_DIM)),
     }
     feeds = {k: v.astype(np.float32) for k, v in dense.items()} | update_inputs(ii, jj, kk)
@@ -71,7 +95,7 @@ def export_update(model: VONet, path: Path) -> None:
     """Write the update graph over a dynamic number of edges."""
     _save(
         model.update,
-        trace_update_inputs(),
+        trace_update_inputs(model_dims(model)),
         path,
         contract.UPDATE_INPUTS,
         contract.UPDATE_OUTPUTS,
@@ -79,22 +103,60 @@ def export_update(model: VONet, path: Path) -> None:
     )
 
 
-def random_init_source(seed: int) -> dict:
-    """``model.json`` source of a ``--random-init`` export."""
-    return {"random_init": f"random-init seed {seed}", "seed": seed}
+def random_init_source(seed: int, dims: contract.ModelDims = contract.REFERENCE_DIMS) -> dict:
+    """``model.json`` source of a ``--random-init`` export; the widths are added when they are not the reference's."""
+    source = {"random_init": f"random-init seed {seed}", "seed": seed}
+    if dims != contract.REFERENCE_DIMS:
+        source |= {"dim": dims.hidden, "fmap_dim": dims.fmap}
+    return source
 
 
-def export_model(model: VONet, out_dir: Path, name: str, source: dict) -> dict:
-    """Export both graphs of ``model`` into ``out_dir`` and write its ``model.json``; returns the metadata."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+def random_model(
+    seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = contract.FMAP_DIM
+) -> VONet:
+    """A random ``VONet`` of context/update width ``dim`` and matching width ``fmap_dim``, in eval mode.
+
+    At the reference widths this is ``checkpoint.random_init(seed)``; at others the same recipe: the modules drawn
+    under ``torch.manual_seed(seed)`` (``VONet(dim)``, then ``DasFeat(fmap_dim, dim)`` in place of its encoders
+    when ``fmap_dim`` is not 128), LayerNorm scales and offsets perturbed away from 1 and 0.
+    """
+    contract.ModelDims(fmap_dim, dim, dim).check("random model")
+    if (dim, fmap_dim) == (contract.HIDDEN_DIM, contract.FMAP_DIM):
+        return random_init(seed)
+    torch.manual_seed(seed)
+    model = VONet(dim)
+    if fmap_dim != contract.FMAP_DIM:
+        model.patchify = DasFeat(fmap_dim, dim)
+    with torch.no_grad():
+        for module in model.modules():
+            if isinstance(module, nn.LayerNorm):
+                module.weight.add_(0.1 * torch.randn_like(module.weight))
+                module.bias.add_(0.1 * torch.randn_like(module.bias))
+    return model.eval()
+
+
+DESCRIPTION = (
+    "360DVO networks: DAS-Feat (SphereResNet fnet/inet) and the update operator, exported in float32. "
+    "The reference runs them under fp16 autocast; expect differences at the 1e-3 relative level."
+)
+
+
+def export_model(model: VONet, out: Path, source: dict, *, name: str | None = None) -> dict:
+    """Export ``model`` (a ``VONet`` of any width) into the folder ``out`` as ``encoder.onnx``, ``update.onnx`` and
+    ``model.json``, and return the ``model.json`` metadata.
+
+    ``source`` is stored as ``model.json``'s ``source`` (JSON values only), e.g. ``{"checkpoint": path, "sha256":
+    hex}`` or a training run's description; ``name`` defaults to the folder's name. ``dims`` is read from the model
+    (``model_dims``) and checked against the exported graphs. The model is put in eval mode; its weights are not
+    changed. Raises ``ValueError`` for widths the runtime cannot run (imap != hidden).
+    """
+    out = Path(out)
+    dims = model_dims(model)
+    out.mkdir(parents=True, exist_ok=True)
     model = model.eval()
     with torch.no_grad():
-        export_encoder(model, out_dir / "encoder.onnx")
-        export_update(model, out_dir / "update.onnx")
-    description = (
-        "360DVO networks: DAS-Feat (SphereResNet fnet/inet) and the update operator, exported in float32. "
-        "The reference runs them under fp16 autocast; expect differences at the 1e-3 relative level."
-    )
+        export_encoder(model, out / "encoder.onnx")
+        export_update(model, out / "update.onnx")
     extra = {
         "training_free": False,
         "parameters": {
@@ -103,7 +165,8 @@ def export_model(model: VONet, out_dir: Path, name: str, source: dict) -> dict:
             "update": _count(model.update),
         },
     }
-    return contract.write_model_json(out_dir, name, "learned", description, source, extra)
+    name = name or out.resolve().name
+    return contract.write_model_json(out, name, "learned", DESCRIPTION, source, extra, dims)
 
 
 def _count(module: torch.nn.Module) -> int:

@@ -35,7 +35,7 @@ def session(path: Path) -> ort.InferenceSession:
 def exported(tmp_path_factory):
     out = tmp_path_factory.mktemp("random_init")
     model = random_init(SEED)
-    meta = export_model(model, out, "random", random_init_source(SEED))
+    meta = export_model(model, out, random_init_source(SEED), name="random")
     return model, out, meta
 
 
@@ -129,7 +129,7 @@ def test_committed_random_init_fixtures_are_reproduced(root, tmp_path):
         assert committed.dtype == array.dtype and committed.shape == array.shape, name
         np.testing.assert_allclose(committed, array, rtol=1e-6, atol=1e-6, err_msg=name)
     model_dir = tmp_path / "random0"
-    export_model(random_init(0), model_dir, "random0", random_init_source(0))
+    export_model(random_init(0), model_dir, random_init_source(0))
     for name, array in model_outputs(model_dir, inputs).items():
         committed = np.load(data / "random_init_0" / f"{name}.npy")
         assert relative_error(array, committed) < manifest["tolerance"]["relative_to_max_abs"], name
