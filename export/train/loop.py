@@ -1,0 +1,185 @@
+"""The training loop: optimiser, schedule, checkpoints, logging and the command line (``python -m export.train``).
+
+Checkpoints (``OUT/checkpoint.pt``, written atomically every ``--checkpoint-minutes`` and at the end) hold the
+model, optimiser and schedule state, the step, the settings and the wall time so far; a run started again with
+the same ``--out`` continues from it. Randomness is seeded: the patch choice and initial inverse ranges of step
+``s`` come from a generator seeded by ``(seed, s)``, and the clip stream from a generator seeded by ``(seed,
+first step of the run)``, so a run is reproducible for a given sequence of resumptions. Works on CPU and CUDA
+(``--device``) with the same code.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+
+from ..checkpoint import VONet
+from .ba import BaSettings
+from .data import ClipSource
+from .model import GraphSettings, unroll
+
+CHECKPOINT = "checkpoint.pt"
+LOG = "log.jsonl"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size {text!r}: expected WIDTHxHEIGHT, e.g. 512x256") from None
+    if w <= 0 or h <= 0 or w % 16 or h % 16:
+        raise argparse.ArgumentTypeError(f"size {text!r}: width and height must be positive multiples of 16")
+    return w, h
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m export.train", description="Train DAS-Feat and the update operator")
+    p.add_argument("--out", type=Path, required=True, help="run folder: checkpoint, log, exported model")
+    p.add_argument("--steps", type=int, default=20000, help="total optimiser steps of the schedule")
+    p.add_argument("--dim", type=int, default=128, help="width of the context features and update operator")
+    p.add_argument("--patches", type=int, default=48, help="patches per frame")
+    p.add_argument("--frames", type=int, default=8, help="frames per clip")
+    p.add_argument("--init-frames", type=int, default=5, help="frames connected from the first step")
+    p.add_argument("--update-steps", type=int, default=8, help="update-operator steps per clip")
+    p.add_argument("--size", type=parse_size, default=(512, 256), help="render size WIDTHxHEIGHT")
+    p.add_argument("--lr", type=float, default=3e-4, help="peak learning rate (one-cycle, linear)")
+    p.add_argument("--weight-decay", type=float, default=1e-6)
+    p.add_argument("--clip-grad", type=float, default=10.0)
+    p.add_argument("--structure-only", type=int, default=300, help="first steps with ground-truth poses")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads for torch (0: torch's default)")
+    p.add_argument("--max-minutes", type=float, default=0.0, help="stop (with a checkpoint) after this wall time")
+    p.add_argument("--checkpoint-minutes", type=float, default=10.0)
+    p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--stop-at", type=int, default=0, help="stop at this step (0: --steps)")
+    return p
+
+
+def _settings(args) -> dict:
+    return {
+        key: (list(value) if isinstance(value, tuple) else value)
+        for key, value in vars(args).items()
+        if key not in {"out", "device", "threads", "max_minutes", "checkpoint_minutes", "log_every", "stop_at"}
+    }
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def train(args) -> dict:
+    """Runs (or continues) the training described by ``args``; returns the final checkpoint state."""
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / CHECKPOINT
+    torch.manual_seed(args.seed)
+    model = VONet(args.dim).to(device)
+    optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(
+        optimiser, max_lr=args.lr, total_steps=args.steps, pct_start=0.01, anneal_strategy="linear",
+        cycle_momentum=False,
+    )
+    step, wall = 0, 0.0
+    if path.exists():
+        state = torch.load(path, map_location=device, weights_only=False)
+        saved = state["settings"]
+        if saved != _settings(args):
+            changed = {k: (saved.get(k), v) for k, v in _settings(args).items() if saved.get(k) != v}
+            raise SystemExit(f"{path}: the run was started with other settings (saved, given): {changed}")
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        schedule.load_state_dict(state["schedule"])
+        step, wall = state["step"], state["wall_seconds"]
+        print(f"train: continuing {path} at step {step} ({wall / 60:.1f} min so far)", flush=True)
+    graph = GraphSettings(patches=args.patches, init_frames=args.init_frames, steps=args.update_steps)
+    ba = BaSettings()
+    stop_at = min(args.stop_at or args.steps, args.steps)
+    clips = ClipSource(seed=args.seed * 1_000_003 + step, frames=args.frames, size=tuple(args.size))
+    model.train()
+    started = time.monotonic()
+    last_save = started
+    log = (args.out / LOG).open("a")
+
+    def snapshot() -> dict:
+        return {
+            "model": model.state_dict(),
+            "optimiser": optimiser.state_dict(),
+            "schedule": schedule.state_dict(),
+            "step": step,
+            "wall_seconds": wall + time.monotonic() - started,
+            "settings": _settings(args),
+            "graph": asdict(graph),
+            "hardware": f"{device.type}, {torch.get_num_threads()} threads",
+        }
+
+    window: list[float] = []
+    while step < stop_at:
+        t = time.monotonic()
+        clip = clips.next()
+        generator = torch.Generator().manual_seed(args.seed * 1_000_003 + step)
+        structure_only = step < args.structure_only
+        loss, logs = unroll(model, clip, graph, generator, structure_only, ba)
+        optimiser.zero_grad(set_to_none=True)
+        if torch.isfinite(loss):
+            loss.backward()
+            norm = torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip_grad)
+            if torch.isfinite(norm):
+                optimiser.step()
+        schedule.step()
+        step += 1
+        window.append(time.monotonic() - t)
+        if step % args.log_every == 0 or step == stop_at:
+            last = logs[-1]
+            record = {
+                "step": step,
+                "loss": float(loss),
+                "flow_px": last.flow,
+                "translation": last.translation,
+                "rotation_deg": math.degrees(last.rotation),
+                "edges": last.edges,
+                "structure_only": structure_only,
+                "lr": schedule.get_last_lr()[0],
+                "seconds_per_step": sum(window) / len(window),
+                "clip": clip.name,
+            }
+            window.clear()
+            log.write(json.dumps(record) + "\n")
+            log.flush()
+            print(
+                f"step {step:6d}  loss {record['loss']:8.3f}  flow {last.flow:6.2f} px  "
+                f"t {last.translation:.4f}  r {record['rotation_deg']:.3f} deg  "
+                f"{record['seconds_per_step']:.2f} s/step",
+                flush=True,
+            )
+        now = time.monotonic()
+        if now - last_save >= 60 * args.checkpoint_minutes:
+            save_checkpoint(path, snapshot())
+            last_save = now
+        if args.max_minutes and now - started >= 60 * args.max_minutes:
+            print(f"train: stopping after {args.max_minutes} min at step {step}", flush=True)
+            break
+    state = snapshot()
+    save_checkpoint(path, state)
+    log.close()
+    return state
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    train(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,249 @@
+"""Training code: the differentiable ODBA (against the Rust backend's fixture, central differences, convergence,
+gradients), the correlation (against the numpy version the runtime fixtures come from), clips, and a few
+seeded training steps whose loss must fall.
+
+Tolerances: float64 throughout except the training steps. Jacobians vs central differences (h = 1e-6): 1e-6
+relative per row. Fixture reproduction: 1e-12 relative (same code, same inputs). Correlation vs numpy (float32,
+different summation order): 1e-4 absolute on values of order 10.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from export import correlation as np_corr
+from export.checkpoint import VONet
+from export.train import ba, ba_fixture, corr, geometry, loop
+from export.train.data import make_clip
+from export.train.geometry import Intrinsics
+from export.train.model import GraphSettings, unroll
+
+
+def _numbers(text: str) -> list[float]:
+    out = []
+    for line in text.splitlines():
+        if line.startswith("#"):
+            continue
+        for field in line.split()[1:] if line.split() and line.split()[0].isalpha() else line.split():
+            try:
+                out.append(float(field))
+            except ValueError:
+                pass
+    return out
+
+
+@pytest.mark.parametrize("mode", sorted(ba_fixture.MODES))
+def test_bundle_adjustment_reproduces_the_committed_rust_parity_fixture(mode):
+    committed = (ba_fixture.FIXTURE_DIR / f"{mode}.txt").read_text()
+    fresh = ba_fixture.render(ba_fixture.problem(), mode)
+    a, b = np.array(_numbers(committed)), np.array(_numbers(fresh))
+    assert a.shape == b.shape
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-15)
+
+
+def _random_edges(rng, count, k):
+    rot = torch.tensor(ba_fixture.quaternion_to_matrix(rng.normal(size=(2, 4)) * [0.2, 0.2, 0.2, 1]))
+    rot = rot / torch.linalg.det(rot)[:, None, None] ** (1 / 3)
+    tra = torch.tensor(rng.normal(scale=0.3, size=(2, 3)))
+    centres = torch.tensor(np.stack([rng.uniform(0, 2 * k.cx, count), rng.uniform(3, 2 * k.cy - 3, count)], -1))
+    d = torch.tensor(rng.uniform(0.2, 1.5, count))
+    return rot, tra, centres, d
+
+
+def test_edge_jacobians_match_central_differences():
+    rng = np.random.default_rng(3)
+    k = Intrinsics.equirect(40, 80)
+    count = 50
+    rot, tra, centres, d = _random_edges(rng, count, k)
+    ii = torch.zeros(count, dtype=torch.long)
+    jj = torch.ones(count, dtype=torch.long)
+    kk = torch.arange(count)
+    target = torch.zeros(count, 2, dtype=torch.float64)
+    settings = ba.BaSettings()
+    _, _, j_i, j_j, j_d = ba.linearize(rot, tra, centres, d, ii, jj, kk, target, k, settings)
+
+    def pixels(r, t, dd):
+        residual, *_ = ba.linearize(r, t, centres, dd, ii, jj, kk, target, k, settings)
+        return -residual  # target is 0, so this is pi(X_j), longitude wrapped
+
+    h = 1e-6
+    for frame, jac in ((0, j_i), (1, j_j)):
+        numeric = torch.zeros_like(jac)
+        for c in range(6):
+            xi = torch.zeros(2, 6, dtype=torch.float64)
+            xi[frame, c] = h
+            diff = pixels(*geometry.retract(rot, tra, xi), d) - pixels(*geometry.retract(rot, tra, -xi), d)
+            diff[:, 0] = geometry.wrap_dx(diff[:, 0], k.width)
+            numeric[:, :, c] = diff / (2 * h)
+        err = (numeric - jac).norm(dim=-1)  # per row (E, 2)
+        assert bool((err <= 1e-6 * jac.norm(dim=-1)).all()), (frame, float((err / jac.norm(dim=-1)).max()))
+    step = h * d
+    numeric = pixels(rot, tra, d + step) - pixels(rot, tra, d - step)
+    numeric[:, 0] = geometry.wrap_dx(numeric[:, 0], k.width)
+    numeric = numeric / (2 * step[:, None])
+    assert float((numeric - j_d).norm(dim=-1).max()) <= 1e-6 * float(j_d.norm(dim=-1).max())
+
+
+def test_exponential_matches_the_closed_form_and_is_smooth_at_zero():
+    xi = torch.tensor([[0.1, -0.2, 0.3, 0.4, -0.1, 0.2], [1e-9, 0, 0, 1e-7, 0, 0]], dtype=torch.float64)
+    r, t = geometry.se3_exp(xi)
+    omega = xi[0, 3:]
+    theta = float(omega.norm())
+    w = geometry.hat(omega)
+    expected = torch.eye(3, dtype=torch.float64) + math.sin(theta) / theta * w + (1 - math.cos(theta)) / theta**2 * w @ w
+    torch.testing.assert_close(r[0], expected, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(r[0] @ r[0].T, torch.eye(3, dtype=torch.float64), rtol=0, atol=1e-12)
+    torch.testing.assert_close(t[1], xi[1, :3], rtol=0, atol=1e-12)
+    zero = torch.zeros(6, dtype=torch.float64, requires_grad=True)
+    r0, t0 = geometry.se3_exp(zero)
+    (r0.sum() + t0.sum()).backward()
+    assert bool(torch.isfinite(zero.grad).all())
+
+
+def test_bundle_adjustment_recovers_poses_up_to_scale_from_exact_targets():
+    p = ba_fixture.problem()
+    k = p["intrinsics"]
+    rng = np.random.default_rng(1)
+    edges = torch.tensor(p["edges"])
+    true_rot = torch.tensor(ba_fixture.quaternion_to_matrix(p["quats"]))
+    true_tra = torch.tensor(p["trans"]) * 0
+    true_tra[:, 0] = torch.arange(6) * 0.15
+    true_d = torch.tensor(rng.uniform(0.3, 1.2, len(p["centres"])))
+    centres = torch.tensor(p["centres"])
+    target = geometry.reproject(true_rot, true_tra, centres[edges[:, 2]][:, None], true_d[edges[:, 2]][:, None],
+                                edges[:, 0], edges[:, 1], k)[:, 0]
+    weight = torch.ones_like(target)
+    tra = true_tra + torch.cat([torch.zeros(1, 3), torch.tensor(rng.normal(scale=0.02, size=(5, 3)))])
+    settings = ba.BaSettings(iterations=15)
+    rot, tra, d = ba.bundle_adjust(true_rot, tra, centres, true_d.clone(), edges[:, 0], edges[:, 1], edges[:, 2],
+                                   target, weight, 1, 6, k, settings)
+    # Monocular: the solution is exact up to the free scale (pose 0 fixes only the frame).
+    scale = float((tra * true_tra).sum() / (true_tra * true_tra).sum())
+    assert 0.5 < scale < 2
+    assert float((tra - scale * true_tra).norm(dim=-1).max()) < 1e-6
+    assert float(((d * scale - true_d) / true_d).abs().max()) < 1e-5
+    torch.testing.assert_close(rot, true_rot, rtol=0, atol=1e-6)
+
+
+def test_bundle_adjustment_gradients_reach_targets_and_weights():
+    p = ba_fixture.problem()
+    sub = p["edges"][:40]
+    k = p["intrinsics"]
+    edges = torch.tensor(sub)
+    rot = torch.tensor(ba_fixture.quaternion_to_matrix(p["quats"]))
+    tra = torch.tensor(p["trans"])
+    centres = torch.tensor(p["centres"])
+    d = torch.tensor(p["inverse_range"])
+    target = torch.tensor(p["target"][:40], requires_grad=True)
+    weight = torch.tensor(p["weight"][:40] + 0.1, requires_grad=True)
+    settings = ba.BaSettings(iterations=1)
+
+    def f(target, weight):
+        r, t, dd = ba.bundle_adjust(rot, tra, centres, d, edges[:, 0], edges[:, 1], edges[:, 2], target, weight,
+                                    1, 6, k, settings)
+        return t[1:].sum() + dd.sum()
+
+    assert torch.autograd.gradcheck(f, (target, weight), eps=1e-6, atol=1e-5, fast_mode=True)
+
+
+def _corr_inputs(seed=0, t=3, c=16, h=12, w=20, e=25):
+    rng = np.random.default_rng(seed)
+    fmaps = rng.standard_normal((t, c, h, w)).astype(np.float32)
+    gmap = rng.standard_normal((10, c, 3, 3)).astype(np.float32)
+    kk, jj = rng.integers(0, 10, e), rng.integers(0, t, e)
+    coords = np.empty((e, 2, 3, 3), dtype=np.float32)
+    coords[:, 0] = rng.uniform(-3, w + 3, (e, 3, 3))
+    coords[:, 1] = rng.uniform(-2, h + 2, (e, 3, 3))
+    return gmap, fmaps, coords, kk, jj
+
+
+def test_correlation_matches_the_numpy_version_without_wrap():
+    gmap, fmaps, coords, kk, jj = _corr_inputs()
+    expected = np_corr.correlation(gmap, fmaps, coords, kk, jj)
+    found = corr.correlation(*(torch.from_numpy(v) for v in (gmap, fmaps, coords, kk, jj)), wrap=False)
+    np.testing.assert_allclose(found.numpy(), expected, rtol=0, atol=1e-4)
+
+
+def test_seam_aware_correlation_equals_correlation_on_horizontally_tiled_maps():
+    gmap, fmaps, coords, kk, jj = _corr_inputs(seed=1)
+    w = fmaps.shape[-1]
+    # Level 1 pools 4x4 cells, so tiling is exact at both levels when w is a multiple of 4.
+    tiled = np.concatenate([fmaps, fmaps, fmaps], axis=-1)
+    shifted = coords.copy()
+    shifted[:, 0] += w
+    expected = np_corr.correlation(gmap, tiled, shifted, kk, jj)
+    found = corr.correlation(*(torch.from_numpy(v) for v in (gmap, fmaps, coords, kk, jj)), wrap=True)
+    np.testing.assert_allclose(found.numpy(), expected, rtol=0, atol=1e-4)
+
+
+def test_correlation_gradients_match_finite_differences():
+    gmap, fmaps, coords, kk, jj = _corr_inputs(seed=2, t=2, c=3, h=8, w=12, e=6)
+    g = torch.tensor(gmap, dtype=torch.float64, requires_grad=True)
+    f = torch.tensor(fmaps, dtype=torch.float64, requires_grad=True)
+    c = torch.tensor(coords, dtype=torch.float64)
+    fn = lambda a, b: corr.correlation(a, b, c, torch.tensor(kk), torch.tensor(jj), wrap=True)  # noqa: E731
+    assert torch.autograd.gradcheck(fn, (g, f), eps=1e-6, atol=1e-6, fast_mode=True)
+
+
+def _tiny_clip(frames=5):
+    import dvo360_rs.synth
+
+    seq = dvo360_rs.synth.render(frames=2 * frames, scene="room", motion="easy", size=(128, 64), seed=900_001)
+    idx = np.arange(0, 2 * frames, 2)
+    return make_clip(seq.frames[idx], seq.inverse_range[idx], seq.poses[idx], "tiny")
+
+
+def test_clip_poses_are_relative_to_the_first_frame_and_scaled():
+    clip = _tiny_clip()
+    torch.testing.assert_close(clip.rotation[0], torch.eye(3), rtol=0, atol=1e-6)
+    torch.testing.assert_close(clip.translation[0], torch.zeros(3), rtol=0, atol=1e-6)
+    hit = clip.inverse_range[clip.inverse_range > 0]
+    assert abs(float(torch.quantile(hit, 0.98)) - 1 / 0.7) < 0.05
+    assert clip.images.shape == (5, 3, 64, 128)
+    assert float(clip.images.min()) >= -0.5 and float(clip.images.max()) <= 1.5
+
+
+def test_a_few_training_steps_lower_the_loss():
+    torch.manual_seed(0)
+    clip = _tiny_clip()
+    model = VONet(32)
+    settings = GraphSettings(patches=8, init_frames=4, steps=3)
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
+    losses = []
+    for step in range(12):
+        generator = torch.Generator().manual_seed(7)  # the same patches every step: only the weights change
+        loss, logs = unroll(model, clip, settings, generator, structure_only=False)
+        assert len(logs) == 3 and all(math.isfinite(l.flow) for l in logs)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss))
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3]), losses
+
+
+def test_training_checkpoints_and_resumes(tmp_path, monkeypatch):
+    from export.train import data
+
+    clip = _tiny_clip(frames=4)
+
+    class FixedClips:
+        def __init__(self, **_):
+            pass
+
+        def next(self):
+            return clip
+
+    monkeypatch.setattr(loop, "ClipSource", FixedClips)
+    argv = ["--out", str(tmp_path), "--steps", "4", "--dim", "32", "--patches", "8", "--frames", "4",
+            "--init-frames", "3", "--update-steps", "3", "--size", "128x64", "--structure-only", "1", "--log-every", "1"]
+    state = loop.train(loop.build_parser().parse_args(argv + ["--stop-at", "2"]))
+    assert state["step"] == 2
+    state = loop.train(loop.build_parser().parse_args(argv))
+    assert state["step"] == 4
+    lines = (tmp_path / loop.LOG).read_text().splitlines()
+    assert [__import__("json").loads(l)["step"] for l in lines] == [1, 2, 3, 4]
+    with pytest.raises(SystemExit, match="other settings"):
+        loop.train(loop.build_parser().parse_args([a if a != "32" else "64" for a in argv]))
+    assert data.TRAIN_SEED_BASE >= 1000  # validation seeds stay below it
