@@ -11,12 +11,13 @@ export ORT_DYLIB_PATH ?= $(CURDIR)/$(VENV)/ort/libonnxruntime.so
 # runtime-loading crates.
 CORE_DENIED := wgpu|naga|pyo3|clap|anyhow|ort|ffmpeg|image|criterion
 
-.PHONY: help setup setup-system setup-python build demo test lint test-rust test-python check-layers bench clean
+.PHONY: help setup setup-system setup-python build demo test lint test-rust test-python check-layers bench train clean
 
 help:
 	@echo "make demo   - set up, then run the main job on the built-in example"
 	@echo "make test   - set up, then run every check and test"
 	@echo "make bench  - run the criterion benchmarks"
+	@echo "make train  - continue training the learned model for TRAIN_MINUTES (default 60), then export it"
 
 setup: setup-system setup-python
 
@@ -42,6 +43,20 @@ demo: build
 		--ply $(DEMO_OUT)/points.ply
 	./target/release/dvo360 eval $(DEMO_SEQ)/groundtruth.tum $(DEMO_OUT)/trajectory.tum
 	@echo "demo: trajectory, plot, points and statistics are in $(DEMO_OUT)/"
+
+# Training of the learned model (export/train/README.md): continues the committed run for TRAIN_MINUTES of wall
+# time (checkpointing every 8 minutes), then exports it to models/$(TRAIN_NAME) with its model card.
+TRAIN_NAME := das128
+TRAIN_RUN := export/runs/$(TRAIN_NAME)
+TRAIN_MINUTES ?= 60
+TRAIN_DEVICE ?= cpu
+TRAIN_ARGS := --steps 20000 --dim 128 --patches 32 --frames 7 --init-frames 5 --update-steps 7 \
+	--structure-only 200 --lr 3e-4 --seed 0
+
+train: setup
+	$(PY) -m export.train --out $(TRAIN_RUN) $(TRAIN_ARGS) --device $(TRAIN_DEVICE) --checkpoint-minutes 8 \
+		--max-minutes $(TRAIN_MINUTES)
+	$(PY) -m export.train.export $(TRAIN_RUN) models/$(TRAIN_NAME)
 
 lint: setup
 	cargo fmt --all -- --check

@@ -143,7 +143,7 @@ def train(args) -> dict:
             last = logs[-1]
             record = {
                 "step": step,
-                "loss": float(loss),
+                "loss": float(loss.detach()),
                 "flow_px": last.flow,
                 "translation": last.translation,
                 "rotation_deg": math.degrees(last.rotation),

@@ -1,0 +1,109 @@
+"""Export a training run's checkpoint as a runtime model folder, with its model card.
+
+``python -m export.train.export RUN OUT`` reads ``RUN/checkpoint.pt`` and ``RUN/log.jsonl`` and writes
+``OUT/{encoder.onnx, update.onnx, model.json, README.md}``. ``model.json``'s ``source`` records the run: its
+settings, step, wall time, hardware and the checkpoint's sha256. The model card states the data, steps, wall
+time, hardware and the final losses (means over the last ``--last`` logged steps); the validation table is
+added by ``python -m export.train.validate --card OUT/README.md``.
+"""
+
+import argparse
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import torch
+
+from ..checkpoint import VONet
+from ..onnx_export import export_model
+from .data import MOTIONS, SCENES, TRAIN_SEED_BASE
+from .loop import CHECKPOINT, LOG
+
+VALIDATION_MARK = "## Validation"
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def load_run(run: Path) -> tuple[VONet, dict]:
+    """The model of ``run``'s checkpoint (eval mode) and the checkpoint state."""
+    path = run / CHECKPOINT
+    if not path.is_file():
+        raise SystemExit(f"{path}: no checkpoint (expected the output folder of python -m export.train)")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    model = VONet(state["settings"]["dim"])
+    model.load_state_dict(state["model"])
+    return model.eval(), state
+
+
+def final_losses(run: Path, last: int) -> dict:
+    """Means of the last ``last`` logged records (pose-supervised steps only, when there are any)."""
+    records = [json.loads(line) for line in (run / LOG).read_text().splitlines() if line.strip()]
+    posed = [r for r in records if not r["structure_only"]] or records
+    tail = posed[-last:]
+    keys = ("loss", "flow_px", "translation", "rotation_deg", "seconds_per_step")
+    return {k: sum(r[k] for r in tail) / len(tail) for k in keys} | {"records": len(tail)}
+
+
+def model_card(name: str, state: dict, losses: dict) -> str:
+    s = state["settings"]
+    hours = state["wall_seconds"] / 3600
+    return f"""# {name}
+
+A learned 360DVO model (DAS-Feat encoders and update operator of width {s['dim']}, matching features 128 wide)
+trained by `python -m export.train` on sequences from dvo360's own renderer only.
+
+| | |
+|---|---|
+| data | `dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure changes 30 %, motion blur 20 %; render seeds from {TRAIN_SEED_BASE} on (validation uses seeds below 1000); {s['size'][0]}x{s['size'][1]}, clips of {s['frames']} frames, frame step 1-2 |
+| graph | {s['patches']} patches per frame, {s['init_frames']} frames connected at the start, {s['update_steps']} update steps per clip, ODBA 2 iterations per step |
+| optimiser | AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient clip {s['clip_grad']}; first {s['structure_only']} steps structure-only |
+| steps done | {state['step']} of {s['steps']} |
+| wall time | {hours:.2f} h |
+| hardware | {state['hardware']} |
+| final losses | loss {losses['loss']:.3f}, flow {losses['flow_px']:.2f} px, translation {losses['translation']:.4f}, rotation {losses['rotation_deg']:.3f} deg (means of the last {losses['records']} logged steps); {losses['seconds_per_step']:.1f} s per step |
+| seed | {s['seed']} |
+
+Reproduce: `python -m export.train --out RUN {' '.join(f'--{k.replace("_", "-")} {v}' for k, v in s.items() if k in ('steps', 'dim', 'patches', 'frames', 'init_frames', 'update_steps', 'structure_only', 'lr', 'seed'))}`
+(resumable: run it again with the same `--out` to continue), then `python -m export.train.export RUN OUT`.
+
+{VALIDATION_MARK}
+
+Not yet validated: run `python -m export.train.validate --card {name}/README.md`.
+"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m export.train.export", description=__doc__.split("\n")[0])
+    parser.add_argument("run", type=Path, help="the training run folder (--out of python -m export.train)")
+    parser.add_argument("out", type=Path, help="model folder to write")
+    parser.add_argument("--last", type=int, default=20, help="logged steps averaged for the final losses")
+    args = parser.parse_args(argv)
+    model, state = load_run(args.run)
+    source = {
+        "trained": True,
+        "trainer": "export/train",
+        "run": str(args.run),
+        "checkpoint_sha256": _sha256(args.run / CHECKPOINT),
+        "step": state["step"],
+        "wall_seconds": round(state["wall_seconds"], 1),
+        "hardware": state["hardware"],
+        "settings": state["settings"],
+    }
+    export_model(model, args.out, source)
+    losses = final_losses(args.run, args.last)
+    if not all(math.isfinite(v) for v in losses.values()):
+        raise SystemExit(f"{args.run}: the logged losses are not finite")
+    (args.out / "README.md").write_text(model_card(args.out.resolve().name, state, losses))
+    print(f"exported {args.run} (step {state['step']}) to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
