@@ -1,6 +1,6 @@
 //! End-to-end tests of `dvo360 track` with the shipped classic model: an image folder and a video rendered by
 //! `dvo360 synth`, the outputs, the GPU assembly (lavapipe in CI) against the CPU one, a mid-run failure that keeps the poses
-//! so far, and bad arguments.
+//! so far, grayscale/16-bit images (rejected unless `--convert-images`), and bad arguments.
 //!
 //! The sequence is 512×256 (the resolution the classic model is validated at), 64 frames of the easy walk in
 //! the room scene with seed 21; the accuracy bounds (ATE ≤ 12 % of the path, 15 % from the H.264 video) are
@@ -192,6 +192,50 @@ fn a_frame_that_fails_mid_run_keeps_the_poses_so_far() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("000040.png"), "{stderr}");
     assert_eq!(read(&out.join("est.tum")).len(), 40);
+}
+
+#[test]
+fn grayscale_and_16_bit_images_are_rejected_unless_converted() {
+    let seq = sequence();
+    let out = scratch("formats");
+    let frames = out.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in 1..16 {
+        let name = format!("{i:06}.png");
+        std::fs::copy(seq.join("frames").join(&name), frames.join(&name)).unwrap();
+    }
+    let first = frames.join("000000.png");
+    image::open(seq.join("frames").join("000000.png"))
+        .unwrap()
+        .into_luma16()
+        .save(&first)
+        .unwrap();
+    let track = |extra: &[&str]| {
+        run(dvo360()
+            .arg("track")
+            .arg(&frames)
+            .args(["--config", "fast", "--ba", "cpu", "--quiet"])
+            .args(extra)
+            .arg("--out")
+            .arg(out.join("est.tum")))
+    };
+
+    let output = track(&[]);
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    for needle in [
+        first.display().to_string().as_str(),
+        "16-bit grayscale",
+        "expected 8-bit RGB or RGBA",
+    ] {
+        assert!(stderr.contains(needle), "`{needle}` missing: {stderr}");
+    }
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out.join("est.tum").exists());
+
+    let output = track(&["--convert-images"]);
+    assert!(output.status.success());
+    assert_eq!(read(&out.join("est.tum")).len(), 16);
 }
 
 #[test]

@@ -57,6 +57,15 @@ pub enum Error {
         /// What the decoder said.
         source: image::ImageError,
     },
+    /// An image holds something other than 8-bit RGB or RGBA (grayscale, 16-bit or floating-point samples)
+    /// and conversion was not allowed ([`crate::SourceOptions::convert_images`]).
+    #[error("{path}: the image is {found} (expected 8-bit RGB or RGBA; allow converting other images to 8-bit RGB explicitly)", path = .path.display())]
+    PixelFormat {
+        /// The image.
+        path: PathBuf,
+        /// What it holds, e.g. `16-bit grayscale`.
+        found: &'static str,
+    },
     /// FFmpeg cannot open the file as a container it knows.
     #[error("{path}: not a video FFmpeg can read: {source}", path = .path.display())]
     NotVideo {

@@ -1,7 +1,9 @@
 //! Image sequences: a folder of images or a frame list, decoded one image at a time.
 //!
-//! Images are converted to 8-bit RGB whatever they hold: gray is copied to the three channels, 16-bit
-//! samples are scaled to 8 bits with rounding, alpha is dropped (not composited).
+//! Images must hold 8-bit RGB or RGBA; alpha is dropped (not composited). Anything else (grayscale,
+//! 16-bit or floating-point samples) is an [`Error::PixelFormat`] naming the file and what it holds, unless
+//! [`SourceOptions::convert_images`] is set: then gray is copied to the three channels and 16-bit samples
+//! are scaled to 8 bits with rounding.
 
 use std::path::{Path, PathBuf};
 
@@ -22,6 +24,7 @@ pub struct ImageSequence {
     stride: usize,
     next: usize,
     shaper: Shaper,
+    convert: bool,
     failed: bool,
 }
 
@@ -92,6 +95,7 @@ impl ImageSequence {
             stride: options.stride,
             next: options.skip,
             shaper: Shaper::new(options, Origin::Images),
+            convert: options.convert_images,
             failed: false,
         })
     }
@@ -114,8 +118,8 @@ fn is_image_name(name: &str) -> bool {
     })
 }
 
-/// Decodes one image to tightly packed 8-bit RGB.
-pub(crate) fn decode_rgb8(path: &Path) -> Result<(Vec<u8>, Size)> {
+/// Decodes one image to tightly packed 8-bit RGB. Only 8-bit RGB and RGBA are accepted unless `convert`.
+pub(crate) fn decode_rgb8(path: &Path, convert: bool) -> Result<(Vec<u8>, Size)> {
     let image_error = |source| Error::Image {
         path: path.to_path_buf(),
         source,
@@ -126,9 +130,32 @@ pub(crate) fn decode_rgb8(path: &Path) -> Result<(Vec<u8>, Size)> {
         .map_err(|e| image_error(image::ImageError::IoError(e)))?
         .decode()
         .map_err(image_error)?;
+    if !convert && let Some(found) = unaccepted(decoded.color()) {
+        return Err(Error::PixelFormat {
+            path: path.to_path_buf(),
+            found,
+        });
+    }
     let rgb = decoded.into_rgb8();
     let size = Size::new(rgb.width() as usize, rgb.height() as usize);
     Ok((rgb.into_raw(), size))
+}
+
+/// What an image of this colour type holds, in words, if it is not 8-bit RGB or RGBA.
+fn unaccepted(color: image::ColorType) -> Option<&'static str> {
+    use image::ColorType;
+    match color {
+        ColorType::Rgb8 | ColorType::Rgba8 => None,
+        ColorType::L8 => Some("8-bit grayscale"),
+        ColorType::La8 => Some("8-bit grayscale with alpha"),
+        ColorType::L16 => Some("16-bit grayscale"),
+        ColorType::La16 => Some("16-bit grayscale with alpha"),
+        ColorType::Rgb16 => Some("16-bit RGB"),
+        ColorType::Rgba16 => Some("16-bit RGBA"),
+        ColorType::Rgb32F => Some("32-bit floating-point RGB"),
+        ColorType::Rgba32F => Some("32-bit floating-point RGBA"),
+        _ => Some("in a pixel format other than 8-bit RGB"),
+    }
 }
 
 impl FrameSource for ImageSequence {
@@ -141,7 +168,7 @@ impl FrameSource for ImageSequence {
             return Ok(None);
         };
         self.next = index.saturating_add(self.stride);
-        let shaped = decode_rgb8(&entry.path)
+        let shaped = decode_rgb8(&entry.path, self.convert)
             .and_then(|(rgb, native)| self.shaper.shape(&entry.path, index, rgb, native));
         let (rgb, size) = match shaped {
             Ok(shaped) => shaped,
@@ -191,6 +218,25 @@ mod tests {
         }
         for name in ["a.txt", "png", "b.pngx", "c.tif"] {
             assert!(!is_image_name(name), "{name}");
+        }
+    }
+
+    #[test]
+    fn only_8_bit_rgb_and_rgba_are_accepted_as_they_are() {
+        use image::ColorType;
+        assert_eq!(unaccepted(ColorType::Rgb8), None);
+        assert_eq!(unaccepted(ColorType::Rgba8), None);
+        for (color, words) in [
+            (ColorType::L8, "8-bit grayscale"),
+            (ColorType::La8, "8-bit grayscale with alpha"),
+            (ColorType::L16, "16-bit grayscale"),
+            (ColorType::La16, "16-bit grayscale with alpha"),
+            (ColorType::Rgb16, "16-bit RGB"),
+            (ColorType::Rgba16, "16-bit RGBA"),
+            (ColorType::Rgb32F, "32-bit floating-point RGB"),
+            (ColorType::Rgba32F, "32-bit floating-point RGBA"),
+        ] {
+            assert_eq!(unaccepted(color), Some(words), "{color:?}");
         }
     }
 }

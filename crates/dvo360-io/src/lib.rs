@@ -6,10 +6,13 @@
 //! - [`open`] picks the source for a path: a folder → [`ImageSequence::from_dir`] (natural order), a
 //!   `.txt` file → [`ImageSequence::from_list`], anything else → [`VideoSource`] (whatever FFmpeg decodes).
 //! - Every source implements [`FrameSource`] and `Iterator<Item = Result<Frame>>`, decoding on demand.
-//! - Each picture is converted to 8-bit RGB (gray replicated, 16-bit scaled, alpha dropped), resized to the
-//!   [`WorkingSize`] (by default the reference's: videos halved, images kept), cropped to the top-left
-//!   multiples of 16, and checked to be 2:1 unless [`SourceOptions::allow_aspect`]. Shrinking averages
-//!   exact pixel areas (OpenCV's `INTER_AREA`, which the reference uses); enlarging is bilinear.
+//! - Each picture becomes 8-bit RGB, resized to the [`WorkingSize`] (by default the reference's: videos
+//!   halved, images kept), cropped to the top-left multiples of 16, and checked to be 2:1 unless
+//!   [`SourceOptions::allow_aspect`]. Shrinking averages exact pixel areas (OpenCV's `INTER_AREA`, which
+//!   the reference uses); enlarging is bilinear.
+//! - Images must hold 8-bit RGB or RGBA (alpha is dropped); grayscale and 16-bit images are an
+//!   [`Error::PixelFormat`] naming the file and what it holds, unless [`SourceOptions::convert_images`]
+//!   converts them (gray replicated, 16-bit scaled). Videos are converted by FFmpeg whatever their format.
 //! - [`SourceOptions::skip`] and [`SourceOptions::stride`] select frames like the reference's
 //!   `[skip::stride]`; [`Frame::index`] keeps each frame's position in the input.
 //! - [`VideoWriter`] encodes RGB frames to H.264 (libx264) or MPEG-4 part 2, yuv420p.

@@ -1,4 +1,5 @@
-//! How a source shapes its frames: working size, aspect check, frame selection, fallback frame rate.
+//! How a source shapes its frames: working size, aspect check, frame selection, fallback frame rate,
+//! which images are accepted.
 
 use std::fmt;
 use std::str::FromStr;
@@ -74,6 +75,10 @@ pub struct SourceOptions {
     /// Frame rate for timestamps `index / fps` where the input has none: image folders, lists without a
     /// timestamp column, videos without presentation times.
     pub fps: f64,
+    /// Convert images that are not 8-bit RGB or RGBA (grayscale, 16-bit) to 8-bit RGB: gray is copied to
+    /// the three channels, 16-bit samples are scaled to 8 bits with rounding. When off (the default), such
+    /// an image is an [`Error::PixelFormat`].
+    pub convert_images: bool,
 }
 
 impl Default for SourceOptions {
@@ -84,6 +89,7 @@ impl Default for SourceOptions {
             skip: 0,
             stride: 1,
             fps: 30.0,
+            convert_images: false,
         }
     }
 }

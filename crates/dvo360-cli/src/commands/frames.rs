@@ -45,6 +45,7 @@ pub fn run(args: &FramesArgs) -> Result<ExitCode> {
         skip: args.skip,
         stride: args.stride,
         fps: args.fps,
+        convert_images: false,
     };
     let mut source = dvo360_io::open(&args.input, &options)?;
     let kind = match source.kind() {

@@ -48,6 +48,9 @@ pub struct TrackArgs {
     /// Accept frames that are not 2:1.
     #[arg(long)]
     allow_aspect: bool,
+    /// Convert grayscale and 16-bit images to 8-bit RGB instead of rejecting them.
+    #[arg(long)]
+    convert_images: bool,
     /// Frame rate for inputs without timestamps.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
@@ -122,6 +125,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         size: args.size.map_or(WorkingSize::Reference, WorkingSize::Exact),
         allow_aspect: args.allow_aspect,
         fps: args.fps,
+        convert_images: args.convert_images,
         ..SourceOptions::default()
     };
     let source = dvo360_io::open(&args.input, &options)?;

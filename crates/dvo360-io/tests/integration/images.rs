@@ -1,4 +1,5 @@
-//! Image folders and lists: order, timestamps, conversion to RGB, resizing and cropping.
+//! Image folders and lists: order, timestamps, accepted pixel formats and opt-in conversion to RGB, resizing
+//! and cropping.
 
 use dvo360_io::{Error, FrameSource, ImageSequence, InputKind, Size, SourceOptions, WorkingSize, open};
 
@@ -88,31 +89,85 @@ fn lists_resolve_paths_against_their_folder_and_read_timestamps() {
     assert!((frames[1].timestamp_secs - 1.0 / 30.0).abs() < 1e-12);
 }
 
-#[test]
-fn gray_16_bit_and_alpha_images_become_8_bit_rgb() {
-    let dir = TempDir::new("convert");
+/// Writes the images of `gray_and_16_bit_images_*`: 8-bit gray PNG, 16-bit RGB PNG, 16-bit gray PNG, 8-bit
+/// RGBA PNG and 8-bit gray JPEG, named 0 to 4 in that order.
+fn write_mixed_formats(dir: &TempDir) {
     let gray = image::GrayImage::from_fn(W as u32, H as u32, |x, _| image::Luma([x as u8]));
     gray.save(dir.join("0.png")).unwrap();
     let deep = image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(W as u32, H as u32, |x, y| {
         image::Rgb([(x * 257) as u16, 65535, (y * 257) as u16])
     });
     deep.save(dir.join("1.png")).unwrap();
+    let deep_gray = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(W as u32, H as u32, |x, _| {
+        image::Luma([(x * 257 + 100).min(65535) as u16])
+    });
+    deep_gray.save(dir.join("2.png")).unwrap();
     let alpha = image::RgbaImage::from_pixel(W as u32, H as u32, image::Rgba([10, 20, 30, 0]));
-    alpha.save(dir.join("2.png")).unwrap();
+    alpha.save(dir.join("3.png")).unwrap();
     let gray_jpeg = image::GrayImage::from_pixel(W as u32, H as u32, image::Luma([128]));
-    gray_jpeg.save(dir.join("3.jpg")).unwrap();
+    gray_jpeg.save(dir.join("4.jpg")).unwrap();
+}
 
-    let frames = collect(open(dir.path(), &SourceOptions::default()).unwrap());
-    assert_eq!(frames.len(), 4);
+#[test]
+fn gray_and_16_bit_images_are_rejected_by_default_naming_the_file_and_its_format() {
+    let dir = TempDir::new("reject");
+    write_mixed_formats(&dir);
+    for (name, found) in [
+        ("0.png", "8-bit grayscale"),
+        ("1.png", "16-bit RGB"),
+        ("2.png", "16-bit grayscale"),
+        ("4.jpg", "8-bit grayscale"),
+    ] {
+        let path = dir.join(name);
+        let list = dir.join(&format!("{name}.txt"));
+        std::fs::write(&list, format!("{}\n", path.display())).unwrap();
+        let err = collect_err(&list, &SourceOptions::default());
+        assert!(
+            matches!(&err, Error::PixelFormat { path: p, found: f } if *p == path && *f == found),
+            "{name}: {err}"
+        );
+        let text = err.to_string();
+        for needle in [&path.display().to_string(), found, "expected 8-bit RGB or RGBA"] {
+            assert!(text.contains(needle), "{name}: `{text}` lacks `{needle}`");
+        }
+    }
+    // In a folder the first image, 0.png, stops the sequence; nothing after it is delivered.
+    let mut folder = open(dir.path(), &SourceOptions::default()).unwrap();
+    assert!(matches!(folder.next(), Some(Err(Error::PixelFormat { .. }))));
+    assert!(folder.next().is_none());
+}
+
+#[test]
+fn gray_and_16_bit_images_become_8_bit_rgb_when_conversion_is_allowed() {
+    let dir = TempDir::new("convert");
+    write_mixed_formats(&dir);
+    let convert = SourceOptions {
+        convert_images: true,
+        ..SourceOptions::default()
+    };
+    let frames = collect(open(dir.path(), &convert).unwrap());
+    assert_eq!(frames.len(), 5);
     for frame in &frames {
         assert_eq!(frame.rgb.len(), W * H * 3);
     }
     assert_eq!(frames[0].pixel(77, 5), Some([77, 77, 77]));
-    // 16-bit samples scale to 8 bits: v·257 → v.
+    // 16-bit samples scale to 8 bits with rounding: v·257 → v, v·257 + 100 → v.
     assert_eq!(frames[1].pixel(200, 100), Some([200, 255, 100]));
-    assert_eq!(frames[2].pixel(3, 3), Some([10, 20, 30]));
-    let [r, g, b] = frames[3].pixel(40, 40).unwrap();
+    assert_eq!(frames[2].pixel(200, 100), Some([200, 200, 200]));
+    assert_eq!(frames[3].pixel(3, 3), Some([10, 20, 30]));
+    // JPEG is lossy: within 2 levels of the encoded 128.
+    let [r, g, b] = frames[4].pixel(40, 40).unwrap();
     assert!(r == g && g == b && r.abs_diff(128) <= 2, "{r} {g} {b}");
+}
+
+#[test]
+fn rgba_images_are_accepted_without_conversion_with_alpha_dropped() {
+    let dir = TempDir::new("rgba");
+    let alpha = image::RgbaImage::from_pixel(W as u32, H as u32, image::Rgba([10, 20, 30, 0]));
+    alpha.save(dir.join("0.png")).unwrap();
+    let frames = collect(open(dir.path(), &SourceOptions::default()).unwrap());
+    assert_eq!(frames.len(), 1);
+    assert_eq!(frames[0].pixel(3, 3), Some([10, 20, 30]));
 }
 
 #[test]
