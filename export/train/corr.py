@@ -7,9 +7,10 @@ at ``coords/4 + offset``, laid out as ``(((alpha*7 + beta)*3 + p)*3 + q)*2 + lev
 zero, except columns in seam-aware mode, which wrap around the longitude seam. Coordinates do not receive
 gradients (as in the reference); features do.
 
-``WindowDots`` computes the 8x8 integer-position dot products per edge and patch pixel in chunks of edges and
-recomputes the gathers in its backward pass, so memory stays at the size of the output rather than of the
-gathered features.
+``RegionDots`` computes, per edge, the dot products of the nine pixel features with one shared integer window
+that covers all nine 8x8 windows (edges whose pixels spread further use ``WindowDots``, one window per pixel);
+both work in chunks of edges and recompute the gathers in their backward pass, so memory stays at the size of
+the output rather than of the gathered features.
 """
 
 import torch
@@ -23,10 +24,10 @@ CORR_DIM = 2 * WINDOW * WINDOW * PATCH * PATCH
 CHUNK = 1024  # edges per chunk in WindowDots
 
 
-def _grid_indices(x0: torch.Tensor, y0: torch.Tensor, h: int, w: int, wrap: bool):
-    """Flat indices ``(..., 8, 8)`` into an ``h x w`` map of the integer grid whose first tap is ``(x0 - R,
+def _grid_indices(x0: torch.Tensor, y0: torch.Tensor, h: int, w: int, wrap: bool, size: int = GRID):
+    """Flat indices ``(..., size, size)`` into an ``h x w`` map of the integer grid whose first tap is ``(x0 - R,
     y0 - R)`` (``[..., row b, column a]``), and the mask of taps inside the map."""
-    offsets = torch.arange(GRID, device=x0.device) - RADIUS
+    offsets = torch.arange(size, device=x0.device) - RADIUS
     xs = x0[..., None] + offsets  # (..., 8)
     ys = y0[..., None] + offsets
     inside_y = (ys >= 0) & (ys < h)
@@ -81,6 +82,47 @@ class WindowDots(torch.autograd.Function):
         return grad_patch, grad_rows, None, None
 
 
+SPAN = 3  # the nine pixels of a patch share one gathered region when their floors differ by at most this
+REGION = GRID + SPAN
+
+
+class RegionDots(torch.autograd.Function):
+    """``out[e, n, s] = <patch[e, n], rows[index[e, s]]>`` (zero where not ``inside``): the dot products of the
+    nine pixel features of a patch with every tap of one shared ``REGION x REGION`` window.
+
+    ``patch`` ``(E, 9, C)``, ``rows`` ``(T*h*w, C)``, ``index``/``inside`` ``(E, REGION*REGION)``. Gathering
+    one region per edge instead of nine 8x8 windows reads about 5x less memory.
+    """
+
+    @staticmethod
+    def forward(ctx, patch, rows, index, inside):
+        ctx.save_for_backward(patch, rows, index, inside)
+        e, _, channels = patch.shape
+        out = patch.new_empty((e, patch.shape[1], index.shape[1]))
+        for start in range(0, e, CHUNK):
+            sl = slice(start, min(start + CHUNK, e))
+            taps = rows.index_select(0, index[sl].reshape(-1)).reshape(-1, index.shape[1], channels)
+            out[sl] = torch.bmm(patch[sl], taps.transpose(1, 2)) * inside[sl, None, :].to(patch.dtype)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        patch, rows, index, inside = ctx.saved_tensors
+        grad = grad * inside[:, None, :].to(grad.dtype)
+        e, _, channels = patch.shape
+        grad_patch = torch.empty_like(patch) if ctx.needs_input_grad[0] else None
+        grad_rows = torch.zeros_like(rows) if ctx.needs_input_grad[1] else None
+        for start in range(0, e, CHUNK):
+            sl = slice(start, min(start + CHUNK, e))
+            flat = index[sl].reshape(-1)
+            if grad_patch is not None:
+                taps = rows.index_select(0, flat).reshape(-1, index.shape[1], channels)
+                grad_patch[sl] = torch.bmm(grad[sl], taps)
+            if grad_rows is not None:
+                grad_rows.index_add_(0, flat, torch.bmm(grad[sl].transpose(1, 2), patch[sl]).reshape(-1, channels))
+        return grad_patch, grad_rows, None, None
+
+
 def pool_level1(fmaps: torch.Tensor) -> torch.Tensor:
     """Level 1 of the pyramid: 4x4 average pool of ``(T, C, h, w)`` (remainder rows and columns dropped)."""
     return torch.nn.functional.avg_pool2d(fmaps, LEVEL1_POOL, LEVEL1_POOL)
@@ -94,11 +136,29 @@ def _level(patch, fmap, frame, coords, scale: float, wrap: bool) -> torch.Tensor
     pts = torch.where(good[..., None], pts, torch.zeros_like(pts))
     x0, y0 = pts[..., 0].floor(), pts[..., 1].floor()
     dx, dy = pts[..., 0] - x0, pts[..., 1] - y0
-    index, inside = _grid_indices(x0.long(), y0.long(), h, w, wrap)
-    index = index + (frame * (h * w))[:, None, None, None]
-    inside = inside & good[..., None, None]
+    x0, y0 = x0.long(), y0.long()
     rows = fmap.permute(0, 2, 3, 1).reshape(-1, fmap.shape[1])  # (T*h*w, C), contiguous
-    raw = WindowDots.apply(patch, rows, index, inside)  # [b][a]
+    base = (frame * (h * w))[:, None, None]
+    # Edges whose nine windows fit one shared region: one gather per edge, then each pixel's 8x8 sub-window.
+    rx, ry = x0.min(dim=1).values, y0.min(dim=1).values
+    shared = ((x0.max(dim=1).values - rx) <= SPAN) & ((y0.max(dim=1).values - ry) <= SPAN) & good.all(dim=1)
+    raw = patch.new_zeros(x0.shape + (GRID, GRID))
+    if bool(shared.any()):
+        sel = shared.nonzero()[:, 0]
+        index, inside = _grid_indices(rx[sel], ry[sel], h, w, wrap, REGION)
+        index = (index + base[sel]).reshape(len(sel), -1)
+        dots = RegionDots.apply(patch[sel], rows, index, inside.reshape(len(sel), -1))  # (e, 9, REGION^2)
+        step = torch.arange(GRID, device=x0.device)
+        oy = (y0[sel] - ry[sel, None])[..., None, None] + step[:, None]
+        ox = (x0[sel] - rx[sel, None])[..., None, None] + step[None, :]
+        local = (oy * REGION + ox).reshape(len(sel), 9, -1)
+        raw = raw.index_put((sel,), dots.gather(2, local).reshape(len(sel), 9, GRID, GRID))
+    if not bool(shared.all()):
+        sel = (~shared).nonzero()[:, 0]
+        index, inside = _grid_indices(x0[sel], y0[sel], h, w, wrap)
+        index = index + base[sel][..., None]
+        inside = inside & good[sel][..., None, None]
+        raw = raw.index_put((sel,), WindowDots.apply(patch[sel], rows, index, inside))  # [b][a]
     dx, dy = dx[..., None, None].to(raw.dtype), dy[..., None, None].to(raw.dtype)
     win = (
         (1 - dx) * (1 - dy) * raw[..., :-1, :-1]
