@@ -247,3 +247,25 @@ def test_training_checkpoints_and_resumes(tmp_path, monkeypatch):
     with pytest.raises(SystemExit, match="other settings"):
         loop.train(loop.build_parser().parse_args([a if a != "32" else "64" for a in argv]))
     assert data.TRAIN_SEED_BASE >= 1000  # validation seeds stay below it
+
+
+def test_a_run_exports_as_a_model_folder_with_its_card(tmp_path, monkeypatch):
+    import json
+
+    from export.train import export
+
+    clip = _tiny_clip(frames=4)
+    monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
+    run = tmp_path / "run"
+    argv = ["--out", str(run), "--steps", "2", "--dim", "32", "--patches", "8", "--frames", "4", "--init-frames",
+            "3", "--update-steps", "3", "--size", "128x64", "--structure-only", "0", "--log-every", "1"]
+    loop.train(loop.build_parser().parse_args(argv))
+    out = tmp_path / "model"
+    assert export.main([str(run), str(out)]) == 0
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["dims"] == {"fmap": 128, "imap": 32, "hidden": 32, "corr": 882}
+    assert meta["source"]["trained"] is True and meta["source"]["step"] == 2
+    card = (out / "README.md").read_text()
+    assert "steps done | 2 of 2" in card and export.VALIDATION_MARK in card
+    with pytest.raises(SystemExit, match="no checkpoint"):
+        export.main([str(tmp_path / "missing"), str(out)])
