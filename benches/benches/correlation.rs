@@ -7,10 +7,11 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use dvo360_benches::{BA_SIZES, criterion_config, smoke};
+use dvo360_core::net::FMAP_DIM;
 use dvo360_core::synthetic::rng;
 use dvo360_core::track::CorrelationMode;
 use dvo360_core::track::correlation::{CORR_DIM, CorrEdge, PATCH_PIXELS, correlate};
-use dvo360_core::track::features::{FMAP_DIM, FramePyramid};
+use dvo360_core::track::features::FramePyramid;
 use rand::RngExt;
 
 fn correlation(c: &mut Criterion) {
@@ -22,7 +23,7 @@ fn correlation(c: &mut Criterion) {
                 .map(|_| r.random_range(-1.0f32..1.0))
                 .collect();
             let mut p = FramePyramid::default();
-            p.fill(&chw, h, w).unwrap_or_else(|e| panic!("{e}"));
+            p.fill(&chw, FMAP_DIM, h, w).unwrap_or_else(|e| panic!("{e}"));
             p
         })
         .collect();
@@ -56,7 +57,10 @@ fn correlation(c: &mut Criterion) {
         let mut out = vec![0.0f32; edges * CORR_DIM];
         group.throughput(Throughput::Elements(edges as u64));
         group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
-            b.iter(|| correlate(black_box(&list), CorrelationMode::SeamAware, &mut out));
+            b.iter(|| {
+                correlate(black_box(&list), CorrelationMode::SeamAware, &mut out)
+                    .unwrap_or_else(|e| panic!("{e}"));
+            });
         });
     }
     group.finish();

@@ -4,6 +4,8 @@
 //! plain-data inputs and outputs and the pure functions the runtime or the tracking loop computes before calling
 //! a graph:
 //!
+//! - [`ModelDims`]: the channel widths of a model (the reference's 128/384/384, or those of a model trained at
+//!   another width), which [`Networks::dims`] reports and the tracking loop sizes its buffers by;
 //! - [`stem_index`]: the sphere-conv stem's sampling table, a pure function of the frame size (spec §3.1);
 //! - [`normalise_bgr`]: the reference's input normalisation $I_n = 2I/255 - 1/2$ in BGR channel order (§1.3);
 //! - [`EdgeGraph`]: the update's neighbour indices and masks (§6.2) and the two SoftAgg groupings (§6.3), as
@@ -15,13 +17,14 @@
 
 use crate::{Error, Result};
 
-/// Channels of the matching map `fmap`.
+/// Channels of the reference model's matching map `fmap` ([`ModelDims::REFERENCE`]).
 pub const FMAP_DIM: usize = 128;
-/// Channels of the context map `imap`.
+/// Channels of the reference model's context map `imap` ([`ModelDims::REFERENCE`]).
 pub const IMAP_DIM: usize = 384;
-/// Width of the update's hidden state.
+/// Width of the reference model's update hidden state ([`ModelDims::REFERENCE`]).
 pub const HIDDEN_DIM: usize = 384;
-/// Width of an edge's correlation feature: 2 levels x 7x7 window x 3x3 patch pixels.
+/// Width of an edge's correlation feature: 2 levels x 7x7 window x 3x3 patch pixels. Fixed by the patch size
+/// and the correlation radius, so the same for every model.
 pub const CORR_DIM: usize = 882;
 /// Frame sides must be multiples of this (the reference crops to it).
 pub const SIZE_MULTIPLE: usize = 16;
@@ -36,6 +39,59 @@ const STEM_KERNEL: usize = 7;
 const STEM_HALF: i32 = 3;
 /// The reference overwrites the kernel centre's tangent-plane radius with this to avoid 0/0.
 const STEM_CENTRE_RHO: f64 = 1e-8;
+
+/// The channel widths of a model's tensors: `fmap` `[fmap, h, w]`, `imap` `[imap, h, w]`, the update's hidden
+/// state `[E, hidden]` (the correlation feature is always [`CORR_DIM`] wide).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ModelDims {
+    /// Channels of the matching map `fmap`; the correlation's dot products run over them.
+    pub fmap: usize,
+    /// Channels of the context map `imap`, the update's `inp`.
+    pub imap: usize,
+    /// Width of the update's hidden state `net`.
+    pub hidden: usize,
+}
+
+impl ModelDims {
+    /// The reference model's widths: `fmap` 128, `imap` 384, hidden 384.
+    pub const REFERENCE: Self = Self {
+        fmap: FMAP_DIM,
+        imap: IMAP_DIM,
+        hidden: HIDDEN_DIM,
+    };
+
+    /// Checks that the widths can run: all non-zero, and `imap == hidden`, since the update adds its `inp`
+    /// to its hidden state. `model` names the model in the error.
+    pub fn validate(&self, model: &str) -> Result<()> {
+        let problem = if self.fmap == 0 || self.imap == 0 || self.hidden == 0 {
+            "every width must be at least 1"
+        } else if self.imap != self.hidden {
+            "imap must equal hidden (the update adds inp to net)"
+        } else {
+            return Ok(());
+        };
+        Err(Error::Backend {
+            backend: "networks",
+            message: format!("{model}: model widths {self}: {problem}"),
+        })
+    }
+}
+
+impl Default for ModelDims {
+    fn default() -> Self {
+        Self::REFERENCE
+    }
+}
+
+impl std::fmt::Display for ModelDims {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "fmap {}, imap {}, hidden {}",
+            self.fmap, self.imap, self.hidden
+        )
+    }
+}
 
 /// One frame as it comes from a frame source: RGB `u8`, row-major HWC.
 #[derive(Debug, Clone, Copy)]
@@ -81,18 +137,18 @@ pub struct FeatureMaps {
     pub height: usize,
     /// Feature-map width `W / 4`.
     pub width: usize,
-    /// Matching map, `[FMAP_DIM, height, width]`.
+    /// Matching map, `[dims.fmap, height, width]` ([`ModelDims`]).
     pub fmap: Vec<f32>,
-    /// Context map, `[IMAP_DIM, height, width]`.
+    /// Context map, `[dims.imap, height, width]`.
     pub imap: Vec<f32>,
 }
 
 /// The update operator's inputs for `E` edges: dense per-edge features and the edge structure.
 #[derive(Debug, Clone, Copy)]
 pub struct UpdateInput<'a> {
-    /// Hidden state, `[E, HIDDEN_DIM]` (zeros for new edges).
+    /// Hidden state, `[E, dims.hidden]` (zeros for new edges; [`ModelDims`]).
     pub net: &'a [f32],
-    /// Context `imap` of each edge's patch, `[E, IMAP_DIM]`.
+    /// Context `imap` of each edge's patch, `[E, dims.imap]`.
     pub inp: &'a [f32],
     /// Correlation features, `[E, CORR_DIM]`, flat index `(((α*7+β)*3+p)*3+q)*2+level` (spec §5.3).
     pub corr: &'a [f32],
@@ -101,12 +157,13 @@ pub struct UpdateInput<'a> {
 }
 
 impl UpdateInput<'_> {
-    /// Number of edges, after checking that every array has one row per edge of `graph`.
-    pub fn validate(&self) -> Result<usize> {
+    /// Number of edges, after checking that every array has one row of its width in `dims` per edge of
+    /// `graph`.
+    pub fn validate(&self, dims: ModelDims) -> Result<usize> {
         let edges = self.graph.edges();
         for (what, len, dim) in [
-            ("update net", self.net.len(), HIDDEN_DIM),
-            ("update inp", self.inp.len(), IMAP_DIM),
+            ("update net", self.net.len(), dims.hidden),
+            ("update inp", self.inp.len(), dims.imap),
             ("update corr", self.corr.len(), CORR_DIM),
         ] {
             if len != edges * dim {
@@ -124,7 +181,7 @@ impl UpdateInput<'_> {
 /// The update operator's outputs for `E` edges.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct UpdateOutput {
-    /// New hidden state, `[E, HIDDEN_DIM]`.
+    /// New hidden state, `[E, dims.hidden]`.
     pub net: Vec<f32>,
     /// `(x, y)` correction of each patch centre's reprojection in feature pixels, `[E, 2]`.
     pub delta: Vec<f32>,
@@ -139,6 +196,12 @@ pub struct UpdateOutput {
 pub trait Networks {
     /// The implementation's error; core validation errors convert into it.
     type Error: std::error::Error + From<Error> + Send + Sync + 'static;
+
+    /// The widths of the model's maps and hidden state; the tracking loop sizes its buffers by them and
+    /// expects [`Networks::encode`] and [`Networks::update`] to follow them.
+    fn dims(&self) -> ModelDims {
+        ModelDims::REFERENCE
+    }
 
     /// Encodes one frame (sides multiples of 16) into its matching and context maps at 1/4 resolution, after
     /// the reference normalisation in BGR order ([`normalise_bgr`]).
@@ -669,17 +732,67 @@ mod tests {
             corr: &corr,
             graph: &graph,
         };
-        assert_eq!(good.validate().unwrap(), 2);
+        assert_eq!(good.validate(ModelDims::REFERENCE).unwrap(), 2);
+        // A narrower model: its own widths pass, the reference's rows are refused.
+        let narrow = ModelDims {
+            fmap: 32,
+            imap: 64,
+            hidden: 64,
+        };
+        let small = vec![0.0; 2 * 64];
+        let fits = UpdateInput {
+            net: &small,
+            inp: &small,
+            ..good
+        };
+        assert_eq!(fits.validate(narrow).unwrap(), 2);
+        assert!(matches!(
+            good.validate(narrow),
+            Err(Error::LengthMismatch {
+                what: "update net",
+                expected: 128,
+                found: 768,
+            })
+        ));
         let bad = UpdateInput {
             corr: &corr[1..],
             ..good
         };
         assert!(matches!(
-            bad.validate(),
+            bad.validate(ModelDims::REFERENCE),
             Err(Error::LengthMismatch {
                 what: "update corr",
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn model_dims_need_imap_equal_to_hidden() {
+        assert_eq!(ModelDims::default(), ModelDims::REFERENCE);
+        assert_eq!((ModelDims::REFERENCE.fmap, ModelDims::REFERENCE.imap), (128, 384));
+        ModelDims::REFERENCE.validate("reference").unwrap();
+        let trained = ModelDims {
+            fmap: 96,
+            imap: 128,
+            hidden: 128,
+        };
+        trained.validate("trained").unwrap();
+        let mismatched = ModelDims { imap: 256, ..trained };
+        let message = mismatched.validate("models/narrow").unwrap_err().to_string();
+        assert!(
+            message.contains(
+                "models/narrow: model widths fmap 96, imap 256, hidden 128: imap must equal hidden"
+            ),
+            "{message}"
+        );
+        let empty = ModelDims { fmap: 0, ..trained };
+        assert!(
+            empty
+                .validate("empty")
+                .unwrap_err()
+                .to_string()
+                .contains("at least 1")
+        );
     }
 }

@@ -5,8 +5,10 @@
 //! `python -m export` (or the training-free `models/classic`), following the ONNX contract of
 //! `export/README.md`.
 //!
-//! - [`model`]: `model.json` and the checks that a folder's files fit the contract (dims, opset, IR version,
-//!   every input and output's name, type and shape) before any session runs.
+//! - [`model`]: `model.json` and the checks that a folder's files fit the contract (opset, IR version, every
+//!   input and output's name, type and shape) before any session runs. The channel widths are the model's
+//!   own: `model.json`'s `dims` states them ([`model::ModelInfo::dims`], reported by
+//!   [`dvo360_core::net::Networks::dims`]) and the graphs must declare the same.
 //! - [`OnnxNetworks`]: both sessions built once, intra-op threads configurable, execution provider
 //!   `auto | cpu | cuda`, the stem sampling index computed once per frame size, buffers reused.
 //!

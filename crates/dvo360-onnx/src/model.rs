@@ -1,9 +1,13 @@
 //! A model folder: `model.json`, `encoder.onnx`, `update.onnx`, and the checks that they fit the contract of
 //! `export/README.md` before any session is built.
+//!
+//! The channel widths are the model's own: `model.json`'s `dims` ([`ModelInfo::dims`]) says them, and the
+//! graphs' declared inputs and outputs must agree with it ([`encoder_outputs`], [`update_inputs`],
+//! [`update_outputs`]).
 
 use std::path::{Path, PathBuf};
 
-use dvo360_core::net::{CORR_DIM, FMAP_DIM, HIDDEN_DIM, IMAP_DIM, STEM_TAPS};
+use dvo360_core::net::{CORR_DIM, ModelDims, STEM_TAPS};
 use ort::value::TensorElementType;
 use serde_json::Value;
 
@@ -18,70 +22,105 @@ pub const FORMAT: &str = "dvo360-model";
 /// The `model.json` format version this runtime reads.
 pub const FORMAT_VERSION: i64 = 1;
 
-/// One dimension of a declared tensor: fixed, or symbolic (any size at run time).
+/// One dimension of a declared tensor: fixed by the contract, set by the model's `dims`, or symbolic (any
+/// size at run time).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dim {
-    /// Exactly this size.
+    /// Exactly this size, for every model.
     Fixed(i64),
+    /// Exactly `size`, the model's width `dims.<field>` in `model.json`.
+    Model {
+        /// The `dims` field that sets it: `fmap`, `imap` or `hidden`.
+        field: &'static str,
+        /// Its value.
+        size: i64,
+    },
     /// A symbolic dimension (`-1` in onnxruntime's view).
     Dynamic,
 }
 
 /// A tensor the contract requires: name, element type and shape.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TensorSpec {
     /// Input or output name.
     pub name: &'static str,
     /// Element type.
     pub ty: TensorElementType,
     /// Shape.
-    pub shape: &'static [Dim],
+    pub shape: Vec<Dim>,
 }
 
 const D: Dim = Dim::Dynamic;
 const F32: TensorElementType = TensorElementType::Float32;
 const I64: TensorElementType = TensorElementType::Int64;
 
-const fn spec(name: &'static str, ty: TensorElementType, shape: &'static [Dim]) -> TensorSpec {
-    TensorSpec { name, ty, shape }
+fn spec(name: &'static str, ty: TensorElementType, shape: &[Dim]) -> TensorSpec {
+    TensorSpec {
+        name,
+        ty,
+        shape: shape.to_vec(),
+    }
 }
 
-const fn fixed(n: usize) -> Dim {
+fn fixed(n: usize) -> Dim {
     Dim::Fixed(n as i64)
 }
 
-/// Inputs of `encoder.onnx`, in order.
-pub const ENCODER_INPUTS: &[TensorSpec] = &[
-    spec("image", F32, &[D, Dim::Fixed(3), D, D]),
-    spec("stem_index", TensorElementType::Int32, &[fixed(STEM_TAPS), D, D]),
-];
-/// Outputs of `encoder.onnx`, in order.
-pub const ENCODER_OUTPUTS: &[TensorSpec] = &[
-    spec("fmap", F32, &[D, fixed(FMAP_DIM), D, D]),
-    spec("imap", F32, &[D, fixed(IMAP_DIM), D, D]),
-];
-/// Inputs of `update.onnx`, in order.
-pub const UPDATE_INPUTS: &[TensorSpec] = &[
-    spec("net", F32, &[D, fixed(HIDDEN_DIM)]),
-    spec("inp", F32, &[D, fixed(IMAP_DIM)]),
-    spec("corr", F32, &[D, fixed(CORR_DIM)]),
-    spec("ix", I64, &[D]),
-    spec("jx", I64, &[D]),
-    spec("ix_mask", F32, &[D, Dim::Fixed(1)]),
-    spec("jx_mask", F32, &[D, Dim::Fixed(1)]),
-    spec("kk_group", I64, &[D]),
-    spec("kk_members", I64, &[D, D]),
-    spec("kk_member_mask", F32, &[D, D, Dim::Fixed(1)]),
-    spec("ij_group", I64, &[D]),
-    spec("ij_members", I64, &[D, D]),
-    spec("ij_member_mask", F32, &[D, D, Dim::Fixed(1)]),
-];
-/// Outputs of `update.onnx`, in order.
-pub const UPDATE_OUTPUTS: &[TensorSpec] = &[
-    spec("net_out", F32, &[D, fixed(HIDDEN_DIM)]),
-    spec("delta", F32, &[D, Dim::Fixed(2)]),
-    spec("weight", F32, &[D, Dim::Fixed(2)]),
-];
+/// The width `dims.<field>` as a dimension.
+fn width(field: &'static str, size: usize) -> Dim {
+    Dim::Model {
+        field,
+        size: size as i64,
+    }
+}
+
+/// Inputs of `encoder.onnx`, in order (the same for every model).
+#[must_use]
+pub fn encoder_inputs() -> Vec<TensorSpec> {
+    vec![
+        spec("image", F32, &[D, Dim::Fixed(3), D, D]),
+        spec("stem_index", TensorElementType::Int32, &[fixed(STEM_TAPS), D, D]),
+    ]
+}
+
+/// Outputs of `encoder.onnx` for a model of widths `dims`, in order.
+#[must_use]
+pub fn encoder_outputs(dims: ModelDims) -> Vec<TensorSpec> {
+    vec![
+        spec("fmap", F32, &[D, width("fmap", dims.fmap), D, D]),
+        spec("imap", F32, &[D, width("imap", dims.imap), D, D]),
+    ]
+}
+
+/// Inputs of `update.onnx` for a model of widths `dims`, in order.
+#[must_use]
+pub fn update_inputs(dims: ModelDims) -> Vec<TensorSpec> {
+    vec![
+        spec("net", F32, &[D, width("hidden", dims.hidden)]),
+        spec("inp", F32, &[D, width("imap", dims.imap)]),
+        spec("corr", F32, &[D, fixed(CORR_DIM)]),
+        spec("ix", I64, &[D]),
+        spec("jx", I64, &[D]),
+        spec("ix_mask", F32, &[D, Dim::Fixed(1)]),
+        spec("jx_mask", F32, &[D, Dim::Fixed(1)]),
+        spec("kk_group", I64, &[D]),
+        spec("kk_members", I64, &[D, D]),
+        spec("kk_member_mask", F32, &[D, D, Dim::Fixed(1)]),
+        spec("ij_group", I64, &[D]),
+        spec("ij_members", I64, &[D, D]),
+        spec("ij_member_mask", F32, &[D, D, Dim::Fixed(1)]),
+    ]
+}
+
+/// Outputs of `update.onnx` for a model of widths `dims`, in order.
+#[must_use]
+pub fn update_outputs(dims: ModelDims) -> Vec<TensorSpec> {
+    vec![
+        spec("net_out", F32, &[D, width("hidden", dims.hidden)]),
+        spec("delta", F32, &[D, Dim::Fixed(2)]),
+        spec("weight", F32, &[D, Dim::Fixed(2)]),
+    ]
+}
 
 /// What `model.json` says about a model, after checking it against this runtime.
 #[derive(Debug, Clone)]
@@ -94,6 +133,8 @@ pub struct ModelInfo {
     pub kind: String,
     /// `description`.
     pub description: String,
+    /// `dims`: the widths of the maps and of the hidden state.
+    pub dims: ModelDims,
     /// Path of the encoder graph.
     pub encoder: PathBuf,
     /// Path of the update graph.
@@ -105,9 +146,6 @@ fn required_values() -> Vec<(&'static str, Value)> {
     vec![
         ("/format", Value::from(FORMAT)),
         ("/format_version", Value::from(FORMAT_VERSION)),
-        ("/dims/fmap", Value::from(FMAP_DIM)),
-        ("/dims/imap", Value::from(IMAP_DIM)),
-        ("/dims/hidden", Value::from(HIDDEN_DIM)),
         ("/dims/corr", Value::from(CORR_DIM)),
         ("/patch_size", Value::from(3)),
         ("/feature_stride", Value::from(4)),
@@ -122,7 +160,8 @@ fn required_values() -> Vec<(&'static str, Value)> {
 }
 
 impl ModelInfo {
-    /// Reads and checks `dir/model.json`.
+    /// Reads and checks `dir/model.json`: the contract's fixed values, and `dims` whose widths are positive
+    /// integers with `imap == hidden` (the update adds `inp` to `net`).
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join("model.json");
         let text = std::fs::read_to_string(&path).map_err(|e| OnnxError::Read {
@@ -157,15 +196,51 @@ impl ModelInfo {
                         .map_or_else(|| "nothing".to_string(), Value::to_string),
                 })
         };
+        let dims = read_dims(&json, &path)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             name: text_field("/name")?,
             kind: text_field("/kind")?,
             description: text_field("/description")?,
+            dims,
             encoder: dir.join(text_field("/graphs/encoder/file")?),
             update: dir.join(text_field("/graphs/update/file")?),
         })
     }
+}
+
+/// `dims.fmap`, `dims.imap`, `dims.hidden` of `model.json` (at `path`), checked.
+fn read_dims(json: &Value, path: &Path) -> Result<ModelDims> {
+    let mismatch = |field: &str, expected: String, found: Option<&Value>| OnnxError::Mismatch {
+        path: path.to_path_buf(),
+        field: format!("dims.{field}"),
+        expected,
+        found: found.map_or_else(|| "nothing".to_string(), Value::to_string),
+    };
+    let read = |field: &str| -> Result<usize> {
+        let value = json.pointer(&format!("/dims/{field}"));
+        value
+            .and_then(Value::as_u64)
+            .filter(|&v| v > 0)
+            .and_then(|v| usize::try_from(v).ok())
+            .ok_or_else(|| mismatch(field, "a positive integer".to_string(), value))
+    };
+    let dims = ModelDims {
+        fmap: read("fmap")?,
+        imap: read("imap")?,
+        hidden: read("hidden")?,
+    };
+    if dims.imap != dims.hidden {
+        return Err(mismatch(
+            "imap",
+            format!(
+                "dims.hidden = {} (the update adds inp to net, so they must be equal)",
+                dims.hidden
+            ),
+            json.pointer("/dims/imap"),
+        ));
+    }
+    Ok(dims)
 }
 
 /// Reads an ONNX file and checks its header: IR version at most [`MAX_IR_VERSION`], default-domain opset
@@ -374,13 +449,13 @@ pub fn check_tensors(
             .map(|s| s.to_vec())
             .unwrap_or_default();
         let fits = shape.len() == spec.shape.len()
-            && shape.iter().zip(spec.shape).all(|(&d, s)| match s {
-                Dim::Fixed(v) => d == *v,
+            && shape.iter().zip(&spec.shape).all(|(&d, s)| match *s {
+                Dim::Fixed(v) | Dim::Model { size: v, .. } => d == v,
                 Dim::Dynamic => d < 0,
             });
         if !fits {
             return Err(mismatch(
-                format!("shape {}", render_shape(spec.shape)),
+                format!("shape {}", render_shape(&spec.shape)),
                 format!("shape {}", render_found(&shape)),
             ));
         }
@@ -388,15 +463,27 @@ pub fn check_tensors(
     Ok(())
 }
 
+/// `[?, 64, ?, ?]`, followed by where each model width comes from: ` (dims.fmap = 64 in model.json)`.
 fn render_shape(shape: &[Dim]) -> String {
     let dims: Vec<String> = shape
         .iter()
         .map(|d| match d {
-            Dim::Fixed(v) => v.to_string(),
+            Dim::Fixed(v) | Dim::Model { size: v, .. } => v.to_string(),
             Dim::Dynamic => "?".to_string(),
         })
         .collect();
-    format!("[{}]", dims.join(", "))
+    let sources: Vec<String> = shape
+        .iter()
+        .filter_map(|d| match d {
+            Dim::Model { field, size } => Some(format!("dims.{field} = {size}")),
+            Dim::Fixed(_) | Dim::Dynamic => None,
+        })
+        .collect();
+    if sources.is_empty() {
+        format!("[{}]", dims.join(", "))
+    } else {
+        format!("[{}] ({} in model.json)", dims.join(", "), sources.join(", "))
+    }
 }
 
 fn render_found(shape: &[i64]) -> String {

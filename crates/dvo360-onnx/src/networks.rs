@@ -6,8 +6,8 @@ use std::str::FromStr;
 use std::sync::OnceLock;
 
 use dvo360_core::net::{
-    self, CORR_DIM, EdgeGraph, FEATURE_STRIDE, FMAP_DIM, FeatureMaps, FrameRgb, HIDDEN_DIM, IMAP_DIM,
-    Networks, STEM_TAPS, UpdateInput, UpdateOutput,
+    self, CORR_DIM, EdgeGraph, FEATURE_STRIDE, FeatureMaps, FrameRgb, ModelDims, Networks, STEM_TAPS,
+    UpdateInput, UpdateOutput,
 };
 use ort::environment::Environment;
 use ort::ep::{CUDA, ExecutionProvider as _, ExecutionProviderDispatch};
@@ -143,7 +143,8 @@ impl fmt::Debug for OnnxNetworks {
 
 impl OnnxNetworks {
     /// Loads the model in `dir` (`model.json`, `encoder.onnx`, `update.onnx`), checking `model.json`, each
-    /// file's ONNX header and each graph's declared inputs and outputs against the contract.
+    /// file's ONNX header and each graph's declared inputs and outputs against the contract, with the
+    /// widths `model.json`'s `dims` states.
     pub fn load(dir: &Path, config: &OnnxConfig) -> Result<Self> {
         let info = ModelInfo::read(dir)?;
         let encoder_bytes = model::read_onnx(&info.encoder)?;
@@ -189,10 +190,26 @@ impl OnnxNetworks {
                 }
             },
         };
-        model::check_tensors(&info.encoder, "input", encoder.inputs(), model::ENCODER_INPUTS)?;
-        model::check_tensors(&info.encoder, "output", encoder.outputs(), model::ENCODER_OUTPUTS)?;
-        model::check_tensors(&info.update, "input", update.inputs(), model::UPDATE_INPUTS)?;
-        model::check_tensors(&info.update, "output", update.outputs(), model::UPDATE_OUTPUTS)?;
+        let dims = info.dims;
+        model::check_tensors(&info.encoder, "input", encoder.inputs(), &model::encoder_inputs())?;
+        model::check_tensors(
+            &info.encoder,
+            "output",
+            encoder.outputs(),
+            &model::encoder_outputs(dims),
+        )?;
+        model::check_tensors(
+            &info.update,
+            "input",
+            update.inputs(),
+            &model::update_inputs(dims),
+        )?;
+        model::check_tensors(
+            &info.update,
+            "output",
+            update.outputs(),
+            &model::update_outputs(dims),
+        )?;
         Ok(Self {
             info,
             provider,
@@ -268,16 +285,21 @@ impl OnnxNetworks {
             .map_err(run_error)?;
         let outputs = self.encoder.run(ort::inputs![image, index]).map_err(run_error)?;
         let (h, w) = (height / FEATURE_STRIDE, width / FEATURE_STRIDE);
+        let dims = self.info.dims;
         out.height = h;
         out.width = w;
-        copy_output(&outputs, "encoder", "fmap", &[1, FMAP_DIM, h, w], &mut out.fmap)?;
-        copy_output(&outputs, "encoder", "imap", &[1, IMAP_DIM, h, w], &mut out.imap)?;
+        copy_output(&outputs, "encoder", "fmap", &[1, dims.fmap, h, w], &mut out.fmap)?;
+        copy_output(&outputs, "encoder", "imap", &[1, dims.imap, h, w], &mut out.imap)?;
         Ok(())
     }
 }
 
 impl Networks for OnnxNetworks {
     type Error = OnnxError;
+
+    fn dims(&self) -> ModelDims {
+        self.info.dims
+    }
 
     fn encode(&mut self, frame: &FrameRgb<'_>, out: &mut FeatureMaps) -> Result<()> {
         let mut image = std::mem::take(&mut self.image);
@@ -289,7 +311,8 @@ impl Networks for OnnxNetworks {
     }
 
     fn update(&mut self, input: &UpdateInput<'_>, out: &mut UpdateOutput) -> Result<()> {
-        let edges = input.validate()?;
+        let dims = self.info.dims;
+        let edges = input.validate(dims)?;
         let graph: &EdgeGraph = input.graph;
         let run_error = |e: ort::Error| OnnxError::Run {
             graph: "update",
@@ -300,8 +323,8 @@ impl Networks for OnnxNetworks {
         let outputs = self
             .update
             .run(ort::inputs![
-                f32s(vec![edges, HIDDEN_DIM], input.net).map_err(run_error)?,
-                f32s(vec![edges, IMAP_DIM], input.inp).map_err(run_error)?,
+                f32s(vec![edges, dims.hidden], input.net).map_err(run_error)?,
+                f32s(vec![edges, dims.imap], input.inp).map_err(run_error)?,
                 f32s(vec![edges, CORR_DIM], input.corr).map_err(run_error)?,
                 i64s(vec![edges], graph.ix()).map_err(run_error)?,
                 i64s(vec![edges], graph.jx()).map_err(run_error)?,
@@ -315,7 +338,7 @@ impl Networks for OnnxNetworks {
                 f32s(vec![gij, lij, 1], ij.member_mask()).map_err(run_error)?,
             ])
             .map_err(run_error)?;
-        copy_output(&outputs, "update", "net_out", &[edges, HIDDEN_DIM], &mut out.net)?;
+        copy_output(&outputs, "update", "net_out", &[edges, dims.hidden], &mut out.net)?;
         copy_output(&outputs, "update", "delta", &[edges, 2], &mut out.delta)?;
         copy_output(&outputs, "update", "weight", &[edges, 2], &mut out.weight)?;
         Ok(())

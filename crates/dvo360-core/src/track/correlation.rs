@@ -6,7 +6,8 @@ use pulp::{Arch, Simd, WithSimd};
 use rayon::prelude::*;
 
 use super::config::CorrelationMode;
-use super::features::{FMAP_DIM, FeatureMap, FramePyramid, LEVEL1_POOL};
+use super::features::{FeatureMap, FramePyramid, LEVEL1_POOL};
+use crate::{Error, Result};
 
 /// Window radius.
 pub const RADIUS: usize = 3;
@@ -31,7 +32,8 @@ pub fn corr_index(alpha: usize, beta: usize, p: usize, q: usize, level: usize) -
 /// Edges per parallel task.
 const EDGES_PER_TASK: usize = 32;
 
-/// The dot product of two feature vectors, in the widest SIMD the CPU offers (two accumulators).
+/// The dot product of two feature vectors of any (equal) length, in the widest SIMD the CPU offers (two
+/// accumulators, the remainder that fills no register summed in scalar).
 #[inline(always)]
 fn dot<S: Simd>(simd: S, a: &[f32], b: &[f32]) -> f32 {
     let (va, ta) = S::as_simd_f32s(a);
@@ -95,7 +97,11 @@ fn window<S: Simd>(
                     CorrelationMode::SeamAware => xx = xx.rem_euclid(w),
                 }
             }
-            *cell = dot(simd, feature, map.at(yy as usize, xx as usize));
+            // `feature.len()` is the map's channel count (checked by `correlate`); reading it here rather than
+            // `map.channels` lets a constant width reach both operands of the dot product.
+            let channels = feature.len();
+            let start = (yy as usize * map.width + xx as usize) * channels;
+            *cell = dot(simd, feature, &map.data[start..start + channels]);
         }
     }
     let (w00, w10, w01, w11) = ((1.0 - dx) * (1.0 - dy), dx * (1.0 - dy), (1.0 - dx) * dy, dx * dy);
@@ -112,7 +118,8 @@ fn window<S: Simd>(
 /// One edge's correlation input.
 #[derive(Clone, Copy, Debug)]
 pub struct CorrEdge<'a> {
-    /// The patch's level-0 features, `[p][q][128]`.
+    /// The patch's level-0 features, `[p][q][C]` with `C` the target frame's channels (the model's `fmap`
+    /// width).
     pub patch: &'a [f32],
     /// The target frame's pyramid.
     pub frame: &'a FramePyramid,
@@ -133,36 +140,86 @@ impl WithSimd for Task<'_, '_> {
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
         for (out, edge) in self.out.chunks_exact_mut(CORR_DIM).zip(self.edges) {
-            for p in 0..PATCH {
-                for q in 0..PATCH {
-                    let feature = &edge.patch[(p * PATCH + q) * FMAP_DIM..(p * PATCH + q + 1) * FMAP_DIM];
-                    let [x, y] = edge.coords[p * PATCH + q];
-                    let level0 = Cell { p, q, level: 0 };
-                    window(simd, feature, &edge.frame.level0, [x, y], self.mode, level0, out);
-                    let s = LEVEL1_POOL as f32;
-                    let level1 = Cell { p, q, level: 1 };
-                    window(
-                        simd,
-                        feature,
-                        &edge.frame.level1,
-                        [x / s, y / s],
-                        self.mode,
-                        level1,
-                        out,
-                    );
-                }
+            let channels = edge.frame.level0.channels;
+            if channels == REFERENCE_CHANNELS {
+                // The reference width as a constant: the dot products get fixed trip counts (unrolled).
+                edge_windows(simd, edge, REFERENCE_CHANNELS, self.mode, out);
+            } else {
+                edge_windows(simd, edge, channels, self.mode, out);
             }
         }
     }
 }
 
+/// The reference model's matching width, for which the dot products are specialised.
+const REFERENCE_CHANNELS: usize = crate::net::FMAP_DIM;
+
+/// Both levels' windows of every patch pixel of one edge whose features have `channels` channels.
+#[inline(always)]
+fn edge_windows<S: Simd>(
+    simd: S,
+    edge: &CorrEdge<'_>,
+    channels: usize,
+    mode: CorrelationMode,
+    out: &mut [f32],
+) {
+    for p in 0..PATCH {
+        for q in 0..PATCH {
+            let pixel = p * PATCH + q;
+            let feature = &edge.patch[pixel * channels..(pixel + 1) * channels];
+            let [x, y] = edge.coords[pixel];
+            let level0 = Cell { p, q, level: 0 };
+            window(simd, feature, &edge.frame.level0, [x, y], mode, level0, out);
+            let s = LEVEL1_POOL as f32;
+            let level1 = Cell { p, q, level: 1 };
+            window(
+                simd,
+                feature,
+                &edge.frame.level1,
+                [x / s, y / s],
+                mode,
+                level1,
+                out,
+            );
+        }
+    }
+}
+
 /// Fills `out` (`edges.len() · CORR_DIM`) with each edge's correlation features, edges in parallel, dot
-/// products in the widest SIMD the CPU offers (so the last bits depend on the instruction set).
-pub fn correlate(edges: &[CorrEdge<'_>], mode: CorrelationMode, out: &mut [f32]) {
+/// products over the feature channels (any number of them) in the widest SIMD the CPU offers (so the last
+/// bits depend on the instruction set).
+///
+/// Each edge's patch must hold `PATCH_PIXELS` vectors as wide as its target frame's levels.
+pub fn correlate(edges: &[CorrEdge<'_>], mode: CorrelationMode, out: &mut [f32]) -> Result<()> {
+    if out.len() != edges.len() * CORR_DIM {
+        return Err(Error::LengthMismatch {
+            what: "correlation output (edges · 882)",
+            expected: edges.len() * CORR_DIM,
+            found: out.len(),
+        });
+    }
+    for edge in edges {
+        let channels = edge.frame.level0.channels;
+        if edge.patch.len() != PATCH_PIXELS * channels {
+            return Err(Error::LengthMismatch {
+                what: "correlation patch (9 · the target frame's channels)",
+                expected: PATCH_PIXELS * channels,
+                found: edge.patch.len(),
+            });
+        }
+        if edge.frame.level1.channels != channels {
+            return Err(Error::LengthMismatch {
+                what: "correlation level-1 channels (those of level 0)",
+                expected: channels,
+                found: edge.frame.level1.channels,
+            });
+        }
+    }
     let arch = Arch::new();
     out.par_chunks_mut(CORR_DIM * EDGES_PER_TASK)
         .zip(edges.par_chunks(EDGES_PER_TASK))
         .for_each(|(out, edges)| arch.dispatch(Task { edges, mode, out }));
+    Ok(())
 }
 
 #[cfg(test)]
@@ -171,13 +228,16 @@ mod tests {
     use crate::synthetic::rng;
     use rand::RngExt;
 
-    fn random_pyramid(h: usize, w: usize, seed: u64) -> FramePyramid {
+    /// The reference model's matching width.
+    const FMAP: usize = crate::net::FMAP_DIM;
+
+    fn random_pyramid(channels: usize, h: usize, w: usize, seed: u64) -> FramePyramid {
         let mut r = rng(seed);
-        let chw: Vec<f32> = (0..FMAP_DIM * h * w)
+        let chw: Vec<f32> = (0..channels * h * w)
             .map(|_| r.random_range(-1.0f32..1.0))
             .collect();
         let mut p = FramePyramid::default();
-        p.fill(&chw, h, w).unwrap();
+        p.fill(&chw, channels, h, w).unwrap();
         p
     }
 
@@ -200,9 +260,13 @@ mod tests {
     }
 
     fn check(mode: CorrelationMode, coords: [[f32; 2]; PATCH_PIXELS]) {
-        let frame = random_pyramid(16, 32, 1);
+        check_width(FMAP, mode, coords);
+    }
+
+    fn check_width(channels: usize, mode: CorrelationMode, coords: [[f32; 2]; PATCH_PIXELS]) {
+        let frame = random_pyramid(channels, 16, 32, 1);
         let mut r = rng(2);
-        let patch: Vec<f32> = (0..PATCH_PIXELS * FMAP_DIM)
+        let patch: Vec<f32> = (0..PATCH_PIXELS * channels)
             .map(|_| r.random_range(-1.0f32..1.0))
             .collect();
         let edges = [CorrEdge {
@@ -211,7 +275,7 @@ mod tests {
             coords: &coords,
         }];
         let mut out = vec![f32::NAN; CORR_DIM];
-        correlate(&edges, mode, &mut out);
+        correlate(&edges, mode, &mut out).unwrap();
         let wrap = mode == CorrelationMode::SeamAware;
         for p in 0..3 {
             for q in 0..3 {
@@ -225,16 +289,16 @@ mod tests {
                                 f64::from(x / s) + alpha as f64 - 3.0,
                                 f64::from(y / s) + beta as f64 - 3.0,
                             );
-                            let expect: f64 = (0..FMAP_DIM)
+                            let expect: f64 = (0..channels)
                                 .map(|c| {
-                                    f64::from(patch[(p * 3 + q) * FMAP_DIM + c])
+                                    f64::from(patch[(p * 3 + q) * channels + c])
                                         * sample(map, sx, sy, c, wrap)
                                 })
                                 .sum();
                             let got = f64::from(out[corr_index(alpha, beta, p, q, level)]);
                             assert!(
                                 (got - expect).abs() < 1e-3 * (1.0 + expect.abs()),
-                                "{got} vs {expect}"
+                                "{channels} channels: {got} vs {expect}"
                             );
                         }
                     }
@@ -262,9 +326,48 @@ mod tests {
     }
 
     #[test]
+    fn any_feature_width_matches_the_definition() {
+        // Widths whose SIMD split leaves an odd register count or a scalar tail on every instruction set.
+        let coords = std::array::from_fn(|i| [30.7 + (i % 3) as f32, 0.4 + (i / 3) as f32]);
+        for channels in [1, 3, 17, 64, 96, 100, 129, 256] {
+            check_width(channels, CorrelationMode::SeamAware, coords);
+            check_width(channels, CorrelationMode::Reference, coords);
+        }
+    }
+
+    #[test]
+    fn mismatched_widths_and_lengths_are_errors() {
+        let frame = random_pyramid(64, 16, 32, 4);
+        let coords = [[3.0, 4.0]; PATCH_PIXELS];
+        let patch = vec![1.0f32; PATCH_PIXELS * FMAP];
+        let edges = [CorrEdge {
+            patch: &patch,
+            frame: &frame,
+            coords: &coords,
+        }];
+        let mut out = vec![0.0; CORR_DIM];
+        let err = correlate(&edges, CorrelationMode::SeamAware, &mut out).unwrap_err();
+        assert_eq!(
+            err,
+            Error::LengthMismatch {
+                what: "correlation patch (9 · the target frame's channels)",
+                expected: 9 * 64,
+                found: 9 * 128,
+            }
+        );
+        let fits = [CorrEdge {
+            patch: &patch[..PATCH_PIXELS * 64],
+            ..edges[0]
+        }];
+        correlate(&fits, CorrelationMode::SeamAware, &mut out).unwrap();
+        let err = correlate(&fits, CorrelationMode::SeamAware, &mut out[1..]).unwrap_err();
+        assert!(err.to_string().contains("correlation output"), "{err}");
+    }
+
+    #[test]
     fn non_finite_coordinates_give_zeros() {
-        let frame = random_pyramid(16, 32, 3);
-        let patch = vec![1.0f32; PATCH_PIXELS * FMAP_DIM];
+        let frame = random_pyramid(FMAP, 16, 32, 3);
+        let patch = vec![1.0f32; PATCH_PIXELS * FMAP];
         let coords = [[f32::NAN, 1.0]; PATCH_PIXELS];
         let edges = [CorrEdge {
             patch: &patch,
@@ -272,7 +375,7 @@ mod tests {
             coords: &coords,
         }];
         let mut out = vec![1.0; CORR_DIM];
-        correlate(&edges, CorrelationMode::SeamAware, &mut out);
+        correlate(&edges, CorrelationMode::SeamAware, &mut out).unwrap();
         assert!(out.iter().all(|&v| v == 0.0));
     }
 

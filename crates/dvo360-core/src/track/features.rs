@@ -3,7 +3,6 @@
 
 use crate::{Error, Result};
 
-pub use crate::net::{FMAP_DIM, IMAP_DIM};
 /// Side of the average pooling that makes the coarse correlation level.
 pub const LEVEL1_POOL: usize = 4;
 
@@ -91,9 +90,10 @@ pub struct FramePyramid {
 }
 
 impl FramePyramid {
-    /// Rebuilds both levels from a `[128][h][w]` matching map.
-    pub fn fill(&mut self, fmap_chw: &[f32], height: usize, width: usize) -> Result<()> {
-        self.level0.fill_from_chw(fmap_chw, FMAP_DIM, height, width)?;
+    /// Rebuilds both levels from a `[channels][h][w]` matching map (`channels` is the model's
+    /// [`crate::net::ModelDims::fmap`]).
+    pub fn fill(&mut self, fmap_chw: &[f32], channels: usize, height: usize, width: usize) -> Result<()> {
+        self.level0.fill_from_chw(fmap_chw, channels, height, width)?;
         self.level0.average_pool_into(LEVEL1_POOL, &mut self.level1);
         Ok(())
     }
@@ -127,5 +127,22 @@ mod tests {
         }
         assert!((p.at(1, 2)[2] - expect / 16.0).abs() < 1e-4);
         assert!(m.fill_from_chw(&chw[1..], c, h, w).is_err());
+    }
+
+    #[test]
+    fn pyramids_keep_the_model_width() {
+        for channels in [128, 64, 20] {
+            let (h, w) = (8, 16);
+            let chw: Vec<f32> = (0..channels * h * w).map(|i| (i % 13) as f32).collect();
+            let mut p = FramePyramid::default();
+            p.fill(&chw, channels, h, w).unwrap();
+            assert_eq!((p.level0.channels, p.level1.channels), (channels, channels));
+            assert_eq!(p.level1.data.len(), channels * 2 * 4);
+            assert_eq!(
+                p.level0.at(3, 5)[channels - 1],
+                chw[(channels - 1) * h * w + 3 * w + 5]
+            );
+            assert!(p.fill(&chw, channels + 1, h, w).is_err());
+        }
     }
 }

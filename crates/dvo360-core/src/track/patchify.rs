@@ -5,7 +5,7 @@ use rand::rngs::StdRng;
 
 use super::config::PatchSelection;
 use super::correlation::{PATCH, PATCH_PIXELS};
-use super::features::{FMAP_DIM, FeatureMap, IMAP_DIM};
+use super::features::FeatureMap;
 
 /// Candidates drawn per kept patch when selecting by gradient.
 pub const CANDIDATES_PER_PATCH: usize = 3;
@@ -81,27 +81,34 @@ pub fn select_centres(
     }
 }
 
-/// Level-0 features of the 3×3 window centred at `(column, row)`, `[p][q][128]`, appended to `out`.
+/// Level-0 features of the 3×3 window centred at `(column, row)`, `[p][q][map.channels]`, appended to `out`.
 pub fn gather_patch(map: &FeatureMap, column: usize, row: usize, out: &mut Vec<f32>) {
     for p in 0..PATCH {
         for q in 0..PATCH {
             out.extend_from_slice(map.at(row + p - 1, column + q - 1));
         }
     }
-    debug_assert_eq!(out.len() % (PATCH_PIXELS * FMAP_DIM), 0);
+    debug_assert_eq!(out.len() % (PATCH_PIXELS * map.channels), 0);
 }
 
-/// The context vector at `(column, row)` of a `[384][h][w]` map, appended to `out`.
-pub fn gather_context(
-    imap_chw: &[f32],
-    height: usize,
-    width: usize,
-    column: usize,
-    row: usize,
-    out: &mut Vec<f32>,
-) {
-    let plane = height * width;
-    out.extend((0..IMAP_DIM).map(|c| imap_chw[c * plane + row * width + column]));
+/// A context map as the encoder returns it: `[channels][height][width]`.
+#[derive(Clone, Copy, Debug)]
+pub struct ContextMap<'a> {
+    /// `channels · height · width` values.
+    pub chw: &'a [f32],
+    /// Channels (the model's [`crate::net::ModelDims::imap`]).
+    pub channels: usize,
+    /// Rows.
+    pub height: usize,
+    /// Columns.
+    pub width: usize,
+}
+
+/// The context vector at `(column, row)` of `map`, `map.channels` values appended to `out`.
+pub fn gather_context(map: &ContextMap<'_>, column: usize, row: usize, out: &mut Vec<f32>) {
+    let plane = map.height * map.width;
+    let at = row * map.width + column;
+    out.extend((0..map.channels).map(|c| map.chw[c * plane + at]));
 }
 
 #[cfg(test)]
@@ -173,5 +180,31 @@ mod tests {
         let (hh, ww) = (8, 8);
         let rgb: Vec<u8> = (0..hh * ww).flat_map(|i| [(i % ww) as u8; 3]).collect();
         assert!((image_gradient(&rgb, hh, ww, 0, 0) - 3.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn patches_and_contexts_have_the_model_widths() {
+        let (h, w) = (6, 9);
+        for (fmap, imap) in [(128, 384), (16, 64)] {
+            let chw: Vec<f32> = (0..fmap * h * w).map(|i| i as f32).collect();
+            let mut map = FeatureMap::default();
+            map.fill_from_chw(&chw, fmap, h, w).unwrap();
+            let mut patch = Vec::new();
+            gather_patch(&map, 4, 2, &mut patch);
+            assert_eq!(patch.len(), PATCH_PIXELS * fmap);
+            // Pixel (p, q) = (2, 0) is (row 3, column 3); channel 1 of it.
+            assert_eq!(patch[6 * fmap + 1], chw[h * w + 3 * w + 3]);
+            let context: Vec<f32> = (0..imap * h * w).map(|i| -(i as f32)).collect();
+            let context = ContextMap {
+                chw: &context,
+                channels: imap,
+                height: h,
+                width: w,
+            };
+            let mut out = vec![7.0];
+            gather_context(&context, 4, 2, &mut out);
+            assert_eq!(out.len(), 1 + imap);
+            assert_eq!(out[imap], -(((imap - 1) * h * w + 2 * w + 4) as f32));
+        }
     }
 }

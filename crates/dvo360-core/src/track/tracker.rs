@@ -8,16 +8,18 @@ use rand::{RngExt, SeedableRng};
 
 use super::config::{MotionModel, PatchSelection, RejectedFrames, TrackConfig};
 use super::correlation::{CORR_DIM, CorrEdge, PATCH, PATCH_PIXELS, correlate};
-use super::features::{FMAP_DIM, FramePyramid, IMAP_DIM};
+use super::features::FramePyramid;
 use super::graph::PatchGraph;
-use super::patchify::{feature_gradient, gather_context, gather_patch, image_gradient, select_centres};
+use super::patchify::{
+    ContextMap, feature_gradient, gather_context, gather_patch, image_gradient, select_centres,
+};
 use crate::ba::{
     BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, Patch, ResidualMode,
     ResidualParams,
 };
 use crate::camera::{Intrinsics, RangeGuard};
 use crate::lie::Se3;
-use crate::net::{EdgeGraph, FeatureMaps, FrameRgb, HIDDEN_DIM, Networks, UpdateInput, UpdateOutput};
+use crate::net::{EdgeGraph, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
 
@@ -126,9 +128,9 @@ enum Link {
 #[derive(Clone, Debug, Default)]
 struct Slot {
     pyramid: FramePyramid,
-    /// `[M][3][3][128]` level-0 patch features.
+    /// `[M][3][3][fmap]` level-0 patch features.
     gmap: Vec<f32>,
-    /// `[M][384]` context vectors.
+    /// `[M][imap]` context vectors.
     imap: Vec<f32>,
 }
 
@@ -151,11 +153,15 @@ struct Scratch {
 
 /// The odometry loop. Push frames with [`Tracker::push`], then call [`Tracker::finish`].
 ///
+/// Buffers are sized by the networks' [`Networks::dims`], read once at construction.
+///
 /// Memory is bounded by the configuration: the feature buffer holds [`TrackConfig::feature_slots`] frames, the
 /// graph only edges of the last `removal_window` keyframes; per frame only a pose and a link are kept.
 pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     config: TrackConfig,
     networks: N,
+    /// The networks' widths.
+    dims: ModelDims,
     adjuster: BundleAdjuster<A>,
     rng: StdRng,
     /// Image size `(H, W)` fixed by the first frame.
@@ -191,13 +197,17 @@ impl<N: Networks> Tracker<N, CpuAssembly> {
 }
 
 impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
-    /// A tracker whose bundle adjustment assembles with `assembly`.
+    /// A tracker whose bundle adjustment assembles with `assembly`. Fails on an invalid configuration or
+    /// networks whose [`Networks::dims`] cannot run ([`ModelDims::validate`]).
     pub fn with_assembly(config: TrackConfig, networks: N, assembly: A) -> Result<Self> {
         config.validate()?;
+        let dims = networks.dims();
+        dims.validate(std::any::type_name::<N>())?;
         let slots = vec![Slot::default(); config.feature_slots()];
         Ok(Self {
             rng: StdRng::seed_from_u64(config.seed),
             networks,
+            dims,
             adjuster: BundleAdjuster::with_assembly(assembly),
             size: None,
             intrinsics: Intrinsics::feature_level(16, 32),
@@ -207,7 +217,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             colours: Vec::new(),
             patch_base: 0,
             slots,
-            graph: PatchGraph::new(HIDDEN_DIM),
+            graph: PatchGraph::new(dims.hidden),
             n: 0,
             initialized: false,
             timestamps: Vec::new(),
@@ -223,6 +233,12 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     #[must_use]
     pub fn config(&self) -> &TrackConfig {
         &self.config
+    }
+
+    /// The networks' widths the buffers are sized by.
+    #[must_use]
+    pub fn dims(&self) -> ModelDims {
+        self.dims
     }
 
     /// Counters so far.
@@ -437,16 +453,30 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let m = self.config.patches_per_frame;
         let encoded = &self.scratch.encoded;
         let (h, w) = (encoded.height, encoded.width);
-        if encoded.fmap.len() != FMAP_DIM * h * w || encoded.imap.len() != IMAP_DIM * h * w {
-            return Err(Error::LengthMismatch {
-                what: "encoder output (fmap 128·h·w, imap 384·h·w)",
-                expected: (FMAP_DIM + IMAP_DIM) * h * w,
-                found: encoded.fmap.len() + encoded.imap.len(),
-            });
+        let dims = self.dims;
+        for (what, len, channels) in [
+            (
+                "encoder output fmap (dims.fmap · h · w)",
+                encoded.fmap.len(),
+                dims.fmap,
+            ),
+            (
+                "encoder output imap (dims.imap · h · w)",
+                encoded.imap.len(),
+                dims.imap,
+            ),
+        ] {
+            if len != channels * h * w {
+                return Err(Error::LengthMismatch {
+                    what,
+                    expected: channels * h * w,
+                    found: len,
+                });
+            }
         }
         let slots = self.slots.len();
         let slot = &mut self.slots[n % slots];
-        slot.pyramid.fill(&encoded.fmap, h, w)?;
+        slot.pyramid.fill(&encoded.fmap, dims.fmap, h, w)?;
         let level0 = &slot.pyramid.level0;
         select_centres(
             self.config.patch_selection,
@@ -464,9 +494,15 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         );
         slot.gmap.clear();
         slot.imap.clear();
+        let context = ContextMap {
+            chw: &encoded.imap,
+            channels: dims.imap,
+            height: h,
+            width: w,
+        };
         for &(x, y) in &self.scratch.centres {
             gather_patch(level0, x, y, &mut slot.gmap);
-            gather_context(&encoded.imap, h, w, x, y, &mut slot.imap);
+            gather_context(&context, x, y, &mut slot.imap);
         }
         // Patches of keyframe n (depths are set by `init_depths`) and their colours.
         self.drop_patches_of(n);
@@ -556,14 +592,14 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     }
 
     /// Correlation features and contexts of edges `(ii, jj, kk)` into the scratch buffers.
-    fn correlate_edges(&mut self, ii: &[usize], jj: &[usize], kk: &[usize]) {
+    fn correlate_edges(&mut self, ii: &[usize], jj: &[usize], kk: &[usize]) -> Result<()> {
         let m = self.config.patches_per_frame;
         let slots = self.slots.len();
         // The previous call's buffer, refilled.
         let mut coords = std::mem::take(&mut self.scratch.coords);
         coords.clear();
         coords.extend((0..kk.len()).map(|e| self.reproject(ii[e], jj[e], kk[e])));
-        let stride = PATCH_PIXELS * FMAP_DIM;
+        let stride = PATCH_PIXELS * self.dims.fmap;
         let edges: Vec<CorrEdge<'_>> = (0..kk.len())
             .map(|e| {
                 let (source, patch) = (&self.slots[ii[e] % slots], kk[e] % m);
@@ -577,15 +613,17 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let corr = &mut self.scratch.corr;
         corr.clear();
         corr.resize(kk.len() * CORR_DIM, 0.0);
-        correlate(&edges, self.config.correlation_mode, corr);
+        let correlated = correlate(&edges, self.config.correlation_mode, corr);
         let inp = &mut self.scratch.inp;
         inp.clear();
+        let width = self.dims.imap;
         for e in 0..kk.len() {
             let slot = &self.slots[ii[e] % slots];
             let patch = kk[e] % m;
-            inp.extend_from_slice(&slot.imap[patch * IMAP_DIM..(patch + 1) * IMAP_DIM]);
+            inp.extend_from_slice(&slot.imap[patch * width..(patch + 1) * width]);
         }
         self.scratch.coords = coords;
+        correlated
     }
 
     /// The motion probe of §7.3 step 6: median flow of the last keyframe's patches into the candidate.
@@ -595,10 +633,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let kk: Vec<usize> = (m * (n - 1)..m * n).collect();
         let ii = vec![n - 1; m];
         let jj = vec![n; m];
-        self.correlate_edges(&ii, &jj, &kk);
+        self.correlate_edges(&ii, &jj, &kk)?;
         self.stats.timings.correlation += t.elapsed();
         let t = Instant::now();
-        let net = vec![0.0f32; m * HIDDEN_DIM];
+        let net = vec![0.0f32; m * self.dims.hidden];
         let graph = edge_graph(&ii, &jj, &kk)?;
         let inputs = UpdateInput {
             net: &net,
@@ -610,7 +648,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             .update(&inputs, &mut self.scratch.outputs)
             .map_err(network_error)?;
         self.stats.timings.update += t.elapsed();
-        check_outputs(&self.scratch.outputs, m)?;
+        check_outputs(&self.scratch.outputs, m, self.dims)?;
         let mut norms: Vec<f64> = self
             .scratch
             .outputs
@@ -637,11 +675,11 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             std::mem::take(&mut self.graph.jj),
             std::mem::take(&mut self.graph.kk),
         );
-        self.correlate_edges(&ii, &jj, &kk);
+        let correlated = self.correlate_edges(&ii, &jj, &kk);
         self.stats.timings.correlation += t.elapsed();
 
         let t = Instant::now();
-        let graph = edge_graph(&ii, &jj, &kk);
+        let graph = correlated.and_then(|()| edge_graph(&ii, &jj, &kk));
         let result = graph.and_then(|graph| {
             let inputs = UpdateInput {
                 net: &self.graph.net,
@@ -655,7 +693,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         });
         (self.graph.ii, self.graph.jj, self.graph.kk) = (ii, jj, kk);
         result?;
-        check_outputs(&self.scratch.outputs, edges)?;
+        check_outputs(&self.scratch.outputs, edges, self.dims)?;
         let outputs = &self.scratch.outputs;
         self.graph.net.copy_from_slice(&outputs.net);
         self.stats.timings.update += t.elapsed();
@@ -879,9 +917,9 @@ fn edge_graph(ii: &[usize], jj: &[usize], kk: &[usize]) -> Result<EdgeGraph> {
     EdgeGraph::from_edges(ii, jj, kk)
 }
 
-fn check_outputs(outputs: &UpdateOutput, edges: usize) -> Result<()> {
+fn check_outputs(outputs: &UpdateOutput, edges: usize, dims: ModelDims) -> Result<()> {
     for (what, len, expected) in [
-        ("update output net", outputs.net.len(), edges * HIDDEN_DIM),
+        ("update output net", outputs.net.len(), edges * dims.hidden),
         ("update output delta", outputs.delta.len(), edges * 2),
         ("update output weight", outputs.weight.len(), edges * 2),
     ] {

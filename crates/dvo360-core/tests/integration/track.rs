@@ -1,11 +1,10 @@
 //! The odometry loop end to end on rendered sequences, driven by a small matching network written here:
 //! normalised 7×7 intensity descriptors and a soft-argmax of the correlation window, the same idea as the
-//! shipped classic model, so the loop is tested without onnxruntime.
+//! shipped classic model, so the loop is tested without onnxruntime. Its widths are a parameter: the
+//! reference's by default, or narrower ones as a model trained at another width would have.
 
 use dvo360_core::eval::{EvalOptions, evaluate};
-use dvo360_core::net::{
-    CORR_DIM, FMAP_DIM, FeatureMaps, FrameRgb, HIDDEN_DIM, IMAP_DIM, Networks, UpdateInput, UpdateOutput,
-};
+use dvo360_core::net::{CORR_DIM, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
 use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 use dvo360_core::track::correlation::{WINDOW, corr_index};
 use dvo360_core::track::{FeatureBuffer, FrameOutcome, TrackConfig, Tracker};
@@ -22,10 +21,18 @@ struct MatchingNetwork {
     updates: usize,
     /// Replace every frame from this index on by black (robustness tests).
     black_from: Option<(usize, usize)>,
+    /// The widths reported by `dims()` and used by `encode`.
+    dims: ModelDims,
+    /// Channels `encode` actually writes to `fmap`, when it differs from `dims.fmap` (a broken model).
+    encoded_fmap: Option<usize>,
 }
 
 impl Networks for MatchingNetwork {
     type Error = dvo360_core::Error;
+
+    fn dims(&self) -> ModelDims {
+        self.dims
+    }
 
     fn encode(&mut self, image: &FrameRgb<'_>, out: &mut FeatureMaps) -> dvo360_core::Result<()> {
         let (h, w) = (image.height / 4, image.width / 4);
@@ -45,9 +52,10 @@ impl Networks for MatchingNetwork {
         out.height = h;
         out.width = w;
         out.fmap.clear();
-        out.fmap.resize(FMAP_DIM * h * w, 0.0);
+        out.fmap
+            .resize(self.encoded_fmap.unwrap_or(self.dims.fmap) * h * w, 0.0);
         out.imap.clear();
-        out.imap.resize(IMAP_DIM * h * w, 0.0);
+        out.imap.resize(self.dims.imap * h * w, 0.0);
         let mut d = [0.0f32; SIDE * SIDE];
         for y in 0..h {
             for x in 0..w {
@@ -70,7 +78,8 @@ impl Networks for MatchingNetwork {
         self.updates += 1;
         let e = inputs.graph.edges();
         assert_eq!(inputs.corr.len(), e * CORR_DIM);
-        assert_eq!(inputs.net.len(), e * HIDDEN_DIM);
+        assert_eq!(inputs.net.len(), e * self.dims.hidden);
+        assert_eq!(inputs.inp.len(), e * self.dims.imap);
         out.net.clear();
         out.net.extend_from_slice(inputs.net);
         out.delta.clear();
@@ -351,5 +360,82 @@ fn bad_frames_are_errors() {
                 2.0
             )
             .is_err()
+    );
+}
+
+/// Widths of a model trained at `dim` 96 with 64 matching channels.
+const NARROW: ModelDims = ModelDims {
+    fmap: 64,
+    imap: 96,
+    hidden: 96,
+};
+
+#[test]
+fn networks_of_other_widths_track_like_the_reference() {
+    let sequence = render(SceneKind::Room, 11, 30, 512);
+    let mut config = TrackConfig::preset("fast").unwrap();
+    config.motion_probe_threshold = 1.0;
+    let reference = track(&sequence, config.clone(), MatchingNetwork::default());
+    let network = MatchingNetwork {
+        dims: NARROW,
+        ..MatchingNetwork::default()
+    };
+    let tracker = Tracker::new(config.clone(), network).unwrap();
+    assert_eq!(tracker.dims(), NARROW);
+    let narrow = track(
+        &sequence,
+        config,
+        MatchingNetwork {
+            dims: NARROW,
+            ..MatchingNetwork::default()
+        },
+    );
+    assert!(
+        narrow.stats.initialized && all_finite(&narrow),
+        "{:?}",
+        narrow.stats
+    );
+    // The descriptor fills 49 channels either way and the rest are zeros, which add nothing to a dot product:
+    // the same correlations, so the same poses.
+    assert_eq!(narrow.trajectory.poses, reference.trajectory.poses);
+    assert_eq!(narrow.stats.updates, reference.stats.updates);
+    assert!(narrow.stats.feature_bytes < reference.stats.feature_bytes);
+}
+
+#[test]
+fn networks_whose_widths_cannot_run_are_refused() {
+    let network = MatchingNetwork {
+        dims: ModelDims { imap: 128, ..NARROW },
+        ..MatchingNetwork::default()
+    };
+    let Err(e) = Tracker::new(TrackConfig::default(), network) else {
+        panic!("imap 128 with hidden 96 was accepted");
+    };
+    let message = e.to_string();
+    assert!(message.contains("MatchingNetwork"), "{message}");
+    assert!(
+        message.contains("fmap 64, imap 128, hidden 96: imap must equal hidden"),
+        "{message}"
+    );
+}
+
+#[test]
+fn an_encoder_that_breaks_its_widths_is_an_error() {
+    let network = MatchingNetwork {
+        dims: NARROW,
+        encoded_fmap: Some(128),
+        ..MatchingNetwork::default()
+    };
+    let mut tracker = Tracker::new(TrackConfig::default(), network).unwrap();
+    let data = vec![0u8; 64 * 32 * 3];
+    let frame = FrameRgb {
+        height: 32,
+        width: 64,
+        data: &data,
+    };
+    let message = tracker.push(frame, 0.0).unwrap_err().to_string();
+    assert!(
+        message.contains("encoder output fmap (dims.fmap · h · w): expected 8192 entries, found 16384"),
+        "{message}"
     );
 }

@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use dvo360_core::net::{ModelDims, Networks};
 use dvo360_onnx::{ExecutionProvider, OnnxError, OnnxNetworks};
 
 use crate::common::{config, root};
@@ -26,6 +27,8 @@ fn classic_model_loads() {
     let networks = OnnxNetworks::load(&root().join("models/classic"), &config()).unwrap();
     assert_eq!(networks.info().name, "classic");
     assert_eq!(networks.info().kind, "classic");
+    assert_eq!(networks.info().dims, ModelDims::REFERENCE);
+    assert_eq!(networks.dims(), ModelDims::REFERENCE);
 }
 
 #[test]
@@ -40,19 +43,76 @@ fn missing_model_json_is_named() {
     assert!(err.to_string().contains("model.json"), "{err}");
 }
 
+/// `models/classic` with the first `from` replaced by `to` in its `model.json`, for each `(from, to)`.
+fn classic_with_json(name: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let dir = classic_copy(name);
+    let mut text = std::fs::read_to_string(dir.join("model.json")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{from}");
+        text = text.replacen(from, to, 1);
+    }
+    std::fs::write(dir.join("model.json"), text).unwrap();
+    dir
+}
+
 #[test]
-fn wrong_dims_in_model_json_are_reported() {
-    let dir = classic_copy("dims");
-    let text = std::fs::read_to_string(dir.join("model.json")).unwrap();
-    std::fs::write(
-        dir.join("model.json"),
-        text.replacen("\"fmap\": 128", "\"fmap\": 64", 1),
-    )
-    .unwrap();
-    let err = load_error(&dir);
-    let message = err.to_string();
+fn dims_in_model_json_that_the_graphs_contradict_are_reported() {
+    // model.json's widths are the model's own, so the graphs' declared shapes are checked against them.
+    let dir = classic_with_json("dims", &[("\"fmap\": 128", "\"fmap\": 64")]);
+    let message = load_error(&dir).to_string();
     assert!(
-        message.contains("model.json: dims.fmap: expected 128, found 64"),
+        message.contains(
+            "encoder.onnx: output fmap: expected shape [?, 64, ?, ?] (dims.fmap = 64 in model.json), \
+             found shape [?, 128, ?, ?]"
+        ),
+        "{message}"
+    );
+    let wider = [
+        ("\"imap\": 384", "\"imap\": 512"),
+        ("\"hidden\": 384", "\"hidden\": 512"),
+    ];
+    let dir = classic_with_json("dims_wide", &wider);
+    let message = load_error(&dir).to_string();
+    assert!(
+        message.contains(
+            "encoder.onnx: output imap: expected shape [?, 512, ?, ?] (dims.imap = 512 in model.json), \
+             found shape [?, 384, ?, ?]"
+        ),
+        "{message}"
+    );
+}
+
+#[test]
+fn dims_that_cannot_run_are_reported() {
+    let dir = classic_with_json("imap_hidden", &[("\"imap\": 384", "\"imap\": 256")]);
+    let err = load_error(&dir);
+    assert!(
+        matches!(&err, OnnxError::Mismatch { path, field, .. } if path == &dir.join("model.json") && field == "dims.imap"),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains(
+            "model.json: dims.imap: expected dims.hidden = 384 (the update adds inp to net, so they must be \
+             equal), found 256"
+        ),
+        "{err}"
+    );
+    for (from, to, field) in [
+        ("\"hidden\": 384", "\"hidden\": 0", "dims.hidden"),
+        ("\"fmap\": 128", "\"fmap\": \"128\"", "dims.fmap"),
+        ("\"fmap\": 128,", "", "dims.fmap"),
+    ] {
+        let dir = classic_with_json("dims_type", &[(from, to)]);
+        let message = load_error(&dir).to_string();
+        assert!(
+            message.contains(&format!("model.json: {field}: expected a positive integer")),
+            "{message}"
+        );
+    }
+    let dir = classic_with_json("corr", &[("\"corr\": 882", "\"corr\": 900")]);
+    let message = load_error(&dir).to_string();
+    assert!(
+        message.contains("model.json: dims.corr: expected 882, found 900"),
         "{message}"
     );
 }

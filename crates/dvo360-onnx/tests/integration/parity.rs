@@ -1,12 +1,18 @@
 //! Rust onnxruntime against the Python onnxruntime outputs in `tests/data/onnx_parity` (written by
-//! `python -m export.gen_fixtures`, one CPU thread): `models/classic` and the random-init model
-//! (`python -m export --random-init 0`, re-exported here into a temporary folder; the export is deterministic).
-//! Tolerance: 1e-5 of each tensor's largest magnitude.
+//! `python -m export.gen_fixtures`, one CPU thread): `models/classic`, the random-init model
+//! (`python -m export --random-init 0`) and a random-init model of other widths (`... --dim 64 --fmap-dim 32`,
+//! whose update reads the first 64 columns of the fixtures' `net` and `inp`), both re-exported here into a
+//! temporary folder (the export is deterministic). Tolerance: 1e-5 of each tensor's largest magnitude.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::OnceLock;
 
-use dvo360_core::net::{EdgeGraph, FeatureMaps, FrameRgb, Networks, UpdateInput, UpdateOutput};
+use dvo360_core::net::{
+    EdgeGraph, FeatureMaps, FrameRgb, HIDDEN_DIM, ModelDims, Networks, UpdateInput, UpdateOutput,
+};
+use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
+use dvo360_core::track::{TrackConfig, Tracker};
 use dvo360_onnx::{ActiveProvider, OnnxNetworks};
 
 use crate::common::{bytes_u8, config, f32s, relative_error, root, usizes};
@@ -14,9 +20,20 @@ use crate::common::{bytes_u8, config, f32s, relative_error, root, usizes};
 const TOLERANCE: f32 = 1e-5;
 const CASES: [&str; 3] = ["update0", "update1", "update2"];
 
-fn check_model(dir: &Path, outputs: &str) {
+/// The first `keep` columns of each `width`-wide row of `values`.
+fn columns(values: &[f32], width: usize, keep: usize) -> Vec<f32> {
+    values
+        .chunks_exact(width)
+        .flat_map(|row| &row[..keep])
+        .copied()
+        .collect()
+}
+
+fn check_model(dir: &Path, outputs: &str, dims: ModelDims) {
     let mut networks = OnnxNetworks::load(dir, &config()).unwrap();
     assert_eq!(networks.provider(), ActiveProvider::Cpu);
+    assert_eq!(networks.dims(), dims);
+    assert_eq!(networks.info().dims, dims);
 
     let (shape, frames) = bytes_u8("encoder_frame_rgb.npy");
     let (height, width) = (shape[1], shape[2]);
@@ -33,6 +50,8 @@ fn check_model(dir: &Path, outputs: &str) {
         networks.encode(&frame, &mut maps).unwrap();
         assert_eq!((maps.height, maps.width), (height / 4, width / 4));
         let (f, i) = (maps.fmap.len(), maps.imap.len());
+        let plane = maps.height * maps.width;
+        assert_eq!((f, i), (dims.fmap * plane, dims.imap * plane));
         assert!(
             relative_error(&maps.fmap, &fmap[n * f..(n + 1) * f]) <= TOLERANCE,
             "{outputs} fmap {n}"
@@ -49,6 +68,10 @@ fn check_model(dir: &Path, outputs: &str) {
         let graph = EdgeGraph::from_edges(&edges("ii"), &edges("jj"), &edges("kk")).unwrap();
         let (_, net) = f32s(&format!("{case}_net.npy"));
         let (_, inp) = f32s(&format!("{case}_inp.npy"));
+        let (net, inp) = (
+            columns(&net, HIDDEN_DIM, dims.hidden),
+            columns(&inp, HIDDEN_DIM, dims.imap),
+        );
         let (_, corr) = f32s(&format!("{case}_corr.npy"));
         let input = UpdateInput {
             net: &net,
@@ -57,6 +80,11 @@ fn check_model(dir: &Path, outputs: &str) {
             graph: &graph,
         };
         networks.update(&input, &mut out).unwrap();
+        let edges = graph.edges();
+        assert_eq!(
+            (out.net.len(), out.delta.len(), out.weight.len()),
+            (edges * dims.hidden, 2 * edges, 2 * edges)
+        );
         for (name, ours) in [
             ("net_out", &out.net),
             ("delta", &out.delta),
@@ -74,14 +102,17 @@ fn check_model(dir: &Path, outputs: &str) {
 
 #[test]
 fn classic_model_matches_python_onnxruntime() {
-    check_model(&root().join("models/classic"), "classic");
+    check_model(&root().join("models/classic"), "classic", ModelDims::REFERENCE);
 }
 
-fn export_random_init() -> PathBuf {
-    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("random_init_0");
+/// `python -m export --random-init 0 ARGS --out TMP/name`.
+fn export_random_init(name: &str, args: &[&str]) -> PathBuf {
+    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
     let python = root().join(".venv/bin/python");
     let status = Command::new(&python)
-        .args(["-m", "export", "--random-init", "0", "--out"])
+        .args(["-m", "export", "--random-init", "0"])
+        .args(args)
+        .arg("--out")
         .arg(&out)
         .current_dir(root())
         .output()
@@ -96,7 +127,62 @@ fn export_random_init() -> PathBuf {
 
 #[test]
 fn random_init_model_matches_python_onnxruntime() {
-    check_model(&export_random_init(), "random_init_0");
+    let dir = export_random_init("random_init_0", &[]);
+    check_model(&dir, "random_init_0", ModelDims::REFERENCE);
+}
+
+/// Widths of the fixtures' narrow model.
+const NARROW: ModelDims = ModelDims {
+    fmap: 32,
+    imap: 64,
+    hidden: 64,
+};
+
+/// The narrow model, exported once for the tests that share it.
+fn export_narrow() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| export_random_init("random_init_0_d64_f32", &["--dim", "64", "--fmap-dim", "32"]))
+}
+
+#[test]
+fn model_of_other_widths_matches_python_onnxruntime() {
+    check_model(export_narrow(), "random_init_0_d64_f32", NARROW);
+}
+
+#[test]
+fn model_of_other_widths_runs_the_tracker() {
+    let networks = OnnxNetworks::load(export_narrow(), &config()).unwrap();
+    let mut config = TrackConfig::preset("fast").unwrap();
+    // Random weights predict arbitrary flow: accept every frame so that the loop initialises.
+    config.motion_probe_threshold = 0.0;
+    let mut tracker = Tracker::new(config, networks).unwrap();
+    assert_eq!(tracker.dims(), NARROW);
+    let (width, height) = (128, 64);
+    let renderer = Renderer::new(RenderSettings {
+        width,
+        height,
+        ..RenderSettings::default()
+    })
+    .unwrap();
+    let scene = Scene::new(SceneKind::Room, 5);
+    let motion = ProceduralMotion::new(&scene, MotionKind::Easy, 5);
+    let frames = 12;
+    for i in 0..frames {
+        let frame = renderer.render_frame(&scene, &motion, i);
+        let image = FrameRgb {
+            width,
+            height,
+            data: &frame.rgb,
+        };
+        tracker.push(image, frame.time).unwrap();
+    }
+    let result = tracker.finish().unwrap();
+    assert_eq!(result.trajectory.len(), frames);
+    assert!(
+        result.stats.initialized && result.stats.updates > 0,
+        "{:?}",
+        result.stats
+    );
 }
 
 #[test]
