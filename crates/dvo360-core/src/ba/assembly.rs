@@ -8,8 +8,11 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::residual::{RelativePose, ResidualParams, linearize_edge, residual_of};
-use super::{BaProblem, PoseWindow};
-use crate::Result;
+use super::schur::ReducedSystem;
+use super::solve::BaParams;
+use super::{BaProblem, Patch, PoseWindow};
+use crate::lie::Se3;
+use crate::{Error, Result};
 
 /// The distinct patches of an edge list, in increasing patch index, and each edge's column among them.
 ///
@@ -183,6 +186,48 @@ pub trait HessianAssembly {
         columns: &PatchColumns,
         par: Par,
     ) -> Result<CostSummary>;
+
+    /// Linearises like [`HessianAssembly::linearize`] and eliminates the inverse ranges on the backend's own
+    /// device (spec §8.4) with depth damping `depth_damping`, writing the undamped reduced pose system, the
+    /// cost and the valid-edge count into `out` and keeping `E`, `C`, `u` for
+    /// [`HessianAssembly::back_substitute`]. Returns `Ok(false)` without touching `out` when the backend does
+    /// not reduce itself: then the adjuster linearises with [`HessianAssembly::linearize`] and reduces on the
+    /// CPU ([`ReducedSystem::reduce`]). This is the default.
+    #[allow(clippy::too_many_arguments)]
+    fn reduce(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        par: Par,
+        depth_damping: f64,
+        out: &mut ReducedSystem,
+    ) -> Result<bool> {
+        let _ = (problem, window, residual, columns, par, depth_damping, out);
+        Ok(false)
+    }
+
+    /// Called only after [`HessianAssembly::reduce`] returned `Ok(true)`: back-substitutes the pose step
+    /// `step_poses` (`6N_p`, the solution of the damped reduced system) for the inverse-range step
+    /// `Δd = Q (u − Eᵀ Δξ)` and retracts, in place, the free poses (`T ← exp(Δξ) T`) and the inverse ranges of
+    /// the patch columns with the clamps of `params` (spec §8.5, as [`super::retract`] does). Returns
+    /// `Ok(false)`, changing nothing, when an inverse-range step is not finite. The default, for backends that
+    /// do not reduce, reports the misuse as an error.
+    fn back_substitute(
+        &mut self,
+        step_poses: &[f64],
+        params: &BaParams,
+        columns: &PatchColumns,
+        poses: &mut [Se3],
+        patches: &mut [Patch],
+    ) -> Result<bool> {
+        let _ = (step_poses, params, columns, poses, patches);
+        Err(Error::Backend {
+            backend: "assembly",
+            message: "back_substitute needs a reduction on the device (reduce returned false)".to_owned(),
+        })
+    }
 }
 
 /// Edges per work unit. Fixed, so that the summation order, and therefore the result, does not depend on the

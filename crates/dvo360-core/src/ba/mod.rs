@@ -7,18 +7,24 @@
 //!
 //! over the poses in `[t0, t1)` and the inverse ranges of every patch the edges touch. Each iteration:
 //! 1. linearises every edge ([`residual`]) and accumulates `B, E, C, v, u` ([`assembly`]);
-//! 2. eliminates the inverse ranges (Schur complement), damps the pose system and solves it by dense
-//!    Cholesky ([`solve`]);
-//! 3. retracts poses (`T ← exp(Δξ) T`) and inverse ranges (`d ← d + Δd`, reset to 1 above 20, floored at
-//!    `1e-4`).
+//! 2. eliminates the inverse ranges (Schur complement, [`schur`]), damps the pose system and solves it by
+//!    dense Cholesky ([`solve`]);
+//! 3. back-substitutes the inverse-range step and retracts poses (`T ← exp(Δξ) T`) and inverse ranges
+//!    (`d ← d + Δd`, reset to 1 above 20, floored at `1e-4`).
+//!
+//! A backend may do steps 1, 2 (without the damping) and 3 on its own device
+//! ([`HessianAssembly::reduce`], [`HessianAssembly::back_substitute`]); only the small pose system is then
+//! solved on the CPU.
 
 pub mod assembly;
 pub mod residual;
+pub mod schur;
 pub mod solve;
 
 pub use assembly::{CostSummary, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
 pub use residual::{EdgeLinearization, ResidualMode, ResidualParams, linearize_edge};
-pub use solve::{BaParams, BaReport, BundleAdjuster, Damping};
+pub use schur::ReducedSystem;
+pub use solve::{BaParams, BaReport, BundleAdjuster, Damping, retract, retract_inverse_range};
 
 use crate::camera::Intrinsics;
 use crate::lie::Se3;

@@ -3,12 +3,12 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
+use faer::{MatMut, Par};
 use nalgebra::Vector6;
 
 use super::assembly::{CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
 use super::residual::ResidualParams;
+use super::schur::ReducedSystem;
 use super::{Observations, Patch, PoseWindow};
 use crate::Result;
 use crate::camera::Intrinsics;
@@ -105,8 +105,7 @@ pub struct BundleAdjuster<A: HessianAssembly = CpuAssembly> {
 
 #[derive(Default)]
 struct Workspace {
-    q: Vec<f64>,
-    eq: Vec<f64>,
+    reduced: ReducedSystem,
     s: Vec<f64>,
     step_poses: Vec<f64>,
     step_depths: Vec<f64>,
@@ -116,7 +115,7 @@ struct Workspace {
 impl std::fmt::Debug for Workspace {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Workspace")
-            .field("patches", &self.q.len())
+            .field("patches", &self.step_depths.len())
             .field("pose_dim", &self.step_poses.len())
             .finish()
     }
@@ -146,10 +145,17 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
         &mut self.assembly
     }
 
-    /// The normal equations of the last linearisation.
+    /// The normal equations of the last linearisation on the CPU side (not filled when the backend reduces
+    /// on its own device, [`HessianAssembly::reduce`]).
     #[must_use]
     pub fn last_system(&self) -> &NormalEquations {
         &self.system
+    }
+
+    /// The reduced pose system of the last Gauss–Newton step, before the pose damping.
+    #[must_use]
+    pub fn last_reduced(&self) -> &ReducedSystem {
+        &self.workspace.reduced
     }
 
     /// Runs `params.iterations` Gauss–Newton iterations, updating `poses` and the inverse ranges of the
@@ -170,23 +176,58 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
 
         let mut report = BaReport::default();
         for iteration in 0..params.iterations {
-            self.assembly.linearize(
+            let on_device = self.assembly.reduce(
                 &observations.with_state(intrinsics, poses, patches),
                 params.window,
                 &params.residual,
                 &self.columns,
                 params.par,
-                &mut self.system,
+                params.damping.depth,
+                &mut self.workspace.reduced,
             )?;
-            if iteration == 0 {
-                report.cost_before = self.system.cost;
-                report.masked_edges = edges - self.system.valid_edges;
+            if !on_device {
+                self.assembly.linearize(
+                    &observations.with_state(intrinsics, poses, patches),
+                    params.window,
+                    &params.residual,
+                    &self.columns,
+                    params.par,
+                    &mut self.system,
+                )?;
+                self.workspace.reduced.reduce(&self.system, params.damping.depth);
             }
-            if !self.solve(&params.damping) {
+            if iteration == 0 {
+                report.cost_before = self.workspace.reduced.cost;
+                report.masked_edges = edges - self.workspace.reduced.valid_edges;
+            }
+            if !self.solve_poses(&params.damping) {
                 report.cholesky_failed = true;
                 break;
             }
-            self.retract(poses, patches, params);
+            let ws = &mut self.workspace;
+            let applied = if on_device {
+                self.assembly
+                    .back_substitute(&ws.step_poses, params, &self.columns, poses, patches)?
+            } else if ws
+                .reduced
+                .back_substitute(&self.system, &ws.step_poses, &mut ws.step_depths)
+            {
+                retract(
+                    &ws.step_poses,
+                    &ws.step_depths,
+                    &self.columns,
+                    poses,
+                    patches,
+                    params,
+                );
+                true
+            } else {
+                false
+            };
+            if !applied {
+                report.cholesky_failed = true;
+                break;
+            }
             report.iterations += 1;
         }
         let after = self.assembly.cost(
@@ -204,45 +245,17 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
         Ok(report)
     }
 
-    /// Solves the damped normal equations for the step; false if the Cholesky factorisation failed or the step
-    /// is not finite.
-    fn solve(&mut self, damping: &Damping) -> bool {
-        let sys = &self.system;
+    /// Damps the reduced system and solves it for the pose step by dense Cholesky; false if the factorisation
+    /// failed or the step is not finite.
+    fn solve_poses(&mut self, damping: &Damping) -> bool {
         let ws = &mut self.workspace;
-        let n = sys.pose_dim();
-        let k = sys.patches;
-
-        ws.q.clear();
-        ws.q.extend(sys.c.iter().map(|c| 1.0 / (c + damping.depth)));
-        ws.step_depths.clear();
-        ws.step_depths.extend_from_slice(&sys.u);
-        ws.step_poses.clear();
-        if n == 0 {
-            for (d, q) in ws.step_depths.iter_mut().zip(&ws.q) {
-                *d *= q;
-            }
-            return ws.step_depths.iter().all(|d| d.is_finite());
-        }
-
-        // EQ = E diag(Q); S = B − EQ Eᵀ; y = v − EQ u.
-        ws.eq.clear();
-        ws.eq.extend_from_slice(&sys.e);
-        for (column, q) in ws.eq.chunks_exact_mut(n).zip(&ws.q) {
-            for value in column {
-                *value *= q;
-            }
-        }
+        let n = ws.reduced.pose_dim();
         ws.s.clear();
-        ws.s.extend_from_slice(&sys.b);
-        ws.step_poses.extend_from_slice(&sys.v);
-        let eq = MatRef::from_column_major_slice(&ws.eq, n, k);
-        let e = sys.e();
-        let u = MatRef::from_column_major_slice(&sys.u, k, 1);
-        {
-            let s = MatMut::from_column_major_slice_mut(&mut ws.s, n, n);
-            matmul(s, Accum::Add, eq, e.transpose(), -1.0, Par::Seq);
-            let y = MatMut::from_column_major_slice_mut(&mut ws.step_poses, n, 1);
-            matmul(y, Accum::Add, eq, u, -1.0, Par::Seq);
+        ws.s.extend_from_slice(&ws.reduced.s);
+        ws.step_poses.clear();
+        ws.step_poses.extend_from_slice(&ws.reduced.y);
+        if n == 0 {
+            return true;
         }
         for l in 0..n {
             let d = &mut ws.s[l * n + l];
@@ -272,33 +285,179 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
         }
         let y = MatMut::from_column_major_slice_mut(&mut ws.step_poses, n, 1);
         llt::solve::solve_in_place(s.as_ref(), y, Par::Seq, stack);
-        if !ws.step_poses.iter().all(|v| v.is_finite()) {
-            return false;
-        }
+        ws.step_poses.iter().all(|v| v.is_finite())
+    }
+}
 
-        // Δd = Q (u − Eᵀ Δξ).
-        let dxi = MatRef::from_column_major_slice(&ws.step_poses, n, 1);
-        let dd = MatMut::from_column_major_slice_mut(&mut ws.step_depths, k, 1);
-        matmul(dd, Accum::Add, e.transpose(), dxi, -1.0, Par::Seq);
-        for (d, q) in ws.step_depths.iter_mut().zip(&ws.q) {
-            *d *= q;
-        }
-        ws.step_depths.iter().all(|d| d.is_finite())
+/// The retractions of spec §8.5 on the CPU: `T ← exp(Δξ) T` for the free poses, and for each patch column
+/// `d ← d + Δd`, reset to [`BaParams::reset_inverse_range`] above [`BaParams::max_inverse_range`], floored at
+/// [`BaParams::min_inverse_range`].
+pub fn retract(
+    step_poses: &[f64],
+    step_depths: &[f64],
+    columns: &PatchColumns,
+    poses: &mut [Se3],
+    patches: &mut [Patch],
+    params: &BaParams,
+) {
+    for (l, step) in step_poses.chunks_exact(6).enumerate() {
+        let pose = &mut poses[params.window.t0 + l];
+        *pose = pose.retract(&Vector6::from_column_slice(step));
+    }
+    for (&k, &step) in columns.patches.iter().zip(step_depths) {
+        let patch = &mut patches[k as usize];
+        patch.inverse_range = retract_inverse_range(patch.inverse_range, step, params);
+    }
+}
+
+/// One inverse-range retraction: `d + Δd`, reset above the maximum, floored at the minimum.
+#[must_use]
+pub fn retract_inverse_range(inverse_range: f64, step: f64, params: &BaParams) -> f64 {
+    let mut d = inverse_range + step;
+    if d > params.max_inverse_range {
+        d = params.reset_inverse_range;
+    }
+    d.max(params.min_inverse_range)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ba::{BaProblem, CostSummary};
+    use crate::synthetic::{BaProblemData, BaSpec};
+
+    /// The CPU assembly behind the device-side entry points: reduces and retracts itself, on the CPU.
+    #[derive(Default)]
+    struct ReducingCpu {
+        inner: CpuAssembly,
+        system: NormalEquations,
+        reduced: ReducedSystem,
+        step_depths: Vec<f64>,
+        reductions: usize,
     }
 
-    fn retract(&self, poses: &mut [Se3], patches: &mut [Patch], params: &BaParams) {
-        let ws = &self.workspace;
-        for (l, step) in ws.step_poses.chunks_exact(6).enumerate() {
-            let pose = &mut poses[params.window.t0 + l];
-            *pose = pose.retract(&Vector6::from_column_slice(step));
+    impl HessianAssembly for ReducingCpu {
+        fn linearize(
+            &mut self,
+            problem: &BaProblem<'_>,
+            window: PoseWindow,
+            residual: &ResidualParams,
+            columns: &PatchColumns,
+            par: Par,
+            out: &mut NormalEquations,
+        ) -> Result<()> {
+            self.inner.linearize(problem, window, residual, columns, par, out)
         }
-        for (&k, &step) in self.columns.patches.iter().zip(&ws.step_depths) {
-            let patch = &mut patches[k as usize];
-            let mut d = patch.inverse_range + step;
-            if d > params.max_inverse_range {
-                d = params.reset_inverse_range;
+
+        fn cost(
+            &mut self,
+            problem: &BaProblem<'_>,
+            residual: &ResidualParams,
+            columns: &PatchColumns,
+            par: Par,
+        ) -> Result<CostSummary> {
+            self.inner.cost(problem, residual, columns, par)
+        }
+
+        fn reduce(
+            &mut self,
+            problem: &BaProblem<'_>,
+            window: PoseWindow,
+            residual: &ResidualParams,
+            columns: &PatchColumns,
+            par: Par,
+            depth_damping: f64,
+            out: &mut ReducedSystem,
+        ) -> Result<bool> {
+            self.inner
+                .linearize(problem, window, residual, columns, par, &mut self.system)?;
+            self.reduced.reduce(&self.system, depth_damping);
+            out.clone_from(&self.reduced);
+            self.reductions += 1;
+            Ok(true)
+        }
+
+        fn back_substitute(
+            &mut self,
+            step_poses: &[f64],
+            params: &BaParams,
+            columns: &PatchColumns,
+            poses: &mut [Se3],
+            patches: &mut [Patch],
+        ) -> Result<bool> {
+            if !self
+                .reduced
+                .back_substitute(&self.system, step_poses, &mut self.step_depths)
+            {
+                return Ok(false);
             }
-            patch.inverse_range = d.max(params.min_inverse_range);
+            retract(step_poses, &self.step_depths, columns, poses, patches, params);
+            Ok(true)
         }
+    }
+
+    #[test]
+    fn a_backend_that_reduces_itself_gives_the_cpu_path_bit_for_bit() {
+        for (seed, t0) in [(1, 2), (2, 0), (3, 12)] {
+            let data = BaProblemData::generate(&BaSpec {
+                seed,
+                seam_fraction: 0.1,
+                ..BaSpec::default()
+            });
+            let frames = data.poses_true.len();
+            let mut params = BaParams::new(t0, frames);
+            params.iterations = 3;
+            let (mut poses_a, mut patches_a) = data.perturbed(t0.min(frames), 0.03, 0.05, 0.3, seed);
+            let (mut poses_b, mut patches_b) = (poses_a.clone(), patches_a.clone());
+            let mut plain = BundleAdjuster::new();
+            let mut reducing = BundleAdjuster::with_assembly(ReducingCpu::default());
+            let a = plain
+                .run(
+                    &data.intrinsics,
+                    &mut poses_a,
+                    &mut patches_a,
+                    data.observations(),
+                    &params,
+                )
+                .unwrap();
+            let b = reducing
+                .run(
+                    &data.intrinsics,
+                    &mut poses_b,
+                    &mut patches_b,
+                    data.observations(),
+                    &params,
+                )
+                .unwrap();
+            assert_eq!(a, b, "seed {seed}");
+            assert_eq!(reducing.assembly_mut().reductions, 3);
+            assert_eq!(poses_a, poses_b, "seed {seed}");
+            assert_eq!(patches_a, patches_b, "seed {seed}");
+            assert_eq!(plain.last_reduced().s, reducing.last_reduced().s);
+        }
+    }
+
+    #[test]
+    fn back_substitute_without_a_device_reduction_is_an_error() {
+        let mut cpu = CpuAssembly::new();
+        let params = BaParams::new(0, 0);
+        let err = cpu
+            .back_substitute(&[], &params, &PatchColumns::default(), &mut [], &mut [])
+            .unwrap_err();
+        assert!(matches!(err, crate::Error::Backend { .. }), "{err}");
+    }
+
+    #[test]
+    fn inverse_ranges_are_reset_above_the_maximum_and_floored() {
+        let params = BaParams::new(0, 0);
+        assert_eq!(retract_inverse_range(0.5, 0.25, &params), 0.75);
+        assert_eq!(
+            retract_inverse_range(19.0, 2.0, &params),
+            params.reset_inverse_range
+        );
+        assert_eq!(
+            retract_inverse_range(0.5, -1.0, &params),
+            params.min_inverse_range
+        );
     }
 }
