@@ -1,38 +1,51 @@
 //! [`GpuAssembly`]: the ODBA Hessian assembly on the GPU, behind `dvo360_core::ba::HessianAssembly`.
 //!
-//! Per call the host uploads poses, patch columns and edges, runs the three kernels of
-//! `shaders/ba_assembly.wgsl`, and reads back one 12×12 block (plus right-hand side and cost) per frame pair and
-//! one `[E; C; u]` column per patch. It then scatters the pair blocks into `B` and `v` in pair order. The edge
-//! orderings by pair and by patch are rebuilt only when the edge list changes.
+//! Per call the host uploads poses, patch columns and edges and runs the three kernels of
+//! `shaders/ba_assembly.wgsl`, which leave one 12×12 block (plus right-hand side and cost) per frame pair and
+//! one `[E; C; u]` column per patch on the device. The edge orderings by pair and by patch are rebuilt only
+//! when the edge list changes.
+//!
+//! - `linearize` reads those back and scatters the pair blocks into `B` and `v` in pair order.
+//! - `reduce` runs the Schur kernels ([`crate::reduce`]) in the same submission and reads back only the
+//!   reduced pose system; `back_substitute` then runs the retraction kernels ([`crate::retract`]) on the
+//!   host's pose step and reads back only the retracted free poses and inverse ranges.
 
 use std::sync::Arc;
 use std::sync::mpsc;
 
 use dvo360_core::ba::{
-    BaProblem, CostSummary, Edge as CoreEdge, HessianAssembly, NormalEquations, PatchColumns, PoseWindow,
-    ResidualMode, ResidualParams,
+    BaParams, BaProblem, CostSummary, Edge as CoreEdge, HessianAssembly, NormalEquations, Patch,
+    PatchColumns, PoseWindow, ReducedSystem, ResidualMode, ResidualParams,
 };
 use dvo360_core::camera::RangeGuard;
+use dvo360_core::lie::Se3;
 use faer::Par;
 
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, JAC_STRIDE, PAIR_STRIDE, WORKGROUP};
+use crate::reduce::SchurKernels;
+use crate::retract::{RetractInput, RetractKernels};
 use crate::{BA_ASSEMBLY_WGSL, GpuContext, GpuError};
 
 /// Largest workgroup count per dispatch dimension guaranteed by WebGPU.
-const MAX_GROUPS: u32 = 65_535;
+pub(crate) const MAX_GROUPS: u32 = 65_535;
 
 /// Edge orderings that depend only on the graph: rebuilt when the edges or the columns change.
 #[derive(Debug, Default)]
-struct Structure {
+pub(crate) struct Structure {
     edges: Vec<CoreEdge>,
     column_count: usize,
-    pairs: Vec<(u32, u32)>,
+    /// Bumped on every rebuild, so that structures derived from this one know when to follow.
+    pub(crate) version: u64,
+    /// Distinct `(source, target)` frame pairs, sorted.
+    pub(crate) pairs: Vec<(u32, u32)>,
     pair_of_edge: Vec<u32>,
     pair_ranges: Vec<[u32; 2]>,
     pair_edges: Vec<u32>,
-    column_ranges: Vec<[u32; 2]>,
-    column_edges: Vec<u32>,
+    /// `(start, count)` in `column_edges` per patch column.
+    pub(crate) column_ranges: Vec<[u32; 2]>,
+    /// Edges grouped by patch column, in edge order within a column.
+    pub(crate) column_edges: Vec<u32>,
 }
 
 impl Structure {
@@ -40,6 +53,7 @@ impl Structure {
         if self.edges == edges && self.column_count == columns.len() {
             return;
         }
+        self.version += 1;
         self.edges.clear();
         self.edges.extend_from_slice(edges);
         self.column_count = columns.len();
@@ -91,18 +105,18 @@ impl Structure {
 }
 
 #[derive(Debug)]
-struct Buffers {
+pub(crate) struct Buffers {
     params: GrowBuffer,
     poses: GrowBuffer,
-    columns: GrowBuffer,
+    pub(crate) columns: GrowBuffer,
     edges: GrowBuffer,
     jac: GrowBuffer,
     pair_ranges: GrowBuffer,
     pair_edges: GrowBuffer,
     column_ranges: GrowBuffer,
     column_edges: GrowBuffer,
-    pair_out: GrowBuffer,
-    column_out: GrowBuffer,
+    pub(crate) pair_out: GrowBuffer,
+    pub(crate) column_out: GrowBuffer,
     pair_staging: GrowBuffer,
     column_staging: GrowBuffer,
 }
@@ -161,7 +175,14 @@ pub struct GpuAssembly {
     reduce_columns: wgpu::ComputePipeline,
     buffers: Buffers,
     bind_group: Option<wgpu::BindGroup>,
+    /// Bumped whenever an assembly buffer is replaced, so that the Schur and retraction bind groups, which
+    /// read those buffers, are rebuilt.
+    generation: u64,
     structure: Structure,
+    schur: SchurKernels,
+    retract: RetractKernels,
+    /// The window and column count of the last [`HessianAssembly::reduce`], checked by `back_substitute`.
+    reduced_for: Option<(PoseWindow, usize)>,
     host_relatives: Vec<gpu_data::Pose>,
     host_columns: Vec<gpu_data::Column>,
     host_edges: Vec<gpu_data::Edge>,
@@ -169,7 +190,7 @@ pub struct GpuAssembly {
     column_sums: Vec<f32>,
 }
 
-fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+pub(crate) fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
         visibility: wgpu::ShaderStages::COMPUTE,
@@ -182,14 +203,39 @@ fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// The layout entry of a uniform buffer at `binding`.
+pub(crate) fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
 /// Workgroup counts covering `invocations` in rows of at most [`MAX_GROUPS`] groups.
-fn groups_for(invocations: usize) -> (u32, u32) {
+pub(crate) fn groups_for(invocations: usize) -> (u32, u32) {
     let groups = invocations.div_ceil(WORKGROUP as usize).max(1) as u32;
     if groups <= MAX_GROUPS {
         (groups, 1)
     } else {
         (MAX_GROUPS, groups.div_ceil(MAX_GROUPS))
     }
+}
+
+/// What [`GpuAssembly::upload`] prepared: the sizes of the dispatches and of the outputs.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Uploaded {
+    edges: usize,
+    pub(crate) pair_count: usize,
+    pub(crate) free_dim: usize,
+    pub(crate) columns: usize,
+    pair_bytes: u64,
+    column_bytes: u64,
 }
 
 impl GpuAssembly {
@@ -200,16 +246,7 @@ impl GpuAssembly {
             label: Some("ba_assembly.wgsl"),
             source: wgpu::ShaderSource::Wgsl(BA_ASSEMBLY_WGSL.into()),
         });
-        let mut entries = vec![wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        }];
+        let mut entries = vec![uniform_entry(0)];
         for binding in 1..=10 {
             entries.push(storage_entry(binding, !matches!(binding, 4 | 9 | 10)));
         }
@@ -236,6 +273,8 @@ impl GpuAssembly {
         let reduce_pairs = pipeline("reduce_pairs");
         let reduce_columns = pipeline("reduce_columns");
         let buffers = Buffers::new(device);
+        let schur = SchurKernels::new(device);
+        let retract = RetractKernels::new(device);
         Self {
             context,
             layout,
@@ -244,7 +283,11 @@ impl GpuAssembly {
             reduce_columns,
             buffers,
             bind_group: None,
+            generation: 0,
             structure: Structure::default(),
+            schur,
+            retract,
+            reduced_for: None,
             host_relatives: Vec::new(),
             host_columns: Vec::new(),
             host_edges: Vec::new(),
@@ -259,14 +302,14 @@ impl GpuAssembly {
         &self.context
     }
 
-    /// Uploads the problem, runs the kernels and reads the pair and column sums back.
-    fn run_kernels(
+    /// Uploads the problem and (re)builds the bind group; the kernels are recorded by [`Self::encode_assembly`].
+    fn upload(
         &mut self,
         problem: &BaProblem<'_>,
         window: PoseWindow,
         residual: &ResidualParams,
         columns: &PatchColumns,
-    ) -> Result<(), GpuError> {
+    ) -> Result<Uploaded, GpuError> {
         let device = &self.context.device;
         let queue = &self.context.queue;
         let free_dim = 6 * window.len();
@@ -385,6 +428,7 @@ impl GpuAssembly {
         b.pair_staging.ensure(device, pair_bytes);
         b.column_staging.ensure(device, column_bytes);
         if grown || self.bind_group.is_none() {
+            self.generation += 1;
             let entries: Vec<wgpu::BindGroupEntry<'_>> = b
                 .bindings()
                 .iter()
@@ -400,10 +444,53 @@ impl GpuAssembly {
                 entries: &entries,
             }));
         }
-        let Some(bind_group) = &self.bind_group else {
-            return Ok(());
-        };
+        Ok(Uploaded {
+            edges: problem.edges.len(),
+            pair_count,
+            free_dim,
+            columns: columns.len(),
+            pair_bytes,
+            column_bytes,
+        })
+    }
 
+    /// Records the three assembly kernels into `pass`.
+    fn encode_assembly(&self, pass: &mut wgpu::ComputePass<'_>, up: &Uploaded) {
+        let Some(bind_group) = &self.bind_group else {
+            return;
+        };
+        pass.set_bind_group(0, bind_group, &[]);
+        if up.edges > 0 {
+            let (x, y) = groups_for(up.edges);
+            pass.set_pipeline(&self.linearize);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        if up.pair_count > 0 {
+            pass.set_pipeline(&self.reduce_pairs);
+            pass.dispatch_workgroups(up.pair_count as u32, 1, 1);
+        }
+        if up.column_bytes > 0 {
+            let (x, y) = groups_for((up.free_dim + 2) * up.columns);
+            pass.set_pipeline(&self.reduce_columns);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+    }
+
+    /// Uploads the problem, runs the assembly kernels and reads the pair and column sums back.
+    fn run_kernels(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+    ) -> Result<(), GpuError> {
+        // The column outputs are overwritten: a pending reduction no longer matches them.
+        self.reduced_for = None;
+        let up = self.upload(problem, window, residual, columns)?;
+        let device = &self.context.device;
+        let queue = &self.context.queue;
+        let b = &self.buffers;
+        let (pair_bytes, column_bytes) = (up.pair_bytes, up.column_bytes);
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("ba assembly"),
         });
@@ -412,21 +499,7 @@ impl GpuAssembly {
                 label: Some("ba assembly"),
                 timestamp_writes: None,
             });
-            pass.set_bind_group(0, bind_group, &[]);
-            if !problem.edges.is_empty() {
-                let (x, y) = groups_for(problem.edges.len());
-                pass.set_pipeline(&self.linearize);
-                pass.dispatch_workgroups(x, y, 1);
-            }
-            if pair_count > 0 {
-                pass.set_pipeline(&self.reduce_pairs);
-                pass.dispatch_workgroups(pair_count as u32, 1, 1);
-            }
-            if column_bytes > 0 {
-                let (x, y) = groups_for((free_dim + 2) * columns.len());
-                pass.set_pipeline(&self.reduce_columns);
-                pass.dispatch_workgroups(x, y, 1);
-            }
+            self.encode_assembly(&mut pass, &up);
         }
         if pair_bytes > 0 {
             encoder.copy_buffer_to_buffer(b.pair_out.buffer(), 0, b.pair_staging.buffer(), 0, pair_bytes);
@@ -460,8 +533,91 @@ impl GpuAssembly {
     }
 }
 
+impl GpuAssembly {
+    /// Uploads the problem, runs the assembly and Schur kernels in one submission and reads back only the
+    /// reduced system.
+    fn run_reduction(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        depth_damping: f64,
+        out: &mut ReducedSystem,
+    ) -> Result<(), GpuError> {
+        self.reduced_for = None;
+        let up = self.upload(problem, window, residual, columns)?;
+        let device = &self.context.device;
+        let queue = &self.context.queue;
+        self.schur.prepare(
+            device,
+            queue,
+            &self.structure,
+            &self.host_edges,
+            window,
+            &up,
+            depth_damping,
+            &self.buffers,
+            self.generation,
+        )?;
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("ba reduction"),
+        });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("ba reduction"),
+                timestamp_writes: None,
+            });
+            self.encode_assembly(&mut pass, &up);
+            self.schur.encode(&mut pass);
+        }
+        self.schur.copy_out(&mut encoder);
+        queue.submit([encoder.finish()]);
+        self.schur.read(device, window.len(), out)?;
+        self.reduced_for = Some((window, columns.len()));
+        Ok(())
+    }
+
+    /// Checks that a back-substitution matches the pending reduction and the state it is asked to update.
+    fn check_back_substitution(
+        &self,
+        step_poses: &[f64],
+        params: &BaParams,
+        columns: &PatchColumns,
+        poses: &[Se3],
+        patches: &[Patch],
+    ) -> Result<(), GpuError> {
+        let window = params.window;
+        if self.reduced_for != Some((window, columns.len())) {
+            return Err(GpuError::NoReduction);
+        }
+        let patches_needed = columns.patches.last().map_or(0, |&k| k as usize + 1);
+        let checks = [
+            (
+                "pose step",
+                6 * window.len(),
+                step_poses.len(),
+                step_poses.len() != 6 * window.len(),
+            ),
+            ("poses", window.t1, poses.len(), poses.len() < window.t1),
+            (
+                "patches",
+                patches_needed,
+                patches.len(),
+                patches.len() < patches_needed,
+            ),
+        ];
+        for (what, needed, found, wrong) in checks {
+            if wrong {
+                return Err(GpuError::LengthMismatch { what, needed, found });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Maps `bytes` of `staging`, copies them into `out` as f32 and unmaps.
-fn read_back(
+pub(crate) fn read_back(
     device: &wgpu::Device,
     staging: &wgpu::Buffer,
     bytes: u64,
@@ -539,6 +695,48 @@ impl HessianAssembly for GpuAssembly {
             out.u[column] = f64::from(sums[n + 1]);
         }
         Ok(())
+    }
+
+    fn reduce(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        _par: Par,
+        depth_damping: f64,
+        out: &mut ReducedSystem,
+    ) -> dvo360_core::Result<bool> {
+        self.run_reduction(problem, window, residual, columns, depth_damping, out)
+            .map_err(backend_error)?;
+        Ok(true)
+    }
+
+    fn back_substitute(
+        &mut self,
+        step_poses: &[f64],
+        params: &BaParams,
+        columns: &PatchColumns,
+        poses: &mut [Se3],
+        patches: &mut [Patch],
+    ) -> dvo360_core::Result<bool> {
+        self.check_back_substitution(step_poses, params, columns, poses, patches)
+            .map_err(backend_error)?;
+        let input = RetractInput {
+            step_poses,
+            params,
+            columns,
+        };
+        self.retract
+            .run(
+                &self.context,
+                &self.buffers,
+                self.generation,
+                &input,
+                poses,
+                patches,
+            )
+            .map_err(backend_error)
     }
 
     fn cost(

@@ -1,5 +1,6 @@
-//! Host mirrors of the WGSL structs of `shaders/ba_assembly.wgsl`. Each is `#[repr(C)]`, padded explicitly to
-//! the WGSL layout, with its size checked at compile time.
+//! Host mirrors of the WGSL structs of `shaders/ba_assembly.wgsl`, `shaders/ba_schur.wgsl` and
+//! `shaders/ba_retract.wgsl`. Each is `#[repr(C)]`, padded explicitly to the WGSL layout, with its size checked
+//! at compile time.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -81,14 +82,139 @@ pub struct Column {
     pub inverse_range: f32,
 }
 
+/// `SchurParams` of `ba_schur.wgsl`: the sizes of one reduction and the depth damping.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct SchurParams {
+    /// `N_p`.
+    pub free_poses: u32,
+    /// `6 N_p`.
+    pub free_dim: u32,
+    /// Floats per patch column of the assembly's column output: `6 N_p + 2`.
+    pub rows: u32,
+    /// Number of patch columns.
+    pub column_count: u32,
+    /// Number of frame pairs.
+    pub pair_count: u32,
+    /// Number of 6×6 blocks `(a ≤ b)` of `S`.
+    pub block_count: u32,
+    /// `λ_d`, added to `C` before inversion.
+    pub depth_damping: f32,
+    /// Padding.
+    pub pad: u32,
+}
+
+/// `SchurBlock` of `ba_schur.wgsl`: one 6×6 block of `S` and its ranges in the contribution lists.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct SchurBlock {
+    /// Free slot `a` of the block's rows.
+    pub row_slot: u32,
+    /// Free slot `b ≥ a` of the block's columns.
+    pub col_slot: u32,
+    /// Start of the pair sub-blocks adding to `B_ab` in the pair list.
+    pub pair_start: u32,
+    /// Their number.
+    pub pair_count: u32,
+    /// Start of the patch columns with rows in both poses in the column list.
+    pub column_start: u32,
+    /// Their number.
+    pub column_count: u32,
+    /// Start of the pair sub-vectors adding to `v_a` in the pair list (diagonal blocks).
+    pub rhs_start: u32,
+    /// Their number (0 off the diagonal).
+    pub rhs_count: u32,
+}
+
+/// `RetractParams` of `ba_retract.wgsl`: sizes, the depth damping and the inverse-range clamps.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct RetractParams {
+    /// `N_p`.
+    pub free_poses: u32,
+    /// `6 N_p`.
+    pub free_dim: u32,
+    /// Floats per patch column of the assembly's column output: `6 N_p + 2`.
+    pub rows: u32,
+    /// Number of patch columns.
+    pub column_count: u32,
+    /// `λ_d`, added to `C` before inversion.
+    pub depth_damping: f32,
+    /// An inverse range above this is reset.
+    pub max_inverse_range: f32,
+    /// The value it is reset to.
+    pub reset_inverse_range: f32,
+    /// The floor of every inverse range.
+    pub min_inverse_range: f32,
+}
+
+/// `FreePose` of `ba_retract.wgsl`: a free pose `cam_from_world`, each value the unevaluated sum hi + lo of
+/// two f32.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct FreePose {
+    /// Quaternion `(x, y, z, w)`, hi parts.
+    pub rotation_hi: [f32; 4],
+    /// Quaternion, lo parts.
+    pub rotation_lo: [f32; 4],
+    /// Translation, hi parts; the fourth entry is unused.
+    pub translation_hi: [f32; 4],
+    /// Translation, lo parts; the fourth entry is unused.
+    pub translation_lo: [f32; 4],
+}
+
+impl FreePose {
+    /// Splits a quaternion `(x, y, z, w)` and a translation into hi and lo parts.
+    #[must_use]
+    pub fn split(rotation: [f64; 4], translation: [f64; 3]) -> Self {
+        let (rotation_hi, rotation_lo) = split4(rotation);
+        let (translation_hi, translation_lo) = split4([translation[0], translation[1], translation[2], 0.0]);
+        Self {
+            rotation_hi,
+            rotation_lo,
+            translation_hi,
+            translation_lo,
+        }
+    }
+
+    /// The quaternion `(x, y, z, w)` and the translation as f64 sums of their parts.
+    #[must_use]
+    pub fn join(&self) -> ([f64; 4], [f64; 3]) {
+        let sum = |hi: &[f32; 4], lo: &[f32; 4], i: usize| f64::from(hi[i]) + f64::from(lo[i]);
+        let (q, t) = (
+            [0, 1, 2, 3].map(|i| sum(&self.rotation_hi, &self.rotation_lo, i)),
+            [0, 1, 2].map(|i| sum(&self.translation_hi, &self.translation_lo, i)),
+        );
+        (q, t)
+    }
+}
+
+/// `v` as `hi + lo` with `hi` the nearest f32 and `lo` the nearest f32 to the remainder.
+#[must_use]
+pub fn split(v: f64) -> (f32, f32) {
+    let hi = v as f32;
+    (hi, (v - f64::from(hi)) as f32)
+}
+
+fn split4(v: [f64; 4]) -> ([f32; 4], [f32; 4]) {
+    let parts = v.map(split);
+    (parts.map(|p| p.0), parts.map(|p| p.1))
+}
+
 /// Floats per edge in the Jacobian buffer (`JAC_STRIDE` in WGSL).
 pub const JAC_STRIDE: usize = 32;
 /// Floats per pair in the pair output (`PAIR_STRIDE` in WGSL).
 pub const PAIR_STRIDE: usize = 160;
-/// Workgroup size of every kernel (`WORKGROUP` in WGSL).
+/// Workgroup size of every kernel but the Schur blocks (`WORKGROUP` in WGSL).
 pub const WORKGROUP: u32 = 64;
+/// Offset of the 12-vector `JᵀWr` in a pair's output.
+pub const PAIR_RHS: usize = 144;
 
 const _: () = assert!(std::mem::size_of::<Params>() == 64);
 const _: () = assert!(std::mem::size_of::<Pose>() == 48);
 const _: () = assert!(std::mem::size_of::<Edge>() == 48);
 const _: () = assert!(std::mem::size_of::<Column>() == 16);
+const _: () = assert!(std::mem::size_of::<SchurParams>() == 32);
+const _: () = assert!(std::mem::size_of::<SchurBlock>() == 32);
+const _: () = assert!(std::mem::size_of::<RetractParams>() == 32);
+const _: () = assert!(std::mem::size_of::<FreePose>() == 64);

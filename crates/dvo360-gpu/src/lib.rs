@@ -5,10 +5,13 @@
 //! - [`GpuContext`]: the adapter, device and queue, created once and passed to every kernel. Hardware adapters
 //!   are preferred; a CPU adapter (Mesa's lavapipe) is used only when asked for ([`AdapterChoice::Any`]),
 //!   which is how the tests run on machines without a GPU.
-//! - [`GpuAssembly`]: the ODBA Hessian assembly as WGSL compute shaders (`shaders/ba_assembly.wgsl` at the
-//!   repository root), implementing [`dvo360_core::ba::HessianAssembly`], so that it plugs into
-//!   [`dvo360_core::ba::BundleAdjuster`] and is cross-tested against the CPU assembly. The small reduced
-//!   system (Schur complement and Cholesky) is solved on the CPU.
+//! - [`GpuAssembly`]: ODBA as WGSL compute shaders (in `shaders/` at the repository root), implementing
+//!   [`dvo360_core::ba::HessianAssembly`], so that it plugs into [`dvo360_core::ba::BundleAdjuster`] and is
+//!   cross-tested against the CPU path. In a bundle-adjustment call the GPU linearises and assembles
+//!   (`ba_assembly.wgsl`), forms the Schur complement on the inverse ranges and its right-hand side
+//!   (`ba_schur.wgsl`), and, once the host has damped and solved the small reduced pose system by Cholesky
+//!   (faer), back-substitutes the inverse-range step and retracts poses and inverse ranges
+//!   (`ba_retract.wgsl`). Only the reduced system and the retracted state are read back.
 //! - [`gpu_data`]: the host-side mirrors of the WGSL structs, with compile-time size checks.
 //!
 //! The shaders compute in f32 (WGSL has no f64); the CPU path computes in f64.
@@ -19,12 +22,18 @@ mod assembly;
 mod buffers;
 mod context;
 pub mod gpu_data;
+mod reduce;
+mod retract;
 
 pub use assembly::GpuAssembly;
 pub use context::{AdapterChoice, GpuContext};
 
 /// WGSL source of the ODBA assembly kernels.
 pub const BA_ASSEMBLY_WGSL: &str = include_str!("../../../shaders/ba_assembly.wgsl");
+/// WGSL source of the Schur-complement kernels.
+pub const BA_SCHUR_WGSL: &str = include_str!("../../../shaders/ba_schur.wgsl");
+/// WGSL source of the back-substitution and retraction kernels.
+pub const BA_RETRACT_WGSL: &str = include_str!("../../../shaders/ba_retract.wgsl");
 
 /// Errors of the GPU backends.
 #[derive(Debug, thiserror::Error)]
@@ -67,6 +76,21 @@ pub enum GpuError {
         /// The error from wgpu.
         #[source]
         source: wgpu::MapRangeError,
+    },
+    /// A back-substitution was asked for without a reduction of the same problem on the GPU just before it.
+    #[error(
+        "back-substitution without a matching reduction on the GPU (expected reduce with the same window and columns first)"
+    )]
+    NoReduction,
+    /// An input of a back-substitution has the wrong length.
+    #[error("{what}: {found} entries where {needed} are needed")]
+    LengthMismatch {
+        /// Which input.
+        what: &'static str,
+        /// Entries needed (exactly, for the pose step; at least, for the poses and patches).
+        needed: usize,
+        /// Entries given.
+        found: usize,
     },
     /// A problem exceeds what the kernels support.
     #[error("{what}: {requested} exceeds the supported maximum {max}")]

@@ -2,8 +2,9 @@
 //!
 //! Tolerances: the GPU computes in f32 and sums in another order, the CPU in f64. Dense `H` and `g` agree
 //! within 1e-4 of their largest entry, and after a whole bundle-adjustment call the poses agree within 1e-5
-//! (radians and scene units) and the inverse ranges within 1e-5 relative, on problems whose reprojections keep
-//! 4 rows (about 11°) clear of the poles. Closer to a pole the longitude Jacobian grows like `1/cos φ` and
+//! (radians and scene units) and the inverse ranges as [`crate::assert_inverse_ranges_agree`] states (1e-5
+//! relative for 99 % of the patches, 5e-5 for all), on problems whose reprojections keep 4 rows (about 11°)
+//! clear of the poles. Closer to a pole the longitude Jacobian grows like `1/cos φ` and
 //! f32 keeps fewer digits of `X² + Z²`; there the agreement is 1e-3 (`near_the_poles_...`).
 
 use dvo360_core::ba::{
@@ -149,15 +150,7 @@ fn a_bundle_adjustment_call_matches_the_cpu() {
             let (r, t) = pose_error(a, b);
             assert!(r < 1e-5 && t < 1e-5, "{mode:?} pose {f}: {r:.2e} rad, {t:.2e}");
         }
-        for (k, (a, b)) in dc.iter().zip(&dg).enumerate() {
-            let rel = ((a.inverse_range - b.inverse_range) / a.inverse_range).abs();
-            assert!(
-                rel < 1e-5,
-                "{mode:?} patch {k}: {} vs {}",
-                a.inverse_range,
-                b.inverse_range
-            );
-        }
+        crate::assert_inverse_ranges_agree(&dc, &dg, &format!("{mode:?}"));
     }
 }
 

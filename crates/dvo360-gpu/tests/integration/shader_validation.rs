@@ -22,14 +22,25 @@ fn every_shader_validates() {
         .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));
         count += 1;
     }
-    assert!(count >= 1, "no shaders found in {}", dir.display());
+    assert!(
+        count >= 3,
+        "expected the 3 shaders in {}, found {count}",
+        dir.display()
+    );
 }
 
 #[test]
-fn the_embedded_source_is_the_file() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders/ba_assembly.wgsl");
-    assert_eq!(
-        std::fs::read_to_string(path).unwrap(),
-        dvo360_gpu::BA_ASSEMBLY_WGSL
-    );
+fn the_embedded_sources_are_the_files() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
+    for (name, embedded) in [
+        ("ba_assembly.wgsl", dvo360_gpu::BA_ASSEMBLY_WGSL),
+        ("ba_schur.wgsl", dvo360_gpu::BA_SCHUR_WGSL),
+        ("ba_retract.wgsl", dvo360_gpu::BA_RETRACT_WGSL),
+    ] {
+        assert_eq!(
+            std::fs::read_to_string(dir.join(name)).unwrap(),
+            embedded,
+            "{name}"
+        );
+    }
 }
