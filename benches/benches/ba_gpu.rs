@@ -1,7 +1,10 @@
-//! ODBA with the GPU assembly (`dvo360-gpu`) next to the CPU one, at the edge counts of
-//! `dvo360_benches::BA_SIZES`: the assembly alone and a whole bundle-adjustment call (2 Gauss–Newton
-//! iterations, 10 free poses). Uses the best Vulkan adapter present (lavapipe on machines without a GPU) and
-//! prints which; prints a notice and measures nothing when there is none.
+//! ODBA with the GPU backend (`dvo360-gpu`) next to the CPU one, at the edge counts of
+//! `dvo360_benches::BA_SIZES`: the assembly alone (dense normal equations read back), the assembly with the
+//! Schur complement (only the reduced pose system read back), and a whole bundle-adjustment call (2
+//! Gauss–Newton iterations, 10 free poses; on the GPU: assembly, Schur complement, back-substitution and
+//! retractions, the pose system solved on the host; and, for comparison, with the GPU assembly alone and
+//! everything after it on the host). Uses the best Vulkan adapter present (lavapipe on
+//! machines without a GPU) and prints which; prints a notice and measures nothing when there is none.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -10,8 +13,8 @@ use std::time::Duration;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use dvo360_benches::{BA_SIZES, FRAMES, FREE_POSES, ba_problem, criterion_config, smoke};
 use dvo360_core::ba::{
-    BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns, PoseWindow,
-    ResidualParams,
+    BaParams, BaProblem, BundleAdjuster, CostSummary, CpuAssembly, HessianAssembly, NormalEquations,
+    PatchColumns, PoseWindow, ReducedSystem, ResidualParams,
 };
 use dvo360_gpu::{AdapterChoice, GpuAssembly, GpuContext};
 use faer::Par;
@@ -66,6 +69,51 @@ fn assembly(c: &mut Criterion) {
     group.finish();
 }
 
+fn reduction(c: &mut Criterion) {
+    let Some(context) = context() else { return };
+    let mut group = c.benchmark_group("ba_reduce_gpu_vs_cpu");
+    let mut gpu = GpuAssembly::new(context);
+    let mut cpu = CpuAssembly::new();
+    let depth_damping = 1e-4;
+    for &(edges, m) in sizes() {
+        let data = ba_problem(edges, m);
+        let (poses, patches) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
+        let problem = data.observations().with_state(&data.intrinsics, &poses, &patches);
+        let window = PoseWindow {
+            t0: FRAMES - FREE_POSES,
+            t1: FRAMES,
+        };
+        let residual = ResidualParams::default();
+        let mut columns = PatchColumns::default();
+        columns.rebuild(&data.edges, patches.len());
+        let mut system = NormalEquations::default();
+        let mut reduced = ReducedSystem::default();
+        group.throughput(Throughput::Elements(edges as u64));
+        group.bench_with_input(BenchmarkId::new("gpu", edges), &edges, |b, _| {
+            b.iter(|| {
+                black_box(gpu.reduce(
+                    &problem,
+                    window,
+                    &residual,
+                    &columns,
+                    Par::Seq,
+                    depth_damping,
+                    &mut reduced,
+                ))
+            });
+        });
+        group.bench_with_input(BenchmarkId::new("cpu", edges), &edges, |b, _| {
+            b.iter(|| {
+                let linearized =
+                    cpu.linearize(&problem, window, &residual, &columns, Par::rayon(0), &mut system);
+                reduced.reduce(&system, depth_damping);
+                black_box(linearized)
+            });
+        });
+    }
+    group.finish();
+}
+
 fn ba_call(c: &mut Criterion) {
     let Some(context) = context() else { return };
     let mut group = c.benchmark_group("ba_call_gpu");
@@ -93,9 +141,64 @@ fn ba_call(c: &mut Criterion) {
     group.finish();
 }
 
+/// The GPU assembly alone behind the trait: the adjuster reads `B`, `E`, `C`, `v`, `u` back and reduces,
+/// solves and retracts on the host, as before the Schur and retraction kernels existed.
+struct AssemblyOnly(GpuAssembly);
+
+impl HessianAssembly for AssemblyOnly {
+    fn linearize(
+        &mut self,
+        problem: &BaProblem<'_>,
+        window: PoseWindow,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        par: Par,
+        out: &mut NormalEquations,
+    ) -> dvo360_core::Result<()> {
+        self.0.linearize(problem, window, residual, columns, par, out)
+    }
+
+    fn cost(
+        &mut self,
+        problem: &BaProblem<'_>,
+        residual: &ResidualParams,
+        columns: &PatchColumns,
+        par: Par,
+    ) -> dvo360_core::Result<CostSummary> {
+        self.0.cost(problem, residual, columns, par)
+    }
+}
+
+fn ba_call_assembly_only(c: &mut Criterion) {
+    let Some(context) = context() else { return };
+    let mut group = c.benchmark_group("ba_call_gpu_assembly_only");
+    let mut ba = BundleAdjuster::with_assembly(AssemblyOnly(GpuAssembly::new(context)));
+    for &(edges, m) in sizes() {
+        let data = ba_problem(edges, m);
+        let (poses0, patches0) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
+        let params = BaParams::new(FRAMES - FREE_POSES, FRAMES);
+        let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
+        group.throughput(Throughput::Elements(edges as u64));
+        group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
+            b.iter(|| {
+                poses.copy_from_slice(&poses0);
+                patches.copy_from_slice(&patches0);
+                black_box(ba.run(
+                    &data.intrinsics,
+                    &mut poses,
+                    &mut patches,
+                    data.observations(),
+                    &params,
+                ))
+            });
+        });
+    }
+    group.finish();
+}
+
 fn config() -> Criterion {
     criterion_config(20, Duration::from_secs(4))
 }
 
-criterion_group! { name = benches; config = config(); targets = assembly, ba_call }
+criterion_group! { name = benches; config = config(); targets = assembly, reduction, ba_call, ba_call_assembly_only }
 criterion_main!(benches);
