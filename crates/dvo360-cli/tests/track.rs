@@ -195,6 +195,52 @@ fn a_frame_that_fails_mid_run_keeps_the_poses_so_far() {
 }
 
 #[test]
+fn a_failed_evaluation_still_writes_the_trajectory_and_the_statistics() {
+    // A camera that never moves (the first frame repeated) never initialises: its identity poses cannot be
+    // aligned to the walk's ground truth.
+    let seq = sequence();
+    let out = scratch("unalignable");
+    let frames = out.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in 0..24 {
+        std::fs::copy(
+            seq.join("frames").join("000000.png"),
+            frames.join(format!("{i:06}.png")),
+        )
+        .unwrap();
+    }
+    let truth = std::fs::read_to_string(seq.join("groundtruth.tum")).unwrap();
+    let first: String = truth
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .take(24)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(out.join("gt.tum"), first).unwrap();
+    let output = run(dvo360()
+        .arg("track")
+        .arg(&frames)
+        .args(["--config", "fast", "--ba", "cpu", "--quiet"])
+        .arg("--gt")
+        .arg(out.join("gt.tum"))
+        .arg("--stats")
+        .arg(out.join("stats.json"))
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("evaluating against the ground truth"), "{stderr}");
+    assert_eq!(read(&out.join("est.tum")).len(), 24);
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    assert!(stats["evaluation"].is_null());
+    assert!(
+        stats["evaluation_error"].as_str().unwrap().contains("align"),
+        "{stats}"
+    );
+}
+
+#[test]
 fn grayscale_and_16_bit_images_are_rejected_unless_converted() {
     let seq = sequence();
     let out = scratch("formats");

@@ -303,12 +303,17 @@ impl Run<'_> {
         if let Some(path) = &args.ply {
             ply::write_ply(path, &result.points)?;
         }
-        let evaluation = match self.reference {
-            Some(reference) => Some(
-                evaluate(reference, &result.trajectory, &EvalOptions::default())
-                    .context("evaluating against the ground truth")?,
-            ),
-            None => None,
+        // A failed evaluation (e.g. an estimate that never moved cannot be aligned) still leaves the plot and
+        // the statistics, with the reason; the error is returned after them.
+        let (evaluation, evaluation_error) = match self.reference {
+            Some(reference) => match evaluate(reference, &result.trajectory, &EvalOptions::default()) {
+                Ok(e) => (Some(e), None),
+                Err(e) => (
+                    None,
+                    Some(anyhow::Error::new(e).context("evaluating against the ground truth")),
+                ),
+            },
+            None => (None, None),
         };
         if let Some(path) = &args.plot {
             let aligned = match (self.reference, &evaluation) {
@@ -349,11 +354,15 @@ impl Run<'_> {
                 wall,
                 read_time,
                 evaluation.as_ref(),
+                evaluation_error.as_ref().map(|e| format!("{e:#}")),
             );
             let text = serde_json::to_string_pretty(&value).context("formatting the statistics")?;
             write_text(path, &(text + "\n"))?;
         }
-        Ok(evaluation)
+        match evaluation_error {
+            Some(error) => Err(error),
+            None => Ok(evaluation),
+        }
     }
 
     fn report(&self, result: &TrackResult, wall: Duration, evaluation: Option<&Evaluation>) {
@@ -420,6 +429,7 @@ fn stats_json(
     wall: Duration,
     read_time: Duration,
     evaluation: Option<&Evaluation>,
+    evaluation_error: Option<String>,
 ) -> serde_json::Value {
     let t = &stats.timings;
     let config_map: serde_json::Map<String, serde_json::Value> = config
@@ -477,6 +487,7 @@ fn stats_json(
             "coverage": e.coverage,
             "scale": e.transform.scale,
         })),
+        "evaluation_error": evaluation_error,
     })
 }
 
