@@ -21,23 +21,11 @@ import torch
 
 from . import geometry
 from .ba import BaSettings, bundle_adjust
+from .data import quaternion_matrix as quaternion_to_matrix
 from .geometry import Intrinsics
 
 FIXTURE_DIR = Path(__file__).resolve().parents[2] / "tests" / "data" / "ba_parity"
 MODES = {"seam_aware": True, "reference": False}
-
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices of unit quaternions ``(..., 4)`` as ``(x, y, z, w)``."""
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-        ],
-        axis=-1,
-    ).reshape(q.shape[:-1] + (3, 3))
 
 
 def problem(seed: int = 5, height: int = 80, width: int = 160):
