@@ -217,6 +217,42 @@ pub(crate) fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// The bind-group layout of `entries` and one compute pipeline per entry point of the WGSL `source` (named
+/// `file`), all labelled `label`: the set-up every kernel struct does once.
+pub(crate) fn build_kernels<const N: usize>(
+    device: &wgpu::Device,
+    file: &'static str,
+    source: &'static str,
+    label: &'static str,
+    entries: &[wgpu::BindGroupLayoutEntry],
+    entry_points: [&str; N],
+) -> (wgpu::BindGroupLayout, [wgpu::ComputePipeline; N]) {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(file),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some(label),
+        entries,
+    });
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(label),
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
+    });
+    let pipelines = entry_points.map(|entry| {
+        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: wgpu::PipelineCompilationOptions::default(),
+            cache: None,
+        })
+    });
+    (layout, pipelines)
+}
+
 /// Workgroup counts covering `invocations` in rows of at most [`MAX_GROUPS`] groups.
 pub(crate) fn groups_for(invocations: usize) -> (u32, u32) {
     let groups = invocations.div_ceil(WORKGROUP as usize).max(1) as u32;
@@ -242,36 +278,18 @@ impl GpuAssembly {
     /// Builds the pipelines on `context`.
     pub fn new(context: Arc<GpuContext>) -> Self {
         let device = &context.device;
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("ba_assembly.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(BA_ASSEMBLY_WGSL.into()),
-        });
         let mut entries = vec![uniform_entry(0)];
         for binding in 1..=10 {
             entries.push(storage_entry(binding, !matches!(binding, 4 | 9 | 10)));
         }
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("ba assembly"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("ba assembly"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = |entry: &str| {
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: wgpu::PipelineCompilationOptions::default(),
-                cache: None,
-            })
-        };
-        let linearize = pipeline("linearize_edges");
-        let reduce_pairs = pipeline("reduce_pairs");
-        let reduce_columns = pipeline("reduce_columns");
+        let (layout, [linearize, reduce_pairs, reduce_columns]) = build_kernels(
+            device,
+            "ba_assembly.wgsl",
+            BA_ASSEMBLY_WGSL,
+            "ba assembly",
+            &entries,
+            ["linearize_edges", "reduce_pairs", "reduce_columns"],
+        );
         let buffers = Buffers::new(device);
         let schur = SchurKernels::new(device);
         let retract = RetractKernels::new(device);

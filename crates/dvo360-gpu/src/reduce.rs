@@ -8,7 +8,9 @@
 
 use dvo360_core::ba::{PoseWindow, ReducedSystem};
 
-use crate::assembly::{Buffers, MAX_GROUPS, Structure, Uploaded, read_back, storage_entry, uniform_entry};
+use crate::assembly::{
+    Buffers, MAX_GROUPS, Structure, Uploaded, build_kernels, read_back, storage_entry, uniform_entry,
+};
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, PAIR_RHS, PAIR_STRIDE, SchurBlock};
 use crate::{BA_SCHUR_WGSL, GpuError};
@@ -141,37 +143,22 @@ pub(crate) struct SchurKernels {
 
 impl SchurKernels {
     pub(crate) fn new(device: &wgpu::Device) -> Self {
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("ba_schur.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(BA_SCHUR_WGSL.into()),
-        });
         let mut entries = vec![uniform_entry(0)];
         for binding in 1..=6 {
             entries.push(storage_entry(binding, binding != 6));
         }
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("ba schur"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("ba schur"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = |entry: &str| {
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: wgpu::PipelineCompilationOptions::default(),
-                cache: None,
-            })
-        };
+        let (layout, [blocks_pipeline, cost_pipeline]) = build_kernels(
+            device,
+            "ba_schur.wgsl",
+            BA_SCHUR_WGSL,
+            "ba schur",
+            &entries,
+            ["reduce_schur", "reduce_cost"],
+        );
         let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
         Self {
-            blocks_pipeline: pipeline("reduce_schur"),
-            cost_pipeline: pipeline("reduce_cost"),
+            blocks_pipeline,
+            cost_pipeline,
             layout,
             params: GrowBuffer::new(
                 device,

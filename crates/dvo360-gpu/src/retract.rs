@@ -7,7 +7,7 @@ use dvo360_core::ba::{BaParams, Patch, PatchColumns};
 use dvo360_core::lie::Se3;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use crate::assembly::{Buffers, groups_for, read_back, storage_entry, uniform_entry};
+use crate::assembly::{Buffers, build_kernels, groups_for, read_back, storage_entry, uniform_entry};
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, FreePose, WORKGROUP};
 use crate::{BA_RETRACT_WGSL, GpuContext, GpuError};
@@ -46,38 +46,23 @@ pub(crate) struct RetractInput<'a> {
 
 impl RetractKernels {
     pub(crate) fn new(device: &wgpu::Device) -> Self {
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("ba_retract.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(BA_RETRACT_WGSL.into()),
-        });
         let mut entries = vec![uniform_entry(0)];
         for binding in 1..=8 {
             entries.push(storage_entry(binding, binding < 6));
         }
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("ba retract"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("ba retract"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = |entry: &str| {
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: wgpu::PipelineCompilationOptions::default(),
-                cache: None,
-            })
-        };
+        let (layout, [ranges_pipeline, poses_pipeline]) = build_kernels(
+            device,
+            "ba_retract.wgsl",
+            BA_RETRACT_WGSL,
+            "ba retract",
+            &entries,
+            ["retract_inverse_ranges", "retract_poses"],
+        );
         let input = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
         let output = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
         Self {
-            ranges_pipeline: pipeline("retract_inverse_ranges"),
-            poses_pipeline: pipeline("retract_poses"),
+            ranges_pipeline,
+            poses_pipeline,
             layout,
             params: GrowBuffer::new(
                 device,
