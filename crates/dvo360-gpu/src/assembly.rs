@@ -217,6 +217,28 @@ pub(crate) fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// A bind group of `layout` binding `buffers` whole, in order, to bindings `0, 1, …`.
+pub(crate) fn bind_buffers(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    label: &'static str,
+    buffers: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
+        .iter()
+        .enumerate()
+        .map(|(i, buffer)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: buffer.as_entire_binding(),
+        })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
+}
+
 /// The bind-group layout of `entries` and one compute pipeline per entry point of the WGSL `source` (named
 /// `file`), all labelled `label`: the set-up every kernel struct does once.
 pub(crate) fn build_kernels<const N: usize>(
@@ -447,20 +469,7 @@ impl GpuAssembly {
         b.column_staging.ensure(device, column_bytes);
         if grown || self.bind_group.is_none() {
             self.generation += 1;
-            let entries: Vec<wgpu::BindGroupEntry<'_>> = b
-                .bindings()
-                .iter()
-                .enumerate()
-                .map(|(i, buffer)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: buffer.as_entire_binding(),
-                })
-                .collect();
-            self.bind_group = Some(device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("ba assembly"),
-                layout: &self.layout,
-                entries: &entries,
-            }));
+            self.bind_group = Some(bind_buffers(device, &self.layout, "ba assembly", &b.bindings()));
         }
         Ok(Uploaded {
             edges: problem.edges.len(),

@@ -9,7 +9,8 @@
 use dvo360_core::ba::{PoseWindow, ReducedSystem};
 
 use crate::assembly::{
-    Buffers, MAX_GROUPS, Structure, Uploaded, build_kernels, read_back, storage_entry, uniform_entry,
+    Buffers, MAX_GROUPS, Structure, Uploaded, bind_buffers, build_kernels, read_back, storage_entry,
+    uniform_entry,
 };
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, PAIR_RHS, PAIR_STRIDE, SchurBlock};
@@ -250,19 +251,7 @@ impl SchurKernels {
                 self.block_columns.buffer(),
                 self.reduced.buffer(),
             ];
-            let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
-                .iter()
-                .enumerate()
-                .map(|(i, buffer)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: buffer.as_entire_binding(),
-                })
-                .collect();
-            self.bind_group = Some(device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("ba schur"),
-                layout: &self.layout,
-                entries: &entries,
-            }));
+            self.bind_group = Some(bind_buffers(device, &self.layout, "ba schur", &buffers));
             self.bound_generation = generation;
         }
         Ok(())

@@ -7,7 +7,9 @@ use dvo360_core::ba::{BaParams, Patch, PatchColumns};
 use dvo360_core::lie::Se3;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use crate::assembly::{Buffers, build_kernels, groups_for, read_back, storage_entry, uniform_entry};
+use crate::assembly::{
+    Buffers, bind_buffers, build_kernels, groups_for, read_back, storage_entry, uniform_entry,
+};
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, FreePose, WORKGROUP};
 use crate::{BA_RETRACT_WGSL, GpuContext, GpuError};
@@ -168,19 +170,7 @@ impl RetractKernels {
                 self.retracted_ranges.buffer(),
                 self.status.buffer(),
             ];
-            let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
-                .iter()
-                .enumerate()
-                .map(|(i, buffer)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: buffer.as_entire_binding(),
-                })
-                .collect();
-            self.bind_group = Some(device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("ba retract"),
-                layout: &self.layout,
-                entries: &entries,
-            }));
+            self.bind_group = Some(bind_buffers(device, &self.layout, "ba retract", &buffers));
             self.bound_generation = generation;
         }
         let Some(bind_group) = &self.bind_group else {
