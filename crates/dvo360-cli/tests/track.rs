@@ -3,8 +3,9 @@
 //! so far, grayscale/16-bit images (rejected unless `--convert-images`), and bad arguments.
 //!
 //! The sequence is 512×256 (the resolution the classic model is validated at), 64 frames of the easy walk in
-//! the room scene with seed 21; the accuracy bounds (ATE ≤ 12 % of the path, 15 % from the H.264 video) are
-//! loose because on so short a walk the frames before initialisation weigh much; a broken loop gives 50 % or more.
+//! the room scene with seed 21. The classic model gives ATE 1.68 % of the path from the frames and 1.92 % from the
+//! H.264 video on this machine; the bounds (4 % and 5 %) leave room for other CPUs' rounding, and a broken loop
+//! gives 50 % or more.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -96,7 +97,7 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert!(output.status.success());
     let stdout = String::from_utf8_lossy(&output.stdout);
     let ate = ate_percent(&stdout);
-    assert!(ate < 12.0, "ATE {ate} % of the path");
+    assert!(ate < 4.0, "ATE {ate} % of the path");
 
     let estimate = read(&out.join("est.tum"));
     let truth = read(&seq.join("groundtruth.tum"));
@@ -168,7 +169,7 @@ fn tracks_a_video() {
     assert!(output.status.success());
     assert_eq!(read(&out.join("est.tum")).len(), 64);
     let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
-    assert!(ate < 15.0, "ATE {ate} % of the path");
+    assert!(ate < 5.0, "ATE {ate} % of the path");
 }
 
 #[test]
