@@ -77,11 +77,13 @@ def update_name(update) -> str:
     return update.get_modelmeta().graph_name
 
 
-def run_update(update, gmap, fmap2, centres):
-    """Update outputs for patches ``gmap`` of frame 0 seen in frame 1 at their own pixels (identity motion)."""
+def run_update(update, gmap, fmap2, centres, coords=None):
+    """Update outputs for patches ``gmap`` of frame 0 seen in frame 1 at ``coords`` (default: their own pixels,
+    identity motion)."""
     count = len(centres)
     kk = np.arange(count)
-    corr = correlation(gmap, fmap2[None], patch_coords(centres), kk, np.zeros(count, dtype=np.int64))
+    coords = patch_coords(centres) if coords is None else coords
+    corr = correlation(gmap, fmap2[None], coords, kk, np.zeros(count, dtype=np.int64))
     feeds = {"net": np.zeros((count, 384), np.float32), "inp": np.zeros((count, 384), np.float32), "corr": corr}
     feeds |= update_inputs(np.zeros(count, dtype=np.int64), np.ones(count, dtype=np.int64), kk)
     return update.run(None, feeds)
@@ -153,12 +155,8 @@ def test_peak_matcher_recovers_sub_pixel_shifts(sessions, dx, dy):
     centres = np.stack([cx.ravel(), cy.ravel()], axis=1)
     gmap = patchify(fmap1, centres, 1)
     coords = patch_coords(centres).astype(np.float32)
-    count = len(centres)
     for _ in range(3):
-        corr = correlation(gmap, fmap2[None], coords, np.arange(count), np.zeros(count, dtype=np.int64))
-        feeds = {"net": np.zeros((count, 384), np.float32), "inp": np.zeros((count, 384), np.float32), "corr": corr}
-        feeds |= update_inputs(np.zeros(count, dtype=np.int64), np.ones(count, dtype=np.int64), np.arange(count))
-        _, delta, weight = update.run(None, feeds)
+        _, delta, weight = run_update(update, gmap, fmap2, centres, coords)
         coords = coords + delta[:, :, None, None]
     error = coords[:, :, 1, 1] - (centres + np.array([dx, dy]))
     assert np.median(np.linalg.norm(error, axis=1)) < 0.1
