@@ -379,14 +379,21 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             cam_from_world.push(pose);
         }
         if self.config.rejected_frames == RejectedFrames::Interpolate {
-            self.interpolate_rejected(&mut cam_from_world);
+            // Frames with a pose of their own: live keyframes and culled ones.
+            let posed: Vec<bool> = keyframe_of
+                .iter()
+                .zip(&self.links)
+                .map(|(kf, link)| kf.is_some() || matches!(link, Link::Relative(..)))
+                .collect();
+            self.interpolate_rejected(&posed, &mut cam_from_world);
         }
         let poses = cam_from_world.iter().map(Se3::inverse).collect();
         Trajectory::new(self.timestamps.clone(), poses)
     }
 
     /// Places each run of probe-rejected frames on the geodesic between the frames around it, by timestamp.
-    fn interpolate_rejected(&self, cam_from_world: &mut [Se3]) {
+    /// A run that no posed frame follows (the stream ended, or the next push failed) keeps the last pose.
+    fn interpolate_rejected(&self, posed: &[bool], cam_from_world: &mut [Se3]) {
         let frames = cam_from_world.len();
         let mut f = 0;
         while f < frames {
@@ -399,7 +406,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             while end < frames && self.links[end] == Link::Probe {
                 end += 1;
             }
-            if end < frames && self.links[end] != Link::None {
+            if end < frames && posed[end] {
                 let (a, b) = (cam_from_world[start], cam_from_world[end]);
                 let step = (b * a.inverse()).log();
                 let (ta, tb) = (self.timestamps[start], self.timestamps[end]);

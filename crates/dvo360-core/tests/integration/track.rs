@@ -5,10 +5,11 @@
 //! would have.
 
 use dvo360_core::eval::{EvalOptions, evaluate};
+use dvo360_core::lie::Se3;
 use dvo360_core::net::{CORR_DIM, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
 use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 use dvo360_core::track::correlation::{WINDOW, corr_index};
-use dvo360_core::track::{FeatureBuffer, FrameOutcome, TrackConfig, Tracker};
+use dvo360_core::track::{FeatureBuffer, FrameOutcome, RejectedFrames, TrackConfig, Tracker};
 use dvo360_core::trajectory::Trajectory;
 
 /// Descriptor side.
@@ -270,15 +271,17 @@ fn a_sudden_exposure_jump_yields_finite_poses() {
     );
 }
 
-#[test]
-fn still_frames_are_rejected_by_the_probe() {
+/// Tracks a 12-frame walk whose frames 1..5 repeat frame 0 (no motion, so the probe rejects them), posing the
+/// rejected frames as `mode` says (probe threshold 0.5 feature pixels); returns each frame's outcome and the result.
+fn track_with_still_frames(mode: RejectedFrames) -> (Vec<FrameOutcome>, dvo360_core::track::TrackResult) {
     let mut sequence = render(SceneKind::Room, 2, 12, 256);
-    // Frames 1..5 repeat frame 0: no motion, so the probe rejects them.
     for i in 1..5 {
         sequence.frames[i] = sequence.frames[0].clone();
     }
     let mut config = TrackConfig::preset("fast").unwrap();
-    config.rejected_frames = dvo360_core::track::RejectedFrames::Chain;
+    config.rejected_frames = mode;
+    // Low enough that the moving frames after the still ones are accepted at this small size.
+    config.motion_probe_threshold = 0.5;
     let mut tracker = Tracker::new(config, MatchingNetwork::default()).unwrap();
     let (h, w) = sequence.size;
     let mut outcomes = Vec::new();
@@ -297,9 +300,34 @@ fn still_frames_are_rejected_by_the_probe() {
     );
     let result = tracker.finish().unwrap();
     assert_eq!(result.trajectory.len(), 12);
+    (outcomes, result)
+}
+
+#[test]
+fn still_frames_are_rejected_by_the_probe_and_chained() {
+    let (_, result) = track_with_still_frames(RejectedFrames::Chain);
     // Rejected frames share the pose of the frame they hang off.
     let p = &result.trajectory.poses;
     assert!((p[1].translation - p[0].translation).norm() < 1e-12);
+}
+
+#[test]
+fn still_frames_are_rejected_by_the_probe_and_interpolated() {
+    let (outcomes, result) = track_with_still_frames(RejectedFrames::Interpolate);
+    // The run of rejected frames ends at the next accepted keyframe, which is still a keyframe at the end.
+    let end = (1..outcomes.len())
+        .find(|&f| outcomes[f] == FrameOutcome::Keyframe)
+        .unwrap();
+    let cam_from_world: Vec<Se3> = result.trajectory.poses.iter().map(Se3::inverse).collect();
+    let (a, b) = (cam_from_world[0], cam_from_world[end]);
+    let step = (b * a.inverse()).log();
+    assert!(step.norm() > 1e-3, "keyframe {end} did not move: {step:?}");
+    // Every rejected frame between them lies on the geodesic, at its share of the time (timestamps are indices).
+    for f in 1..end {
+        let expected = Se3::exp(&(step * (f as f64 / end as f64))) * a;
+        let error = (cam_from_world[f] * expected.inverse()).log().norm();
+        assert!(error < 1e-9, "frame {f} of 0..{end}: {error}");
+    }
 }
 
 #[test]
