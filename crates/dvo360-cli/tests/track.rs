@@ -3,8 +3,8 @@
 //! so far, grayscale/16-bit images (rejected unless `--convert-images`), and bad arguments.
 //!
 //! The sequence is 512×256 (the resolution the classic model is validated at), 64 frames of the easy walk in
-//! the room scene with seed 21. The classic model gives ATE 1.68 % of the path from the frames and 1.92 % from the
-//! H.264 video on this machine; the bounds (4 % and 5 %) leave room for other CPUs' rounding, and a broken loop
+//! the room scene with seed 21. The classic model gives ATE 0.30 % of the path from the frames and 0.39 % from the
+//! H.264 video on this machine; the bounds (1 % and 1.5 %) leave room for other CPUs' rounding, and a broken loop
 //! gives 50 % or more.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -97,7 +97,7 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert!(output.status.success());
     let stdout = String::from_utf8_lossy(&output.stdout);
     let ate = ate_percent(&stdout);
-    assert!(ate < 4.0, "ATE {ate} % of the path");
+    assert!(ate < 1.0, "ATE {ate} % of the path");
 
     let estimate = read(&out.join("est.tum"));
     let truth = read(&seq.join("groundtruth.tum"));
@@ -134,8 +134,8 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert!(stats["evaluation"]["ate_rmse_m"].as_f64().unwrap() > 0.0);
 
     // The same run with the GPU assembly. Single-precision normal equations agree with the CPU's to ~1e-6
-    // relative, but keyframe decisions branch on thresholds, so trajectories drift apart slowly: the bound is
-    // one percentage point of the path length.
+    // relative, but keyframe decisions branch on thresholds, so trajectories drift apart slowly (0.22 % here
+    // against the CPU's 0.30 %): the bound is half a percentage point of the path length.
     if dvo360_gpu::GpuContext::new(dvo360_gpu::AdapterChoice::Any).is_err() {
         eprintln!("SKIPPED the GPU comparison: no GPU adapter at all can be created here");
         return;
@@ -151,7 +151,7 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert!(output.status.success());
     assert_eq!(read(&out.join("gpu.tum")).len(), 64);
     let gpu = ate_percent(&String::from_utf8_lossy(&output.stdout));
-    assert!((gpu - ate).abs() <= 1.0, "ATE {gpu} % (gpu) vs {ate} % (cpu)");
+    assert!((gpu - ate).abs() <= 0.5, "ATE {gpu} % (gpu) vs {ate} % (cpu)");
 }
 
 #[test]
@@ -169,7 +169,7 @@ fn tracks_a_video() {
     assert!(output.status.success());
     assert_eq!(read(&out.join("est.tum")).len(), 64);
     let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
-    assert!(ate < 5.0, "ATE {ate} % of the path");
+    assert!(ate < 1.5, "ATE {ate} % of the path");
 }
 
 #[test]

@@ -56,6 +56,20 @@ pub enum RejectedFrames {
     Chain,
 }
 
+/// What the two flow thresholds (`keyframe_threshold`, `motion_probe_threshold`) are measured in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum FlowThresholds {
+    /// Feature pixels at the reference's training size, 1024×512 ([`REFERENCE_FEATURE_WIDTH`] feature columns),
+    /// scaled to the input's feature width: the same angles at every input size.
+    #[default]
+    Scaled,
+    /// The reference: feature pixels at whatever size the input has, so a smaller input keeps fewer keyframes.
+    Reference,
+}
+
+/// Feature columns of the reference's training size (1024×512): where both [`FlowThresholds`] agree.
+pub const REFERENCE_FEATURE_WIDTH: usize = 256;
+
 /// Every setting of the tracker. [`TrackConfig::preset`] gives the named presets; [`TrackConfig::set`] overrides
 /// one field by name from text, which is how flags and configuration files reach it.
 #[derive(Clone, Debug, PartialEq)]
@@ -70,7 +84,8 @@ pub struct TrackConfig {
     pub removal_window: usize,
     /// Culling looks at the keyframe this many places before the newest.
     pub keyframe_index: usize,
-    /// A keyframe is culled when the mean flow around it is below this (feature pixels).
+    /// A keyframe is culled when the mean flow around it is below this (feature pixels, in the units of
+    /// `flow_thresholds`).
     pub keyframe_threshold: f64,
     /// Pose prediction.
     pub motion_model: MotionModel,
@@ -78,7 +93,8 @@ pub struct TrackConfig {
     pub motion_damping: f64,
     /// Patch centre choice.
     pub patch_selection: PatchSelection,
-    /// Before initialisation a frame is a keyframe only if the median probe flow reaches this (feature pixels).
+    /// Before initialisation a frame is a keyframe only if the median probe flow reaches this (feature pixels, in
+    /// the units of `flow_thresholds`).
     pub motion_probe_threshold: f64,
     /// Keyframes gathered before the initial optimisation.
     pub init_keyframes: usize,
@@ -96,6 +112,8 @@ pub struct TrackConfig {
     pub feature_buffer: FeatureBuffer,
     /// Posing of probe-rejected frames.
     pub rejected_frames: RejectedFrames,
+    /// Units of `keyframe_threshold` and `motion_probe_threshold`.
+    pub flow_thresholds: FlowThresholds,
     /// Seed of patch selection and initial depths.
     pub seed: u64,
 }
@@ -123,6 +141,7 @@ pub const FIELDS: &[&str] = &[
     "correlation_mode",
     "feature_buffer",
     "rejected_frames",
+    "flow_thresholds",
     "seed",
 ];
 
@@ -147,6 +166,7 @@ impl Default for TrackConfig {
             correlation_mode: CorrelationMode::SeamAware,
             feature_buffer: FeatureBuffer::Exact,
             rejected_frames: RejectedFrames::Interpolate,
+            flow_thresholds: FlowThresholds::Scaled,
             seed: 0,
         }
     }
@@ -291,6 +311,17 @@ impl TrackConfig {
                     "interpolate or chain",
                 )?;
             }
+            "flow_thresholds" => {
+                self.flow_thresholds = parse_choice(
+                    "flow_thresholds",
+                    value,
+                    &[
+                        ("scaled", FlowThresholds::Scaled),
+                        ("reference", FlowThresholds::Reference),
+                    ],
+                    "scaled or reference",
+                )?;
+            }
             _ => {
                 return Err(Error::UnknownName {
                     what: "configuration field",
@@ -299,7 +330,7 @@ impl TrackConfig {
                                keyframe_index, keyframe_threshold, motion_model, motion_damping, \
                                patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
                                final_iterations, ba_iterations, residual_mode, correlation_mode, \
-                               feature_buffer, rejected_frames, seed",
+                               feature_buffer, rejected_frames, flow_thresholds, seed",
                 });
             }
         }
@@ -373,6 +404,15 @@ impl TrackConfig {
         Ok(())
     }
 
+    /// The factor the flow thresholds are multiplied by for a feature map `feature_width` columns wide.
+    #[must_use]
+    pub fn flow_threshold_scale(&self, feature_width: usize) -> f64 {
+        match self.flow_thresholds {
+            FlowThresholds::Scaled => feature_width as f64 / REFERENCE_FEATURE_WIDTH as f64,
+            FlowThresholds::Reference => 1.0,
+        }
+    }
+
     /// Slots of the feature buffer.
     #[must_use]
     pub fn feature_slots(&self) -> usize {
@@ -442,6 +482,13 @@ impl TrackConfig {
                     RejectedFrames::Chain => "chain",
                 }),
             ),
+            (
+                "flow_thresholds",
+                name(match self.flow_thresholds {
+                    FlowThresholds::Scaled => "scaled",
+                    FlowThresholds::Reference => "reference",
+                }),
+            ),
             ("seed", self.seed.to_string()),
         ]
     }
@@ -485,6 +532,7 @@ mod tests {
         c.residual_mode = ResidualMode::Reference;
         c.feature_buffer = FeatureBuffer::Reference;
         c.rejected_frames = RejectedFrames::Chain;
+        c.flow_thresholds = FlowThresholds::Reference;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
@@ -494,6 +542,24 @@ mod tests {
         for ((k, _), f) in c.fields().iter().zip(FIELDS) {
             assert_eq!(k, f);
         }
+    }
+
+    #[test]
+    fn flow_thresholds_scale_with_the_feature_width() {
+        let mut c = TrackConfig::default();
+        // 512x256 input: 128 feature columns, half the reference's, so half the feature pixels.
+        assert_eq!(c.flow_threshold_scale(128), 0.5);
+        assert_eq!(c.flow_threshold_scale(480), 1.875);
+        // Both units agree at the reference's training size.
+        assert_eq!(c.flow_threshold_scale(REFERENCE_FEATURE_WIDTH), 1.0);
+        c.set("flow_thresholds", "reference").unwrap();
+        assert_eq!(c.flow_threshold_scale(128), 1.0);
+        assert_eq!(c.flow_threshold_scale(480), 1.0);
+        let e = c.set("flow_thresholds", "degrees").unwrap_err().to_string();
+        assert!(
+            e.contains("flow_thresholds") && e.contains("scaled or reference"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -10,7 +10,8 @@
 //! [`FeatureBuffer::Reference`] keeps the 32-slot ring whose old edges read other frames' features,
 //! [`CorrelationMode::Reference`] zero-pads the correlation at the seam and
 //! [`crate::ba::ResidualMode::Reference`] leaves residuals (and flow magnitudes) unwrapped and
-//! [`RejectedFrames::Chain`] gives frames rejected by the motion probe the previous frame's pose.
+//! [`RejectedFrames::Chain`] gives frames rejected by the motion probe the previous frame's pose and
+//! [`FlowThresholds::Reference`] reads the keyframe and probe thresholds in feature pixels at any input size.
 
 mod config;
 mod config_toml;
@@ -21,6 +22,7 @@ pub mod patchify;
 mod tracker;
 
 pub use config::{
-    CorrelationMode, FIELDS, FeatureBuffer, MotionModel, PRESETS, PatchSelection, RejectedFrames, TrackConfig,
+    CorrelationMode, FIELDS, FeatureBuffer, FlowThresholds, MotionModel, PRESETS, PatchSelection,
+    REFERENCE_FEATURE_WIDTH, RejectedFrames, TrackConfig,
 };
 pub use tracker::{FrameOutcome, LOW_CONFIDENCE, Timings, TrackResult, TrackStats, Tracker};

@@ -17,7 +17,7 @@ use crate::ba::{
     BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, Patch, ResidualMode,
     ResidualParams,
 };
-use crate::camera::{Intrinsics, RangeGuard};
+use crate::camera::{FEATURE_STRIDE, Intrinsics, RangeGuard};
 use crate::lie::Se3;
 use crate::net::{EdgeGraph, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
 use crate::trajectory::Trajectory;
@@ -299,7 +299,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.init_depths(n);
         self.stats.timings.bookkeeping += t.elapsed();
 
-        if n > 0 && !self.initialized && self.probe_flow()? < self.config.motion_probe_threshold {
+        if n > 0
+            && !self.initialized
+            && self.probe_flow()? < self.flow_threshold(self.config.motion_probe_threshold)
+        {
             // Chain to the previous frame with the identity; the slot is overwritten by the next frame.
             self.links[frame] = Link::Probe;
             self.stats.frames_rejected += 1;
@@ -815,6 +818,13 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
     }
 
+    /// A flow threshold of the configuration in feature pixels of this input ([`TrackConfig::flow_thresholds`]).
+    fn flow_threshold(&self, threshold: f64) -> f64 {
+        // The size is set by the first frame, before any threshold is read.
+        let feature_width = self.size.map_or(0, |(_, w)| w / FEATURE_STRIDE);
+        threshold * self.config.flow_threshold_scale(feature_width)
+    }
+
     /// Mean flow magnitude (§7.7) over the nine pixels of every edge `a → b`; `None` without such edges.
     fn motion_magnitude(&self, a: usize, b: usize) -> Option<f64> {
         const BETA: f64 = 0.5;
@@ -862,7 +872,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 (Some(a), Some(b)) => Some(0.5 * (a + b)),
                 _ => None,
             };
-            if flow.is_some_and(|f| f < self.config.keyframe_threshold) && k > self.patch_base {
+            let threshold = self.flow_threshold(self.config.keyframe_threshold);
+            if flow.is_some_and(|f| f < threshold) && k > self.patch_base {
                 let delta = self.poses[k] * self.poses[k - 1].inverse();
                 self.links[self.tstamps[k]] = Link::Relative(self.tstamps[k - 1], delta);
                 self.graph.remove_keyframe(k, m);

@@ -9,7 +9,7 @@ use dvo360_core::lie::Se3;
 use dvo360_core::net::{CORR_DIM, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
 use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 use dvo360_core::track::correlation::{WINDOW, corr_index};
-use dvo360_core::track::{FeatureBuffer, FrameOutcome, RejectedFrames, TrackConfig, Tracker};
+use dvo360_core::track::{FeatureBuffer, FlowThresholds, FrameOutcome, RejectedFrames, TrackConfig, Tracker};
 use dvo360_core::trajectory::Trajectory;
 
 /// Descriptor side.
@@ -168,12 +168,10 @@ fn path_length(t: &Trajectory) -> f64 {
 
 #[test]
 fn tracks_rendered_walks_with_every_frame_posed() {
-    // Two scenes; a lower probe threshold than the reference's 2 feature pixels lets 512x256 walks start
-    // within a few frames (at this resolution one feature pixel is 2.8 degrees).
+    // Two scenes at 512x256, where the scaled flow thresholds (the default) halve the reference's feature pixels.
     for (scene, seed) in [(SceneKind::Room, 11), (SceneKind::Street, 12)] {
         let sequence = render(scene, seed, 90, 512);
-        let mut config = TrackConfig::preset("fast").unwrap();
-        config.motion_probe_threshold = 1.0;
+        let config = TrackConfig::preset("fast").unwrap();
         let result = track(&sequence, config, MatchingNetwork::default());
         assert_eq!(result.trajectory.len(), sequence.frames.len());
         assert!(all_finite(&result));
@@ -200,6 +198,30 @@ fn tracks_rendered_walks_with_every_frame_posed() {
         );
         assert!(!result.points.is_empty());
     }
+}
+
+#[test]
+fn flow_thresholds_in_the_reference_units_keep_fewer_keyframes_at_512x256() {
+    // At 512x256 a feature pixel spans twice the angle it spans at 1024x512, so the reference's thresholds
+    // (feature pixels at any size) reject more frames at start-up and cull more keyframes than scaled ones.
+    let sequence = render(SceneKind::Room, 11, 90, 512);
+    let mut config = TrackConfig::preset("fast").unwrap();
+    let scaled = track(&sequence, config.clone(), MatchingNetwork::default());
+    config.flow_thresholds = FlowThresholds::Reference;
+    let reference = track(&sequence, config, MatchingNetwork::default());
+    for r in [&scaled, &reference] {
+        assert_eq!(r.trajectory.len(), 90);
+        assert!(all_finite(r) && r.stats.initialized);
+    }
+    let (s, r) = (scaled.stats, reference.stats);
+    assert!(
+        r.frames_rejected > s.frames_rejected && r.keyframes < s.keyframes,
+        "rejected {} vs {}, keyframes {} vs {} (reference vs scaled)",
+        r.frames_rejected,
+        s.frames_rejected,
+        r.keyframes,
+        s.keyframes
+    );
 }
 
 #[test]
