@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Accuracy of `dvo360 track` on rendered sequences that no test uses (seeds 101-103): every scene with the easy
+# Accuracy of `dvo360 track` on rendered sequences that no test uses (seeds 101-106): every scene with the easy
 # and the hard motion, 512x256, 200 frames, the given model (default: the shipped default) and configuration.
-# Prints a markdown table. Usage: scripts/accuracy.sh [CONFIG] [MODEL_DIR] (defaults: fast, the default model).
+# Prints a markdown table. Usage: scripts/accuracy.sh [CONFIG] [MODEL_DIR] (defaults: fast, the default model);
+# CONFIG is a preset or a TOML file, as `dvo360 track --config` takes it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 config="${1:-fast}"
+tag="$(basename "$config")"
 model=()
 [ -n "${2:-}" ] && model=(--model "$2")
 bin=target/release/dvo360
@@ -20,8 +22,8 @@ for scene in room street forest; do
         [ -f "$seq/groundtruth.tum" ] || "$bin" synth "$seq" --scene "$scene" --motion "$motion" --frames 200 \
             --size 512x256 --seed "$seed" > /dev/null
         "$bin" track "$seq/frames" --config "$config" "${model[@]}" --ba cpu --quiet --gt "$seq/groundtruth.tum" \
-            --out "$seq/est-$config.tum" --stats "$seq/stats-$config.json" > /dev/null 2>&1 || true
-        .venv/bin/python - "$seq" "$config" "$scene" "$motion" "$seed" <<'PY'
+            --out "$seq/est-$tag.tum" --stats "$seq/stats-$tag.json" > /dev/null 2>&1 || true
+        .venv/bin/python - "$seq" "$tag" "$scene" "$motion" "$seed" <<'PY'
 import json, sys
 import numpy as np
 seq, config, scene, motion, seed = sys.argv[1:]

@@ -60,7 +60,9 @@ pub enum RejectedFrames {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum FlowThresholds {
     /// Feature pixels at the reference's training size, 1024×512 ([`REFERENCE_FEATURE_WIDTH`] feature columns),
-    /// scaled to the input's feature width: the same angles at every input size.
+    /// scaled down to a narrower input's feature width, so the thresholds span the same angles as at 1024×512.
+    /// From 1024×512 up they are the reference's feature pixels: scaled up, the probe threshold would exceed
+    /// what one update can measure (the window reaches 3 feature pixels at level 0).
     #[default]
     Scaled,
     /// The reference: feature pixels at whatever size the input has, so a smaller input keeps fewer keyframes.
@@ -408,7 +410,7 @@ impl TrackConfig {
     #[must_use]
     pub fn flow_threshold_scale(&self, feature_width: usize) -> f64 {
         match self.flow_thresholds {
-            FlowThresholds::Scaled => feature_width as f64 / REFERENCE_FEATURE_WIDTH as f64,
+            FlowThresholds::Scaled => (feature_width as f64 / REFERENCE_FEATURE_WIDTH as f64).min(1.0),
             FlowThresholds::Reference => 1.0,
         }
     }
@@ -549,8 +551,9 @@ mod tests {
         let mut c = TrackConfig::default();
         // 512x256 input: 128 feature columns, half the reference's, so half the feature pixels.
         assert_eq!(c.flow_threshold_scale(128), 0.5);
-        assert_eq!(c.flow_threshold_scale(480), 1.875);
-        // Both units agree at the reference's training size.
+        assert_eq!(c.flow_threshold_scale(64), 0.25);
+        // Both units agree from the reference's training size up (1920x960: 480 columns).
+        assert_eq!(c.flow_threshold_scale(480), 1.0);
         assert_eq!(c.flow_threshold_scale(REFERENCE_FEATURE_WIDTH), 1.0);
         c.set("flow_thresholds", "reference").unwrap();
         assert_eq!(c.flow_threshold_scale(128), 1.0);
