@@ -345,9 +345,9 @@ fn still_frames_are_rejected_by_the_probe_and_interpolated() {
     let step = (b * a.inverse()).log();
     assert!(step.norm() > 1e-3, "keyframe {end} did not move: {step:?}");
     // Every rejected frame between them lies on the geodesic, at its share of the time (timestamps are indices).
-    for f in 1..end {
+    for (f, pose) in cam_from_world.iter().enumerate().take(end).skip(1) {
         let expected = Se3::exp(&(step * (f as f64 / end as f64))) * a;
-        let error = (cam_from_world[f] * expected.inverse()).log().norm();
+        let error = (*pose * expected.inverse()).log().norm();
         assert!(error < 1e-9, "frame {f} of 0..{end}: {error}");
     }
 }
