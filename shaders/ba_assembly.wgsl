@@ -43,10 +43,12 @@ struct Edge {
     slot_source: i32,
     slot_target: i32,
     pair: u32,
+    target_px: vec2<f32>,
+    // (cos, sin) of the target's longitude and of its latitude, from the host's f64 target pixel.
+    target_dir: vec4<f32>,
+    weight: vec2<f32>,
     pad1: u32,
     pad2: u32,
-    target_px: vec2<f32>,
-    weight: vec2<f32>,
 }
 
 struct Column {
@@ -158,7 +160,25 @@ fn linearize_edges(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     if (params.seam_aware != 0u) {
         rx = rx + params.width * floor((0.5 * params.width - rx) / params.width);
     }
-    let ry = edge.target_px.y - y;
+    var ry = edge.target_px.y - y;
+    // These differences of two pixel coordinates of a few hundred lose about 3e-5 px to f32 rounding (the
+    // target pixel, the principal point and the angle each round at that size). Where the ray is defined they
+    // are formed again from the angle between the projected ray and the target's ray, measured in the target's
+    // own longitude and latitude: a small angle, accurate to about 1e-7 rad. The coarse value keeps choosing
+    // the branch, so the seam wrap (or its absence, in the faithful mode) is unchanged.
+    let h = sqrt(p.x * p.x + p.z * p.z);
+    let lon = edge.target_dir.xy;
+    let lat = edge.target_dir.zw;
+    if (h > 0.0) {
+        let fine = -params.fx * atan2_accurate(lon.x * p.x - lon.y * p.z, lon.x * p.z + lon.y * p.x);
+        rx = fine + params.width * round((rx - fine) / params.width);
+    }
+    // Below the range guard the latitude is that of the guarded inverse range, not of the ray.
+    if (range >= params.min_range) {
+        let fine = params.fy * atan2_accurate(lat.x * p.y - lat.y * h, lat.x * h + lat.y * p.y);
+        let turn = 2.0 * PI * params.fy;
+        ry = fine + turn * round((ry - fine) / turn);
+    }
     let m = params.bounds_margin;
     let valid = sqrt(rx * rx + ry * ry) < params.max_residual && range_ok && x > -m && y > -m
         && x < 2.0 * params.cx + m && y < 2.0 * params.cy + m;

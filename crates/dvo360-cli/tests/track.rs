@@ -134,7 +134,7 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert!(stats["evaluation"]["ate_rmse_m"].as_f64().unwrap() > 0.0);
 
     // The same run with the GPU assembly. Single-precision normal equations agree with the CPU's to ~1e-6
-    // relative, but keyframe decisions branch on thresholds, so trajectories drift apart slowly (0.22 % here
+    // relative, but keyframe decisions branch on thresholds, so trajectories drift apart slowly (0.27 % here
     // against the CPU's 0.30 %): the bound is half a percentage point of the path length.
     if dvo360_gpu::GpuContext::new(dvo360_gpu::AdapterChoice::Any).is_err() {
         eprintln!("SKIPPED the GPU comparison: no GPU adapter at all can be created here");

@@ -17,7 +17,7 @@ use dvo360_core::ba::{
     BaParams, BaProblem, CostSummary, Edge as CoreEdge, HessianAssembly, NormalEquations, Patch,
     PatchColumns, PoseWindow, ReducedSystem, ResidualMode, ResidualParams,
 };
-use dvo360_core::camera::RangeGuard;
+use dvo360_core::camera::{Intrinsics, RangeGuard};
 use dvo360_core::lie::Se3;
 use faer::Par;
 
@@ -427,9 +427,10 @@ impl GpuAssembly {
                 slot_source: slot(edge.source),
                 slot_target: slot(edge.target),
                 pair: self.structure.pair_of_edge[e],
-                pad: [0; 2],
                 target_px: [problem.targets[e][0] as f32, problem.targets[e][1] as f32],
+                target_dir: target_direction(intrinsics, problem.targets[e]),
                 weight: [problem.weights[e][0] as f32, problem.weights[e][1] as f32],
+                pad: [0; 2],
             }));
 
         let b = &mut self.buffers;
@@ -792,4 +793,13 @@ fn backend_error(err: GpuError) -> dvo360_core::Error {
         backend: "gpu",
         message: err.to_string(),
     }
+}
+
+/// `(cos λ, sin λ, cos φ, sin φ)` of a target pixel for `Edge::target_dir`, with the shader's latitude
+/// `φ = asin(Y / ‖X‖)`, the negative of the camera model's (whose latitude grows towards −Y).
+fn target_direction(intrinsics: &Intrinsics, target: [f64; 2]) -> [f32; 4] {
+    let (longitude, latitude) = intrinsics.pixel_to_angles(target[0], target[1]);
+    let (sin_lon, cos_lon) = longitude.sin_cos();
+    let (sin_lat, cos_lat) = latitude.sin_cos();
+    [cos_lon as f32, sin_lon as f32, cos_lat as f32, -sin_lat as f32]
 }

@@ -64,12 +64,15 @@ pub struct Edge {
     pub slot_target: i32,
     /// Frame pair, an index into the relative poses.
     pub pair: u32,
-    /// Padding up to the 8-byte alignment of `vec2<f32>`.
-    pub pad: [u32; 2],
     /// Target pixel.
     pub target_px: [f32; 2],
+    /// `(cos λ, sin λ, cos φ, sin φ)` of the target pixel's longitude λ and latitude φ, from which the shader
+    /// forms the residual as a small angle.
+    pub target_dir: [f32; 4],
     /// Confidence per axis.
     pub weight: [f32; 2],
+    /// Padding up to the 16-byte alignment of `vec4<f32>`.
+    pub pad: [u32; 2],
 }
 
 /// `Column`: a patch's unit bearing and inverse range.
@@ -212,7 +215,7 @@ pub const PAIR_RHS: usize = 144;
 
 const _: () = assert!(std::mem::size_of::<Params>() == 64);
 const _: () = assert!(std::mem::size_of::<Pose>() == 48);
-const _: () = assert!(std::mem::size_of::<Edge>() == 48);
+const _: () = assert!(std::mem::size_of::<Edge>() == 64);
 const _: () = assert!(std::mem::size_of::<Column>() == 16);
 const _: () = assert!(std::mem::size_of::<SchurParams>() == 32);
 const _: () = assert!(std::mem::size_of::<SchurBlock>() == 32);

@@ -34,13 +34,13 @@ pub fn context() -> Option<Arc<GpuContext>> {
         .clone()
 }
 
-/// Checks inverse ranges after whole bundle-adjustment calls on the GPU against the CPU's: within 1e-5 relative
-/// for at least 99 % of the patches and within 5e-5 relative for every one.
+/// Checks inverse ranges after whole bundle-adjustment calls on the GPU against the CPU's: each within 1e-5
+/// relative.
 ///
 /// The f32 assembly leaves the normal equations about 1e-7 relative off the f64 ones; Gauss–Newton carries
-/// that into each inverse range in proportion to how poorly its patch is constrained. The worst-constrained
-/// patches of these problems come out 1–3e-5 relative off (the same holds with `B`, `E`, `C`, `u` read back
-/// and reduced and retracted on the host in f64), the rest well below 1e-5.
+/// that into each inverse range in proportion to how poorly its patch is constrained. With the residual formed
+/// as a small angle in the target's frame (`shaders/ba_assembly.wgsl`) the worst patch of these problems comes
+/// out below 5e-6 relative (it was 1.2e-5 with the residual as a difference of pixel coordinates).
 pub fn assert_inverse_ranges_agree(cpu: &[Patch], gpu: &[Patch], label: &str) {
     let errors: Vec<f64> = cpu
         .iter()
@@ -51,20 +51,14 @@ pub fn assert_inverse_ranges_agree(cpu: &[Patch], gpu: &[Patch], label: &str) {
         .iter()
         .enumerate()
         .fold((0.0f64, 0), |m, (k, &e)| if e > m.0 { (e, k) } else { m });
-    let above = errors.iter().filter(|&&e| e > 1e-5).count();
     eprintln!(
-        "{label}: inverse ranges: worst {worst:.2e} (patch {k}), {above} of {} above 1e-5",
+        "{label}: inverse ranges: worst {worst:.2e} relative (patch {k} of {})",
         errors.len()
     );
     assert!(
-        worst < 5e-5,
+        worst <= 1e-5,
         "{label} patch {k}: {} vs {} ({worst:.2e} relative)",
         cpu[k].inverse_range,
         gpu[k].inverse_range
-    );
-    assert!(
-        100 * above <= errors.len(),
-        "{label}: {above} of {} patches above 1e-5",
-        errors.len()
     );
 }
