@@ -182,21 +182,75 @@ fn parse_number<T: std::str::FromStr>(field: &'static str, value: &str, expected
     })
 }
 
-fn parse_choice<T: Copy>(
-    field: &'static str,
-    value: &str,
-    choices: &[(&str, T)],
-    expected: &'static str,
-) -> Result<T> {
+/// An enumeration setting and its names in snake case, the only place they are spelled: [`TrackConfig::set`]
+/// reads them and [`TrackConfig::fields`] writes them.
+trait Choice: Copy + PartialEq + 'static {
+    /// Every value with its name.
+    const CHOICES: &'static [(&'static str, Self)];
+    /// The names as an error message lists them.
+    const EXPECTED: &'static str;
+    /// The name of this value.
+    fn name(self) -> &'static str;
+}
+
+/// Implements [`Choice`]; the generated `name` is an exhaustive match, so a new variant without a name does
+/// not compile.
+macro_rules! choices {
+    ($($kind:ty, $expected:literal { $($variant:ident => $name:literal),+ $(,)? })+) => {
+        $(impl Choice for $kind {
+            const CHOICES: &'static [(&'static str, Self)] = &[$(($name, <$kind>::$variant)),+];
+            const EXPECTED: &'static str = $expected;
+            fn name(self) -> &'static str {
+                match self {
+                    $(<$kind>::$variant => $name),+
+                }
+            }
+        })+
+    };
+}
+
+choices! {
+    MotionModel, "damped_linear or constant" {
+        DampedLinear => "damped_linear",
+        Constant => "constant",
+    }
+    PatchSelection, "feature_gradient, image_gradient or random" {
+        FeatureGradient => "feature_gradient",
+        ImageGradient => "image_gradient",
+        Random => "random",
+    }
+    ResidualMode, "reference or seam_aware" {
+        Reference => "reference",
+        SeamAware => "seam_aware",
+    }
+    CorrelationMode, "reference or seam_aware" {
+        Reference => "reference",
+        SeamAware => "seam_aware",
+    }
+    FeatureBuffer, "exact or reference" {
+        Exact => "exact",
+        Reference => "reference",
+    }
+    RejectedFrames, "interpolate or chain" {
+        Interpolate => "interpolate",
+        Chain => "chain",
+    }
+    FlowThresholds, "scaled or reference" {
+        Scaled => "scaled",
+        Reference => "reference",
+    }
+}
+
+fn parse_choice<T: Choice>(field: &'static str, value: &str) -> Result<T> {
     let value = value.trim();
-    choices
+    T::CHOICES
         .iter()
         .find(|(name, _)| name.eq_ignore_ascii_case(value))
         .map(|&(_, v)| v)
         .ok_or_else(|| Error::InvalidConfig {
             field: field.to_owned(),
             value: value.to_owned(),
-            expected,
+            expected: T::EXPECTED,
         })
 }
 
@@ -246,84 +300,13 @@ impl TrackConfig {
             "final_iterations" => self.final_iterations = parse_number("final_iterations", value, COUNT)?,
             "ba_iterations" => self.ba_iterations = parse_number("ba_iterations", value, COUNT)?,
             "seed" => self.seed = parse_number("seed", value, COUNT)?,
-            "motion_model" => {
-                self.motion_model = parse_choice(
-                    "motion_model",
-                    value,
-                    &[
-                        ("damped_linear", MotionModel::DampedLinear),
-                        ("constant", MotionModel::Constant),
-                    ],
-                    "damped_linear or constant",
-                )?;
-            }
-            "patch_selection" => {
-                self.patch_selection = parse_choice(
-                    "patch_selection",
-                    value,
-                    &[
-                        ("feature_gradient", PatchSelection::FeatureGradient),
-                        ("image_gradient", PatchSelection::ImageGradient),
-                        ("random", PatchSelection::Random),
-                    ],
-                    "feature_gradient, image_gradient or random",
-                )?;
-            }
-            "residual_mode" => {
-                self.residual_mode = parse_choice(
-                    "residual_mode",
-                    value,
-                    &[
-                        ("reference", ResidualMode::Reference),
-                        ("seam_aware", ResidualMode::SeamAware),
-                    ],
-                    "reference or seam_aware",
-                )?;
-            }
-            "correlation_mode" => {
-                self.correlation_mode = parse_choice(
-                    "correlation_mode",
-                    value,
-                    &[
-                        ("reference", CorrelationMode::Reference),
-                        ("seam_aware", CorrelationMode::SeamAware),
-                    ],
-                    "reference or seam_aware",
-                )?;
-            }
-            "feature_buffer" => {
-                self.feature_buffer = parse_choice(
-                    "feature_buffer",
-                    value,
-                    &[
-                        ("exact", FeatureBuffer::Exact),
-                        ("reference", FeatureBuffer::Reference),
-                    ],
-                    "exact or reference",
-                )?;
-            }
-            "rejected_frames" => {
-                self.rejected_frames = parse_choice(
-                    "rejected_frames",
-                    value,
-                    &[
-                        ("interpolate", RejectedFrames::Interpolate),
-                        ("chain", RejectedFrames::Chain),
-                    ],
-                    "interpolate or chain",
-                )?;
-            }
-            "flow_thresholds" => {
-                self.flow_thresholds = parse_choice(
-                    "flow_thresholds",
-                    value,
-                    &[
-                        ("scaled", FlowThresholds::Scaled),
-                        ("reference", FlowThresholds::Reference),
-                    ],
-                    "scaled or reference",
-                )?;
-            }
+            "motion_model" => self.motion_model = parse_choice("motion_model", value)?,
+            "patch_selection" => self.patch_selection = parse_choice("patch_selection", value)?,
+            "residual_mode" => self.residual_mode = parse_choice("residual_mode", value)?,
+            "correlation_mode" => self.correlation_mode = parse_choice("correlation_mode", value)?,
+            "feature_buffer" => self.feature_buffer = parse_choice("feature_buffer", value)?,
+            "rejected_frames" => self.rejected_frames = parse_choice("rejected_frames", value)?,
+            "flow_thresholds" => self.flow_thresholds = parse_choice("flow_thresholds", value)?,
             _ => {
                 return Err(Error::UnknownName {
                     what: "configuration field",
@@ -427,7 +410,6 @@ impl TrackConfig {
     /// Every field as `(name, value)` text pairs, in [`FIELDS`] order; [`TrackConfig::set`] reads them back.
     #[must_use]
     pub fn fields(&self) -> Vec<(&'static str, String)> {
-        let name = |s: &str| s.to_owned();
         vec![
             ("patches_per_frame", self.patches_per_frame.to_string()),
             ("patch_lifetime", self.patch_lifetime.to_string()),
@@ -435,62 +417,19 @@ impl TrackConfig {
             ("removal_window", self.removal_window.to_string()),
             ("keyframe_index", self.keyframe_index.to_string()),
             ("keyframe_threshold", self.keyframe_threshold.to_string()),
-            (
-                "motion_model",
-                name(match self.motion_model {
-                    MotionModel::DampedLinear => "damped_linear",
-                    MotionModel::Constant => "constant",
-                }),
-            ),
+            ("motion_model", self.motion_model.name().to_owned()),
             ("motion_damping", self.motion_damping.to_string()),
-            (
-                "patch_selection",
-                name(match self.patch_selection {
-                    PatchSelection::FeatureGradient => "feature_gradient",
-                    PatchSelection::ImageGradient => "image_gradient",
-                    PatchSelection::Random => "random",
-                }),
-            ),
+            ("patch_selection", self.patch_selection.name().to_owned()),
             ("motion_probe_threshold", self.motion_probe_threshold.to_string()),
             ("init_keyframes", self.init_keyframes.to_string()),
             ("init_iterations", self.init_iterations.to_string()),
             ("final_iterations", self.final_iterations.to_string()),
             ("ba_iterations", self.ba_iterations.to_string()),
-            (
-                "residual_mode",
-                name(match self.residual_mode {
-                    ResidualMode::Reference => "reference",
-                    ResidualMode::SeamAware => "seam_aware",
-                }),
-            ),
-            (
-                "correlation_mode",
-                name(match self.correlation_mode {
-                    CorrelationMode::Reference => "reference",
-                    CorrelationMode::SeamAware => "seam_aware",
-                }),
-            ),
-            (
-                "feature_buffer",
-                name(match self.feature_buffer {
-                    FeatureBuffer::Exact => "exact",
-                    FeatureBuffer::Reference => "reference",
-                }),
-            ),
-            (
-                "rejected_frames",
-                name(match self.rejected_frames {
-                    RejectedFrames::Interpolate => "interpolate",
-                    RejectedFrames::Chain => "chain",
-                }),
-            ),
-            (
-                "flow_thresholds",
-                name(match self.flow_thresholds {
-                    FlowThresholds::Scaled => "scaled",
-                    FlowThresholds::Reference => "reference",
-                }),
-            ),
+            ("residual_mode", self.residual_mode.name().to_owned()),
+            ("correlation_mode", self.correlation_mode.name().to_owned()),
+            ("feature_buffer", self.feature_buffer.name().to_owned()),
+            ("rejected_frames", self.rejected_frames.name().to_owned()),
+            ("flow_thresholds", self.flow_thresholds.name().to_owned()),
             ("seed", self.seed.to_string()),
         ]
     }
@@ -544,6 +483,34 @@ mod tests {
         for ((k, _), f) in c.fields().iter().zip(FIELDS) {
             assert_eq!(k, f);
         }
+    }
+
+    fn check_choices<T: Choice + std::fmt::Debug>() {
+        for (i, &(name, value)) in T::CHOICES.iter().enumerate() {
+            assert_eq!(value.name(), name);
+            assert_eq!(parse_choice::<T>("field", name).unwrap(), value);
+            assert_eq!(
+                parse_choice::<T>("field", &format!(" {} ", name.to_uppercase())).unwrap(),
+                value
+            );
+            assert!(T::EXPECTED.contains(name), "{name} missing from {}", T::EXPECTED);
+            assert!(T::CHOICES[i + 1..].iter().all(|&(n, v)| n != name && v != value));
+        }
+        let e = parse_choice::<T>("field", "none_of_them")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("field") && e.contains(T::EXPECTED), "{e}");
+    }
+
+    #[test]
+    fn every_choice_reads_back_its_own_name() {
+        check_choices::<MotionModel>();
+        check_choices::<PatchSelection>();
+        check_choices::<ResidualMode>();
+        check_choices::<CorrelationMode>();
+        check_choices::<FeatureBuffer>();
+        check_choices::<RejectedFrames>();
+        check_choices::<FlowThresholds>();
     }
 
     #[test]
