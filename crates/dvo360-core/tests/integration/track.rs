@@ -149,17 +149,27 @@ fn track(
     config: TrackConfig,
     network: MatchingNetwork,
 ) -> dvo360_core::track::TrackResult {
+    track_with_outcomes(sequence, config, network).1
+}
+
+/// Tracks `sequence` frame by frame; returns what each frame became and the finished result.
+fn track_with_outcomes(
+    sequence: &Sequence,
+    config: TrackConfig,
+    network: MatchingNetwork,
+) -> (Vec<FrameOutcome>, dvo360_core::track::TrackResult) {
     let mut tracker = Tracker::new(config, network).unwrap();
     let (h, w) = sequence.size;
+    let mut outcomes = Vec::with_capacity(sequence.frames.len());
     for (i, rgb) in sequence.frames.iter().enumerate() {
         let image = FrameRgb {
             height: h,
             width: w,
             data: rgb,
         };
-        tracker.push(image, sequence.ground_truth.timestamps[i]).unwrap();
+        outcomes.push(tracker.push(image, sequence.ground_truth.timestamps[i]).unwrap());
     }
-    tracker.finish().unwrap()
+    (outcomes, tracker.finish().unwrap())
 }
 
 fn path_length(t: &Trajectory) -> f64 {
@@ -304,23 +314,12 @@ fn track_with_still_frames(mode: RejectedFrames) -> (Vec<FrameOutcome>, dvo360_c
     config.rejected_frames = mode;
     // Low enough that the moving frames after the still ones are accepted at this small size.
     config.motion_probe_threshold = 0.5;
-    let mut tracker = Tracker::new(config, MatchingNetwork::default()).unwrap();
-    let (h, w) = sequence.size;
-    let mut outcomes = Vec::new();
-    for (i, rgb) in sequence.frames.iter().enumerate() {
-        let image = FrameRgb {
-            height: h,
-            width: w,
-            data: rgb,
-        };
-        outcomes.push(tracker.push(image, i as f64).unwrap());
-    }
+    let (outcomes, result) = track_with_outcomes(&sequence, config, MatchingNetwork::default());
     assert_eq!(outcomes[0], FrameOutcome::Keyframe);
     assert!(
         outcomes[1..5].iter().all(|&o| o == FrameOutcome::Rejected),
         "{outcomes:?}"
     );
-    let result = tracker.finish().unwrap();
     assert_eq!(result.trajectory.len(), 12);
     (outcomes, result)
 }
@@ -344,7 +343,7 @@ fn still_frames_are_rejected_by_the_probe_and_interpolated() {
     let (a, b) = (cam_from_world[0], cam_from_world[end]);
     let step = (b * a.inverse()).log();
     assert!(step.norm() > 1e-3, "keyframe {end} did not move: {step:?}");
-    // Every rejected frame between them lies on the geodesic, at its share of the time (timestamps are indices).
+    // Every rejected frame between them lies on the geodesic, at its share of the time (timestamps are evenly spaced).
     for (f, pose) in cam_from_world.iter().enumerate().take(end).skip(1) {
         let expected = Se3::exp(&(step * (f as f64 / end as f64))) * a;
         let error = (*pose * expected.inverse()).log().norm();
