@@ -48,6 +48,25 @@ def run_sequence(binary: Path, seq: Path, model: Path, config: str, tag: str) ->
     return out
 
 
+def summary(results: dict, success_ate: float) -> list[str]:
+    """Markdown rows of the per-model summary of ``results`` ``{(model, config): [run_sequence result, ...]}``.
+
+    Means are over the runs that could be evaluated, with how many those were when some failed; a failed run
+    is never a success.
+    """
+    lines = [f"| model | config | mean ATE % of path | mean RPE [deg/frame] | success (all posed, ATE ≤ {success_ate:g} %) |",
+             "|---|---|---|---|---|"]
+    for (model, config), rs in results.items():
+        done = [r for r in rs if "ate" in r]
+        ates = [100 * r["ate"] / r["path"] for r in done]
+        ok = sum(1 for r, a in zip(done, ates) if r["posed"] == r["frames"] and a <= success_ate)
+        note = f" ({len(done)} of {len(rs)} evaluated)" if len(done) < len(rs) else ""
+        ate = f"{np.mean(ates):.2f}{note}" if done else "— (none evaluated)"
+        rot = f"{np.mean([r['rpe_r'] for r in done]):.3f}" if done else "—"
+        lines.append(f"| {model} | {config} | {ate} | {rot} | {ok}/{len(rs)} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m export.train.validate", description=__doc__.split("\n")[0])
     p.add_argument("--model", type=Path, action="append", required=True, help="model folder (repeatable)")
@@ -94,19 +113,13 @@ def main(argv: list[str] | None = None) -> int:
                          f"{r['ate']:.3f} | {100 * r['ate'] / r['path']:.2f} | {r['rpe_t']:.4f} | {r['rpe_r']:.3f} |")
         else:
             lines.append(f"| {scene} | {motion} | {seed} | {model} | {config} | failed | | | | |")
-    lines += ["", f"| model | config | mean ATE % of path | mean RPE [deg/frame] | success (all posed, ATE ≤ {args.success_ate:g} %) |",
-              "|---|---|---|---|---|"]
-    for (model, config), rs in results.items():
-        ates = [100 * r["ate"] / r["path"] if "ate" in r else float("nan") for r in rs]
-        rots = [r.get("rpe_r", float("nan")) for r in rs]
-        ok = sum(1 for r, a in zip(rs, ates) if r["posed"] == r["frames"] and a <= args.success_ate)
-        lines.append(f"| {model} | {config} | {np.mean(ates):.2f} | {np.mean(rots):.3f} | {ok}/{len(rs)} |")
+    lines += ["", *summary(results, args.success_ate)]
     table = "\n".join(lines)
     print(table)
     if args.card:
         text = args.card.read_text()
         head = text.split(VALIDATION_MARK)[0]
-        sizes = f"{args.size}, {args.frames} frames, seeds {args.seed}-{seed - 1}"
+        sizes = f"{args.size}, {args.frames} frames, seeds {args.seed}-{args.seed + len(SCENES) * len(MOTIONS) - 1}"
         args.card.write_text(f"{head}{VALIDATION_MARK}\n\nHeld-out rendered sequences ({sizes}), "
                              f"`python -m export.train.validate` with models {', '.join(str(m) for m in args.model)}:\n\n{table}\n")
     return 0

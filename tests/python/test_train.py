@@ -269,3 +269,15 @@ def test_a_run_exports_as_a_model_folder_with_its_card(tmp_path, monkeypatch):
     assert "steps done | 2 of 2" in card and export.VALIDATION_MARK in card
     with pytest.raises(SystemExit, match="no checkpoint"):
         export.main([str(tmp_path / "missing"), str(out)])
+
+
+def test_validation_summary_counts_failed_runs_as_unsuccessful() -> None:
+    from export.train.validate import summary
+
+    good = {"frames": 200, "posed": 200, "path": 10.0, "ate": 0.1, "rpe_r": 0.5}
+    bad_ate = {"frames": 200, "posed": 200, "path": 10.0, "ate": 2.0, "rpe_r": 1.5}
+    failed = {"frames": 200, "posed": 0, "path": 10.0, "ok": False, "error": ["cannot align"]}
+    rows = summary({("m", "fast"): [good, bad_ate, failed], ("m", "default"): [failed]}, success_ate=10.0)
+    assert rows[2] == "| m | fast | 10.50 (2 of 3 evaluated) | 1.000 | 1/3 |"
+    assert rows[3] == "| m | default | — (none evaluated) | — | 0/1 |"
+    assert summary({("m", "fast"): [good]}, 10.0)[2] == "| m | fast | 1.00 | 0.500 | 1/1 |"
