@@ -166,7 +166,9 @@ fn linearize_edges(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     // are formed again from the angle between the projected ray and the target's ray, measured in the target's
     // own longitude and latitude: a small angle, accurate to about 1e-7 rad. The coarse value keeps choosing
     // the branch, so the seam wrap (or its absence, in the faithful mode) is unchanged.
-    let h = sqrt(p.x * p.x + p.z * p.z);
+    // s = X² + Z² and its root serve the residual here and J_p below.
+    let s = p.x * p.x + p.z * p.z;
+    let h = sqrt(s);
     let lon = edge.target_dir.xy;
     let lat = edge.target_dir.zw;
     if (h > 0.0) {
@@ -184,12 +186,10 @@ fn linearize_edges(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
         && x < 2.0 * params.cx + m && y < 2.0 * params.cy + m;
 
     // J_p rows.
-    let s = p.x * p.x + p.z * p.z;
     let rho2 = s + p.y * p.y;
-    let sqrt_s = sqrt(s);
-    let k = params.fy / (rho2 * sqrt_s);
+    let k = params.fy / (rho2 * h);
     let jp_x = vec3<f32>(params.fx * p.z / s, 0.0, -params.fx * p.x / s);
-    let jp_y = vec3<f32>(k * p.x * p.y, -params.fy * sqrt_s / rho2, k * p.y * p.z);
+    let jp_y = vec3<f32>(k * p.x * p.y, -params.fy * h / rho2, k * p.y * p.z);
 
     // Row vectors times matrices: (vᵀ M)ᵀ = Mᵀ v.
     let sp = skew(p);

@@ -2,9 +2,10 @@
 //!
 //! Tolerances: the GPU computes in f32 and sums in another order, the CPU in f64. Dense `H` and `g` agree
 //! within 1e-4 of their largest entry, and after a whole bundle-adjustment call the poses agree within 1e-5
-//! (radians and scene units) and each inverse range within 1e-5 relative ([`crate::assert_inverse_ranges_agree`]),
-//! on problems whose reprojections keep 4 rows (about 11°) clear of the poles. Closer to a pole the longitude Jacobian grows like `1/cos φ` and
-//! f32 keeps fewer digits of `X² + Z²`; there the agreement is 1e-3 (`near_the_poles_...`).
+//! (radians and scene units) and each inverse range within 1e-5 relative
+//! ([`crate::assert_inverse_ranges_agree`]), on problems whose reprojections keep 4 rows (about 11°) clear of
+//! the poles. Closer to a pole the longitude Jacobian grows like `1/cos φ` and f32 keeps fewer digits of
+//! `X² + Z²`; there the agreement is 1e-3 (`near_the_poles_...`).
 
 use dvo360_core::ba::{
     BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations, Observations, PatchColumns,
