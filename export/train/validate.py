@@ -107,19 +107,19 @@ def main(argv: list[str] | None = None) -> int:
 
     lines = ["| scene | motion | seed | model | config | frames posed | ATE [m] | ATE % of path | RPE [m/frame] | RPE [deg/frame] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for scene, motion, seed, model, config, r in rows:
+    for scene, motion, row_seed, model, config, r in rows:
         if "ate" in r:
-            lines.append(f"| {scene} | {motion} | {seed} | {model} | {config} | {r['posed']}/{r['frames']} | "
+            lines.append(f"| {scene} | {motion} | {row_seed} | {model} | {config} | {r['posed']}/{r['frames']} | "
                          f"{r['ate']:.3f} | {100 * r['ate'] / r['path']:.2f} | {r['rpe_t']:.4f} | {r['rpe_r']:.3f} |")
         else:
-            lines.append(f"| {scene} | {motion} | {seed} | {model} | {config} | failed | | | | |")
+            lines.append(f"| {scene} | {motion} | {row_seed} | {model} | {config} | failed | | | | |")
     lines += ["", *summary(results, args.success_ate)]
     table = "\n".join(lines)
     print(table)
     if args.card:
         text = args.card.read_text()
         head = text.split(VALIDATION_MARK)[0]
-        sizes = f"{args.size}, {args.frames} frames, seeds {args.seed}-{args.seed + len(SCENES) * len(MOTIONS) - 1}"
+        sizes = f"{args.size}, {args.frames} frames, seeds {args.seed}-{seed - 1}"
         args.card.write_text(f"{head}{VALIDATION_MARK}\n\nHeld-out rendered sequences ({sizes}), "
                              f"`python -m export.train.validate` with models {', '.join(str(m) for m in args.model)}:\n\n{table}\n")
     return 0
