@@ -43,12 +43,67 @@ def load_run(run: Path) -> tuple[VONet, dict]:
 
 
 def final_losses(run: Path, last: int) -> dict:
-    """Means of the last ``last`` logged records (pose-supervised steps only, when there are any)."""
+    """Means of the last ``last`` logged records (pose-supervised steps only, when there are any) over the keys
+    the stage logs."""
     records = [json.loads(line) for line in (run / LOG).read_text().splitlines() if line.strip()]
-    posed = [r for r in records if not r["structure_only"]] or records
+    posed = [r for r in records if not r.get("structure_only", False)] or records
     tail = posed[-last:]
-    keys = ("loss", "flow_px", "translation", "rotation_deg", "seconds_per_step")
+    logged = ("loss", "flow_px", "start_px", "translation", "rotation_deg", "seconds_per_step")
+    keys = [k for k in logged if k in tail[0]]
     return {k: sum(r[k] for r in tail) / len(tail) for k in keys} | {"records": len(tail)}
+
+
+def _losses_text(losses: dict) -> str:
+    if "translation" in losses:
+        detail = f"translation {losses['translation']:.4f}, rotation {losses['rotation_deg']:.3f} deg"
+    else:
+        detail = f"from {losses['start_px']:.2f} px before the first update"
+    return (
+        f"loss {losses['loss']:.3f}, flow {losses['flow_px']:.2f} px, {detail} (means of the last "
+        f"{losses['records']} logged steps); {losses['seconds_per_step']:.1f} s per step"
+    )
+
+
+def _graph_text(s: dict) -> str:
+    if s.get("stage", "graph") == "matching":
+        return (
+            f"matching pre-training (`export/train/matching.py`): {s['patches']} patches per frame, every patch to "
+            f"every other frame, {s['update_steps']} update runs per clip, no bundle adjustment"
+        )
+    return (
+        f"{s['patches']} patches per frame, {s['init_frames']} frames connected at the start, {s['update_steps']} "
+        "update steps per clip, ODBA 2 iterations per step"
+    )
+
+
+def _structure_text(s: dict) -> str:
+    if s.get("stage", "graph") != "graph" or not s["structure_only"]:
+        return ""
+    return f"; first {s['structure_only']} steps structure-only"
+
+
+def _start_text(s: dict) -> str:
+    """Where the weights started: a row of the card's table, or nothing for a run from scratch."""
+    start = s.get("init_from", "")
+    if not start:
+        return ""
+    try:
+        before = torch.load(start, map_location="cpu", weights_only=False)
+    except (OSError, RuntimeError):
+        return f"| started from | the weights of `{start}` |\n"
+    b = before["settings"]
+    return (
+        f"| started from | the weights of `{start}`: {b.get('stage', 'graph')} stage, step {before['step']} of "
+        f"{b['steps']}, {before['wall_seconds'] / 3600:.2f} h |\n"
+    )
+
+
+def _reproduce_text(s: dict) -> str:
+    keys = ("stage", "init_from", "steps", "dim", "patches", "frames", "init_frames", "update_steps",
+            "structure_only", "lr", "seed")
+    defaults = {"stage": "graph", "init_from": ""}
+    shown = [k for k in keys if k in s and not (k in defaults and s[k] == defaults[k])]
+    return " ".join(f"--{k.replace('_', '-')} {s[k]}" for k in shown)
 
 
 def model_card(name: str, state: dict, losses: dict) -> str:
@@ -62,15 +117,15 @@ trained by `python -m export.train` on sequences from dvo360's own renderer only
 | | |
 |---|---|
 | data | `dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure changes 30 %, motion blur 20 %; render seeds from {TRAIN_SEED_BASE} on (validation uses seeds below 1000); {s['size'][0]}x{s['size'][1]}, clips of {s['frames']} frames, frame step 1-2 |
-| graph | {s['patches']} patches per frame, {s['init_frames']} frames connected at the start, {s['update_steps']} update steps per clip, ODBA 2 iterations per step |
-| optimiser | AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient clip {s['clip_grad']}; first {s['structure_only']} steps structure-only |
+| graph | {_graph_text(s)} |
+{_start_text(s)}| optimiser | AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient clip {s['clip_grad']}{_structure_text(s)} |
 | steps done | {state['step']} of {s['steps']} |
 | wall time | {hours:.2f} h |
 | hardware | {state['hardware']} |
-| final losses | loss {losses['loss']:.3f}, flow {losses['flow_px']:.2f} px, translation {losses['translation']:.4f}, rotation {losses['rotation_deg']:.3f} deg (means of the last {losses['records']} logged steps); {losses['seconds_per_step']:.1f} s per step |
+| final losses | {_losses_text(losses)} |
 | seed | {s['seed']} |
 
-Reproduce: `python -m export.train --out RUN {' '.join(f'--{k.replace("_", "-")} {v}' for k, v in s.items() if k in ('steps', 'dim', 'patches', 'frames', 'init_frames', 'update_steps', 'structure_only', 'lr', 'seed'))}`
+Reproduce: `python -m export.train --out RUN {_reproduce_text(s)}`
 (resumable: run it again with the same `--out` to continue), then `python -m export.train.export RUN OUT`.
 
 {VALIDATION_MARK}

@@ -6,6 +6,11 @@ the same ``--out`` continues from it. Randomness is seeded: the patch choice and
 ``s`` come from a generator seeded by ``(seed, s)``, and the clip stream from a generator seeded by ``(seed,
 first step of the run)``, so a run is reproducible for a given sequence of resumptions. Works on CPU and CUDA
 (``--device``) with the same code.
+
+``--stage`` picks what a step trains: ``graph`` (the default) the unrolled graph with the bundle adjustment
+(``model.unroll``), ``matching`` the cheaper matching pre-training (``matching.match_step``; ``--patches``,
+``--frames`` and ``--update-steps`` size it too). ``--init-from`` starts a new run from the model weights of
+another run's checkpoint (not its optimiser or schedule), so that a graph run can continue a matching one.
 """
 
 import argparse
@@ -22,10 +27,12 @@ import torch
 from ..checkpoint import VONet
 from .ba import BaSettings
 from .data import ClipSource
+from .matching import MatchSettings, match_step
 from .model import GraphSettings, unroll
 
 CHECKPOINT = "checkpoint.pt"
 LOG = "log.jsonl"
+STAGES = ("graph", "matching")
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -53,12 +60,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip-grad", type=float, default=10.0)
     p.add_argument("--structure-only", type=int, default=300, help="first steps with ground-truth poses")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stage", choices=STAGES, default="graph", help="what a step trains (see the module doc)")
+    p.add_argument("--init-from", default="", help="start from the model weights of this checkpoint.pt")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--threads", type=int, default=0, help="CPU threads for torch (0: torch's default)")
     p.add_argument("--max-minutes", type=float, default=0.0, help="stop (with a checkpoint) after this wall time")
     p.add_argument("--checkpoint-minutes", type=float, default=10.0)
     p.add_argument("--log-every", type=int, default=10)
-    p.add_argument("--stop-at", type=int, default=0, help="stop at this step (0: --steps)")
+    p.add_argument("--stop-at", type=int, default=None, help="stop at this step (default: --steps)")
     return p
 
 
@@ -68,6 +77,13 @@ def _settings(args) -> dict:
         for key, value in vars(args).items()
         if key not in {"out", "device", "threads", "max_minutes", "checkpoint_minutes", "log_every", "stop_at"}
     }
+
+
+def _settings_changes(saved: dict, given: dict) -> dict:
+    """Settings that differ between a saved run and the command line; a setting the saved run predates counts
+    as its default."""
+    defaults = _settings(build_parser().parse_args(["--out", "-"]))
+    return {k: (saved.get(k, defaults[k]), v) for k, v in given.items() if saved.get(k, defaults[k]) != v}
 
 
 def save_checkpoint(path: Path, state: dict) -> None:
@@ -93,18 +109,28 @@ def train(args) -> dict:
     step, wall = 0, 0.0
     if path.exists():
         state = torch.load(path, map_location=device, weights_only=False)
-        saved = state["settings"]
-        if saved != _settings(args):
-            changed = {k: (saved.get(k), v) for k, v in _settings(args).items() if saved.get(k) != v}
+        changed = _settings_changes(state["settings"], _settings(args))
+        if changed:
             raise SystemExit(f"{path}: the run was started with other settings (saved, given): {changed}")
         model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         schedule.load_state_dict(state["schedule"])
         step, wall = state["step"], state["wall_seconds"]
         print(f"train: continuing {path} at step {step} ({wall / 60:.1f} min so far)", flush=True)
+    elif args.init_from:
+        start = Path(args.init_from)
+        if not start.is_file():
+            raise SystemExit(f"--init-from {start}: no such checkpoint (expected a run's checkpoint.pt)")
+        source = torch.load(start, map_location=device, weights_only=False)
+        width = source.get("settings", {}).get("dim")
+        if width != args.dim:
+            raise SystemExit(f"--init-from {start}: width {width}, expected --dim {args.dim}")
+        model.load_state_dict(source["model"])
+        print(f"train: starting from the weights of {start} (step {source.get('step')})", flush=True)
     graph = GraphSettings(patches=args.patches, init_frames=args.init_frames, steps=args.update_steps)
+    matching = MatchSettings(patches=args.patches, steps=args.update_steps)
     ba = BaSettings()
-    stop_at = min(args.stop_at or args.steps, args.steps)
+    stop_at = args.steps if args.stop_at is None else min(args.stop_at, args.steps)
     clips = ClipSource(seed=args.seed * 1_000_003 + step, frames=args.frames, size=tuple(args.size))
     model.train()
     started = time.monotonic()
@@ -119,7 +145,7 @@ def train(args) -> dict:
             "step": step,
             "wall_seconds": wall + time.monotonic() - started,
             "settings": _settings(args),
-            "graph": asdict(graph),
+            "graph": asdict(graph) if args.stage == "graph" else asdict(matching),
             "hardware": f"{device.type}, {torch.get_num_threads()} threads",
         }
 
@@ -129,7 +155,10 @@ def train(args) -> dict:
         clip = clips.next()
         generator = torch.Generator().manual_seed(args.seed * 1_000_003 + step)
         structure_only = step < args.structure_only
-        loss, logs = unroll(model, clip, graph, generator, structure_only, ba)
+        if args.stage == "graph":
+            loss, logs = unroll(model, clip, graph, generator, structure_only, ba)
+        else:
+            loss, match = match_step(model, clip, matching, generator)
         optimiser.zero_grad(set_to_none=True)
         if torch.isfinite(loss):
             loss.backward()
@@ -140,15 +169,27 @@ def train(args) -> dict:
         step += 1
         window.append(time.monotonic() - t)
         if step % args.log_every == 0 or step == stop_at:
-            last = logs[-1]
-            record = {
-                "step": step,
-                "loss": float(loss.detach()),
-                "flow_px": last.flow,
-                "translation": last.translation,
-                "rotation_deg": math.degrees(last.rotation),
-                "edges": last.edges,
-                "structure_only": structure_only,
+            record = {"step": step, "loss": float(loss.detach())}
+            if args.stage == "graph":
+                last = logs[-1]
+                record |= {
+                    "flow_px": last.flow,
+                    "translation": last.translation,
+                    "rotation_deg": math.degrees(last.rotation),
+                    "edges": last.edges,
+                    "structure_only": structure_only,
+                }
+                detail = f"t {last.translation:.4f}  r {record['rotation_deg']:.3f} deg"
+            else:
+                record |= {
+                    "flow_px": match.flow,
+                    "start_px": match.start,
+                    "weight_near": match.weight_near,
+                    "weight_far": match.weight_far,
+                    "edges": match.edges,
+                }
+                detail = f"from {match.start:6.2f} px  w {match.weight_near:.2f} near, {match.weight_far:.2f} far"
+            record |= {
                 "lr": schedule.get_last_lr()[0],
                 "seconds_per_step": sum(window) / len(window),
                 "clip": clip.name,
@@ -157,8 +198,7 @@ def train(args) -> dict:
             log.write(json.dumps(record) + "\n")
             log.flush()
             print(
-                f"step {step:6d}  loss {record['loss']:8.3f}  flow {last.flow:6.2f} px  "
-                f"t {last.translation:.4f}  r {record['rotation_deg']:.3f} deg  "
+                f"step {step:6d}  loss {record['loss']:8.3f}  flow {record['flow_px']:6.2f} px  {detail}  "
                 f"{record['seconds_per_step']:.2f} s/step",
                 flush=True,
             )

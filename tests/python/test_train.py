@@ -281,3 +281,79 @@ def test_validation_summary_counts_failed_runs_as_unsuccessful() -> None:
     assert rows[2] == "| m | fast | 10.50 (2 of 3 evaluated) | 1.000 | 1/3 |"
     assert rows[3] == "| m | default | — (none evaluated) | — | 0/1 |"
     assert summary({("m", "fast"): [good]}, 10.0)[2] == "| m | fast | 1.00 | 0.500 | 1/1 |"
+
+
+def test_matching_offsets_follow_their_classes():
+    from export.train.matching import MatchSettings, draw_offsets
+
+    settings = MatchSettings()
+    offsets, far = draw_offsets(20_000, settings, torch.Generator().manual_seed(3))
+    again, _ = draw_offsets(20_000, settings, torch.Generator().manual_seed(3))
+    assert torch.equal(offsets, again)  # seeded
+    assert abs(float(far.float().mean()) - settings.far_share) < 0.01
+    radius = offsets.norm(dim=-1)
+    # Far offsets lie beyond both correlation windows (level 1 reaches 4 * 3 px), the others are mostly small.
+    assert float(radius[far].min()) >= settings.far and float(radius[far].max()) <= 2 * settings.far
+    assert settings.far > corr.LEVEL1_POOL * corr.RADIUS
+    assert float(radius[~far].median()) < 2 * settings.medium
+
+
+def test_a_few_matching_steps_lower_the_loss_and_learn_confidence():
+    from export.train.matching import MatchSettings, match_step
+
+    torch.manual_seed(0)
+    clip = _tiny_clip(frames=3)
+    model = VONet(32)
+    settings = MatchSettings(patches=16, steps=2)
+    optimiser = torch.optim.Adam(model.parameters(), lr=2e-3)
+    losses, logs = [], []
+    for step in range(20):
+        generator = torch.Generator().manual_seed(7)  # the same patches and offsets every step
+        loss, log = match_step(model, clip, settings, generator)
+        assert log.edges == 3 * 16 * 2 and math.isfinite(log.flow)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss.detach()))
+        logs.append(log)
+    assert np.mean(losses[-3:]) < 0.85 * np.mean(losses[:3]), losses
+    # The edges that cannot match (far) end up with less confidence than those within reach.
+    assert logs[-1].weight_far < logs[0].weight_far and logs[-1].start == logs[0].start
+
+
+def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, monkeypatch):
+    clip = _tiny_clip(frames=3)
+    monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
+    common = ["--steps", "2", "--dim", "32", "--patches", "8", "--frames", "3", "--update-steps", "2", "--size",
+              "128x64", "--structure-only", "0", "--log-every", "1"]
+    matching = tmp_path / "matching"
+    first = loop.train(loop.build_parser().parse_args(["--out", str(matching), "--stage", "matching"] + common))
+    assert first["settings"]["stage"] == "matching" and first["graph"]["patches"] == 8
+    records = [__import__("json").loads(l) for l in (matching / loop.LOG).read_text().splitlines()]
+    assert {"flow_px", "start_px", "weight_near", "weight_far"} <= set(records[0])
+
+    # Zero steps of a graph run started from it keep its weights exactly.
+    graph = tmp_path / "graph"
+    argv = ["--out", str(graph), "--init-from", str(matching / loop.CHECKPOINT), "--init-frames", "2"] + common
+    state = loop.train(loop.build_parser().parse_args(argv + ["--stop-at", "0"]))
+    assert state["step"] == 0
+    for key, value in first["model"].items():
+        assert torch.equal(state["model"][key], value), key
+    with pytest.raises(SystemExit, match="--init-from .*width 32, expected --dim 64"):
+        loop.train(loop.build_parser().parse_args(
+            ["--out", str(tmp_path / "wide"), "--init-from", str(matching / loop.CHECKPOINT), "--dim", "64"]
+            + common[2:]))
+    with pytest.raises(SystemExit, match="no such checkpoint"):
+        loop.train(loop.build_parser().parse_args(["--out", str(tmp_path / "none"), "--init-from",
+                                                   str(tmp_path / "missing.pt")] + common))
+
+    # A run saved before --stage and --init-from existed resumes: the missing settings count as their defaults.
+    old = tmp_path / "old"
+    argv = ["--out", str(old), "--init-frames", "2"] + common
+    state = loop.train(loop.build_parser().parse_args(argv + ["--stop-at", "1"]))
+    for key in ("stage", "init_from"):
+        del state["settings"][key]
+    loop.save_checkpoint(old / loop.CHECKPOINT, state)
+    assert loop.train(loop.build_parser().parse_args(argv))["step"] == 2
+    with pytest.raises(SystemExit, match="other settings.*'stage': \\('graph', 'matching'\\)"):
+        loop.train(loop.build_parser().parse_args(argv + ["--stage", "matching"]))
