@@ -44,14 +44,15 @@ demo: build
 	./target/release/dvo360 eval $(DEMO_SEQ)/groundtruth.tum $(DEMO_OUT)/trajectory.tum
 	@echo "demo: trajectory, plot, points and statistics are in $(DEMO_OUT)/"
 
-# Training of the learned model (export/train/README.md): continues the committed run for TRAIN_MINUTES of wall
-# time (checkpointing every 8 minutes), then exports it to models/$(TRAIN_NAME) with its model card.
+# Training of the learned model (export/train/README.md): continues the committed run of its last stage for
+# TRAIN_MINUTES of wall time (checkpointing every 8 minutes), then exports it to models/$(TRAIN_NAME) with its
+# model card. The stages before it (export/runs/das128, graph; export/runs/das128m, matching) are in the card.
 TRAIN_NAME := das128
-TRAIN_RUN := export/runs/$(TRAIN_NAME)
+TRAIN_RUN := export/runs/das128g
 TRAIN_MINUTES ?= 60
 TRAIN_DEVICE ?= cpu
-TRAIN_ARGS := --steps 20000 --dim 128 --patches 32 --frames 7 --init-frames 5 --update-steps 7 \
-	--structure-only 200 --lr 3e-4 --seed 0
+TRAIN_ARGS := --init-from export/runs/das128m/checkpoint.pt --steps 280 --dim 128 --patches 32 --frames 7 \
+	--init-frames 5 --update-steps 7 --structure-only 0 --lr 1e-4 --seed 2
 
 train: setup
 	$(PY) -m export.train --out $(TRAIN_RUN) $(TRAIN_ARGS) --device $(TRAIN_DEVICE) --checkpoint-minutes 8 \

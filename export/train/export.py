@@ -46,6 +46,8 @@ def final_losses(run: Path, last: int) -> dict:
     """Means of the last ``last`` logged records (pose-supervised steps only, when there are any) over the keys
     the stage logs."""
     records = [json.loads(line) for line in (run / LOG).read_text().splitlines() if line.strip()]
+    if not records:
+        raise SystemExit(f"{run / LOG}: no logged steps (train at least --log-every steps before exporting)")
     posed = [r for r in records if not r.get("structure_only", False)] or records
     tail = posed[-last:]
     logged = ("loss", "flow_px", "start_px", "translation", "rotation_deg", "seconds_per_step")
@@ -82,23 +84,34 @@ def _structure_text(s: dict) -> str:
     return f"; first {s['structure_only']} steps structure-only"
 
 
-def _start_text(s: dict) -> str:
-    """Where the weights started: a row of the card's table, or nothing for a run from scratch."""
+def earlier_stages(s: dict) -> list[tuple[Path, dict]]:
+    """The runs whose weights this one started from, following ``--init-from`` back, oldest first:
+    ``(run folder, checkpoint state)``."""
+    chain = []
     start = s.get("init_from", "")
-    if not start:
+    while start:
+        path = Path(start)
+        if not path.is_file():
+            raise SystemExit(f"--init-from {path} of an exported run: the checkpoint is missing")
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        chain.append((path.parent, state))
+        start = state["settings"].get("init_from", "")
+    return chain[::-1]
+
+
+def _start_text(chain: list[tuple[Path, dict]]) -> str:
+    """Where the weights started: a row of the card's table, or nothing for a run from scratch."""
+    if not chain:
         return ""
-    try:
-        before = torch.load(start, map_location="cpu", weights_only=False)
-    except (OSError, RuntimeError):
-        return f"| started from | the weights of `{start}` |\n"
-    b = before["settings"]
-    return (
-        f"| started from | the weights of `{start}`: {b.get('stage', 'graph')} stage, step {before['step']} of "
-        f"{b['steps']}, {before['wall_seconds'] / 3600:.2f} h |\n"
+    stages = ", then ".join(
+        f"`{run}` ({b['settings'].get('stage', 'graph')} stage, step {b['step']} of {b['settings']['steps']}, "
+        f"{b['wall_seconds'] / 3600:.2f} h)"
+        for run, b in chain
     )
+    return f"| started from | the weights of {stages} |\n"
 
 
-def _reproduce_text(s: dict) -> str:
+def _arguments(s: dict) -> str:
     keys = ("stage", "init_from", "steps", "dim", "patches", "frames", "init_frames", "update_steps",
             "structure_only", "lr", "seed")
     defaults = {"stage": "graph", "init_from": ""}
@@ -106,9 +119,17 @@ def _reproduce_text(s: dict) -> str:
     return " ".join(f"--{k.replace('_', '-')} {s[k]}" for k in shown)
 
 
+def _reproduce_text(s: dict, chain: list[tuple[Path, dict]]) -> str:
+    lines = [f"python -m export.train --out {run} {_arguments(b['settings'])} --stop-at {b['step']}" for run, b in chain]
+    lines.append(f"python -m export.train --out RUN {_arguments(s)}")
+    return "\n".join(lines)
+
+
 def model_card(name: str, state: dict, losses: dict) -> str:
     s = state["settings"]
     hours = state["wall_seconds"] / 3600
+    chain = earlier_stages(s)
+    total = (state["wall_seconds"] + sum(b["wall_seconds"] for _, b in chain)) / 3600
     return f"""# {name}
 
 A learned 360DVO model (DAS-Feat encoders and update operator of width {s['dim']}, matching features 128 wide)
@@ -118,15 +139,19 @@ trained by `python -m export.train` on sequences from dvo360's own renderer only
 |---|---|
 | data | `dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure changes 30 %, motion blur 20 %; render seeds from {TRAIN_SEED_BASE} on (validation uses seeds below 1000); {s['size'][0]}x{s['size'][1]}, clips of {s['frames']} frames, frame step 1-2 |
 | graph | {_graph_text(s)} |
-{_start_text(s)}| optimiser | AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient clip {s['clip_grad']}{_structure_text(s)} |
+{_start_text(chain)}| optimiser | AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient clip {s['clip_grad']}{_structure_text(s)} |
 | steps done | {state['step']} of {s['steps']} |
-| wall time | {hours:.2f} h |
+| wall time | {hours:.2f} h{f" ({total:.2f} h with the stages it started from)" if chain else ""} |
 | hardware | {state['hardware']} |
 | final losses | {_losses_text(losses)} |
 | seed | {s['seed']} |
 
-Reproduce: `python -m export.train --out RUN {_reproduce_text(s)}`
-(resumable: run it again with the same `--out` to continue), then `python -m export.train.export RUN OUT`.
+Reproduce (each command is resumable: run it again with the same `--out` to continue), then
+`python -m export.train.export RUN OUT`:
+
+```sh
+{_reproduce_text(s, chain)}
+```
 
 {VALIDATION_MARK}
 

@@ -339,6 +339,14 @@ def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, mo
     assert state["step"] == 0
     for key, value in first["model"].items():
         assert torch.equal(state["model"][key], value), key
+    # Trained on, its card names the stage it started from and how to reproduce both.
+    from export.train import export
+
+    loop.train(loop.build_parser().parse_args(argv))
+    assert export.main([str(graph), str(tmp_path / "model")]) == 0
+    card = (tmp_path / "model" / "README.md").read_text()
+    assert f"`{matching}` (matching stage, step 2 of 2" in card
+    assert f"--out {matching} --stage matching --steps 2" in card and "--stop-at 2" in card
     with pytest.raises(SystemExit, match="--init-from .*width 32, expected --dim 64"):
         loop.train(loop.build_parser().parse_args(
             ["--out", str(tmp_path / "wide"), "--init-from", str(matching / loop.CHECKPOINT), "--dim", "64"]
