@@ -21,11 +21,9 @@ from dataclasses import dataclass
 import torch
 
 from ..checkpoint import VONet
-from ..sphereconv import flat_stem_index
 from . import corr, geometry
 from .data import Clip
-from .geometry import Intrinsics
-from .model import UPDATE_GRAPH_INPUTS, _graph_tensors, sample_inverse_range, select_patches
+from .model import UPDATE_GRAPH_INPUTS, _graph_tensors, encode_patches
 
 
 @dataclass(frozen=True)
@@ -75,19 +73,11 @@ def wrapped(diff: torch.Tensor, width: float, seam_aware: bool) -> torch.Tensor:
 
 def match_step(net: VONet, clip: Clip, settings: MatchSettings, generator: torch.Generator):
     """Runs the matching refinement on ``clip``; returns the total loss (a scalar tensor) and a ``MatchLog``."""
-    images = clip.images
-    n, _, height, width = images.shape
-    stem = torch.from_numpy(flat_stem_index(height, width))
-    fmap, imap = net.patchify(images, stem)
-    h, w = fmap.shape[-2:]
-    k = Intrinsics.equirect(h, w)
+    n = clip.images.shape[0]
     m = settings.patches
-    centres = select_patches(fmap, m, generator)
-    gmap = torch.cat([corr.patchify(fmap[f], centres[f], 1) for f in range(n)])
-    ctx = imap[torch.arange(n)[:, None], :, centres[..., 1], centres[..., 0]].reshape(n * m, -1)
-    pixels = corr.patch_coords(centres.reshape(-1, 2)).permute(0, 2, 3, 1).reshape(-1, 9, 2)  # (K, 9, 2)
-    gt_d = sample_inverse_range(clip.inverse_range, centres).reshape(n * m, 9)
-    pyramid = (fmap, corr.pool_level1(fmap))
+    fmap, k, gmap, ctx, pixels, gt_d, pyramid = encode_patches(net, clip, m, generator)
+    pixels = pixels.permute(0, 2, 3, 1).reshape(-1, 9, 2)  # (K, 9, 2)
+    gt_d = gt_d.reshape(n * m, 9)
 
     # Every patch to every other frame.
     source = torch.arange(n).repeat_interleave(m)

@@ -114,6 +114,24 @@ def pose_errors(rot, tra, gt_rot, gt_tra, active: int) -> tuple[torch.Tensor, to
     return t_err.norm(dim=-1).mean(), _rotation_angle(r_err).mean()
 
 
+def encode_patches(net: VONet, clip: Clip, m: int, generator: torch.Generator):
+    """Encodes every frame of ``clip`` and picks ``m`` patches per frame: the level-0 maps ``fmap`` ``(n, C, h,
+    w)``, the feature-map intrinsics, patch features ``gmap`` ``(n m, C, 3, 3)``, context ``(n m, D)``, pixel
+    coordinates ``(n m, 2, 3, 3)``, ground-truth inverse ranges ``(n, m, 3, 3)`` and the correlation pyramid."""
+    images = clip.images
+    n, _, height, width = images.shape
+    stem = torch.from_numpy(flat_stem_index(height, width))
+    fmap, imap = net.patchify(images, stem)
+    h, w = fmap.shape[-2:]
+    k = Intrinsics.equirect(h, w)
+    centres = select_patches(fmap, m, generator)  # (n, M, 2)
+    gmap = torch.cat([corr.patchify(fmap[f], centres[f], 1) for f in range(n)])  # (n M, C, 3, 3)
+    ctx = imap[torch.arange(n)[:, None], :, centres[..., 1], centres[..., 0]].reshape(n * m, -1)  # (n M, D)
+    pixels = corr.patch_coords(centres.reshape(-1, 2))  # (n M, 2, 3, 3)
+    gt_d = sample_inverse_range(clip.inverse_range, centres)
+    return fmap, k, gmap, ctx, pixels, gt_d, (fmap, corr.pool_level1(fmap))
+
+
 @dataclass
 class StepLog:
     flow: float
@@ -125,21 +143,12 @@ class StepLog:
 def unroll(net: VONet, clip: Clip, settings: GraphSettings, generator: torch.Generator, structure_only: bool,
            ba_settings: BaSettings = BaSettings()):
     """Runs the unrolled graph on ``clip``; returns the total loss (a scalar tensor) and one ``StepLog`` per step."""
-    images = clip.images
-    n, _, height, width = images.shape
-    stem = torch.from_numpy(flat_stem_index(height, width))
-    fmap, imap = net.patchify(images, stem)
-    h, w = fmap.shape[-2:]
-    k = Intrinsics.equirect(h, w)
+    n = clip.images.shape[0]
     m = settings.patches
-    centres = select_patches(fmap, m, generator)  # (n, M, 2)
-    gmap = torch.cat([corr.patchify(fmap[f], centres[f], 1) for f in range(n)])  # (n M, C, 3, 3)
-    ctx = imap[torch.arange(n)[:, None], :, centres[..., 1], centres[..., 0]].reshape(n * m, -1)  # (n M, D)
-    pixels = corr.patch_coords(centres.reshape(-1, 2))  # (n M, 2, 3, 3)
+    fmap, k, gmap, ctx, pixels, gt_d, pyramid = encode_patches(net, clip, m, generator)
     centre_xy = pixels[:, :, 1, 1]  # (K, 2)
-    gt_d = sample_inverse_range(clip.inverse_range, centres).reshape(n * m, 3, 3)
+    gt_d = gt_d.reshape(n * m, 3, 3)
     source = torch.arange(n).repeat_interleave(m)  # frame of each patch
-    pyramid = (fmap, corr.pool_level1(fmap))
 
     gt_rot, gt_tra = clip.rotation, clip.translation
     rot = torch.eye(3).repeat(n, 1, 1)

@@ -349,8 +349,8 @@ def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, mo
     assert f"--out {matching} --stage matching --steps 2" in card and "--stop-at 2" in card
     with pytest.raises(SystemExit, match="--init-from .*width 32, expected --dim 64"):
         loop.train(loop.build_parser().parse_args(
-            ["--out", str(tmp_path / "wide"), "--init-from", str(matching / loop.CHECKPOINT), "--dim", "64"]
-            + common[2:]))
+            ["--out", str(tmp_path / "wide"), "--init-from", str(matching / loop.CHECKPOINT)] + common
+            + ["--dim", "64"]))
     with pytest.raises(SystemExit, match="no such checkpoint"):
         loop.train(loop.build_parser().parse_args(["--out", str(tmp_path / "none"), "--init-from",
                                                    str(tmp_path / "missing.pt")] + common))
