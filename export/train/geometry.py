@@ -126,6 +126,13 @@ def wrap_dx(dx: torch.Tensor, width: float) -> torch.Tensor:
     return dx + width * torch.floor((0.5 * width - dx) / width)
 
 
+def wrap_difference(diff: torch.Tensor, width: float, seam_aware: bool) -> torch.Tensor:
+    """``(..., 2)`` pixel differences with the longitude wrapped in seam-aware mode."""
+    if not seam_aware:
+        return diff
+    return torch.stack([wrap_dx(diff[..., 0], width), diff[..., 1]], dim=-1)
+
+
 def reproject(
     rotation: torch.Tensor,
     translation: torch.Tensor,

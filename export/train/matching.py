@@ -64,13 +64,6 @@ def draw_offsets(edges: int, settings: MatchSettings, generator: torch.Generator
     return torch.where(far[:, None], ring, offsets), far
 
 
-def wrapped(diff: torch.Tensor, width: float, seam_aware: bool) -> torch.Tensor:
-    """``(..., 2)`` pixel differences with the longitude wrapped in seam-aware mode."""
-    if not seam_aware:
-        return diff
-    return torch.stack([geometry.wrap_dx(diff[..., 0], width), diff[..., 1]], dim=-1)
-
-
 def match_step(net: VONet, clip: Clip, settings: MatchSettings, generator: torch.Generator):
     """Runs the matching refinement on ``clip``; returns the total loss (a scalar tensor) and a ``MatchLog``."""
     n = clip.images.shape[0]
@@ -96,7 +89,7 @@ def match_step(net: VONet, clip: Clip, settings: MatchSettings, generator: torch
     gt_centre = gt[:, 4]
 
     def centre_error(delta: torch.Tensor, at: torch.Tensor) -> torch.Tensor:
-        return wrapped(at[:, 4] + delta - gt_centre, k.width, settings.seam_aware)
+        return geometry.wrap_difference(at[:, 4] + delta - gt_centre, k.width, settings.seam_aware)
 
     start = centre_error(torch.zeros(len(kk), 2), coords)[near].norm(dim=-1).mean()
     net_state = torch.zeros(len(kk), ctx.shape[1])

@@ -208,9 +208,7 @@ def unroll(net: VONet, clip: Clip, settings: GraphSettings, generator: torch.Gen
         est = geometry.reproject(rot, tra, pix, d[kk[near], None].expand(-1, 9), ii[near], jj[near], k)
         gt_depth = gt_d[kk[near]].reshape(-1, 9)
         gt = geometry.reproject(gt_rot, gt_tra, pix, gt_depth.clamp(min=1e-3), ii[near], jj[near], k)
-        diff = est - gt
-        if settings.seam_aware:
-            diff = torch.stack([geometry.wrap_dx(diff[..., 0], k.width), diff[..., 1]], dim=-1)
+        diff = geometry.wrap_difference(est - gt, k.width, settings.seam_aware)
         err = diff.norm(dim=-1).min(dim=-1).values  # (E_near,)
         valid = torch.isfinite(err)
         flow = err[valid].mean() if bool(valid.any()) else torch.zeros(())
