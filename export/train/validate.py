@@ -7,9 +7,15 @@ configuration, through the runtime (``target/release/dvo360``).
 a markdown table per sequence and a summary. Success: every frame gets a pose and the ATE is at most
 ``--success-ate`` percent of the path length. ``--card FILE`` replaces the validation section of a model card
 with the tables.
+
+Every successful track leaves a record beside its trajectory (``run-MODEL-CONFIG.json``: the hashes of the
+binary, of the model's networks and settings and of a configuration file). With ``--reuse`` a track whose record
+matches what would run now is read back instead of run again, so an interrupted validation goes on where it
+stopped and a model renamed but otherwise unchanged keeps its results.
 """
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -27,25 +33,64 @@ def path_length(gt: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(gt[:, 1:4], axis=0), axis=1).sum())
 
 
-def run_sequence(binary: Path, seq: Path, model: Path, config: str, tag: str) -> dict:
-    est, stats = seq / f"est-{tag}-{config}.tum", seq / f"stats-{tag}-{config}.json"
+def sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def fingerprint(binary: Path, model: Path, config: str) -> dict:
+    """What decides the result of a track: the binary, the model's networks, its settings apart from its name,
+    and the configuration (a preset name, or a TOML file and its contents)."""
+    settings = json.loads((model / "model.json").read_text())
+    settings.pop("name", None)
+    out = {
+        "binary": sha256(binary),
+        "encoder": sha256(model / "encoder.onnx"),
+        "update": sha256(model / "update.onnx"),
+        "settings": hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest(),
+        "config": config,
+    }
+    if Path(config).is_file():
+        out["config_file"] = sha256(Path(config))
+    return out
+
+
+def read_result(seq: Path, est: Path, stats: Path) -> dict:
+    gt = np.loadtxt(seq / "groundtruth.tum")
+    s = json.loads(stats.read_text())
+    e = s["evaluation"]
+    return {"frames": len(gt), "path": path_length(gt), "ok": True, "posed": len(np.loadtxt(est, ndmin=2)),
+            "ate": e["ate_rmse_m"], "rpe_t": e["rpe_translation_rmse_m"], "rpe_r": e["rpe_rotation_rmse_deg"],
+            "seconds": s.get("wall_s")}
+
+
+def run_sequence(binary: Path, seq: Path, model: Path, config: str, tag: str, *, reuse: bool = False,
+                 key: dict | None = None) -> dict:
+    """Tracks ``seq`` with ``model`` and ``config`` (or, with ``reuse``, reads back an earlier track whose record
+    equals ``key``, the :func:`fingerprint` of this one)."""
+    label = f"{tag}-{Path(config).stem if Path(config).is_file() else config}"
+    est, stats, record = seq / f"est-{label}.tum", seq / f"stats-{label}.json", seq / f"run-{label}.json"
+    key = key if key is not None else fingerprint(binary, model, config)
+    if reuse and record.is_file() and est.is_file() and stats.is_file():
+        try:
+            if json.loads(record.read_text()) == key:
+                return read_result(seq, est, stats) | {"reused": True}
+        except (ValueError, KeyError, TypeError):
+            pass  # an unreadable record or stats file: track again
+    record.unlink(missing_ok=True)
     cmd = [str(binary), "track", str(seq / "frames"), "--model", str(model), "--config", config, "--ba", "cpu",
            "--quiet", "--gt", str(seq / "groundtruth.tum"), "--out", str(est), "--stats", str(stats)]
     done = subprocess.run(cmd, capture_output=True, text=True)
-    gt = np.loadtxt(seq / "groundtruth.tum")
-    out = {"frames": len(gt), "posed": 0, "path": path_length(gt), "ok": done.returncode == 0}
     if done.returncode == 0 and stats.is_file():
-        e = json.loads(stats.read_text())["evaluation"]
-        out |= {
-            "posed": len(np.loadtxt(est, ndmin=2)),
-            "ate": e["ate_rmse_m"],
-            "rpe_t": e["rpe_translation_rmse_m"],
-            "rpe_r": e["rpe_rotation_rmse_deg"],
-            "seconds": json.loads(stats.read_text()).get("wall_s"),
-        }
-    else:
-        out["error"] = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["failed"]
-    return out
+        out = read_result(seq, est, stats)
+        record.write_text(json.dumps(key, indent=1) + "\n")
+        return out
+    gt = np.loadtxt(seq / "groundtruth.tum")
+    return {"frames": len(gt), "posed": 0, "path": path_length(gt), "ok": False,
+            "error": (done.stderr or done.stdout).strip().splitlines()[-1:] or ["failed"]}
 
 
 def summary(results: dict, success_ate: float) -> list[str]:
@@ -78,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, default=Path("/tmp/dvo360-validation"))
     p.add_argument("--binary", type=Path, default=ROOT / "target" / "release" / "dvo360")
     p.add_argument("--card", type=Path, help="model card whose validation section is replaced by the tables")
+    p.add_argument("--reuse", action="store_true",
+                   help="read back tracks whose record matches the binary, model and configuration instead of "
+                        "running them again")
     args = p.parse_args(argv)
     configs = args.config or ["default", "fast"]
     if not args.binary.is_file():
@@ -86,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (model / "model.json").is_file():
             raise SystemExit(f"{model}: not a model folder (no model.json)")
 
+    keys = {(model, config): fingerprint(args.binary, model, config) for model in args.model for config in configs}
     rows, results = [], {}
     seed = args.seed
     for scene in SCENES:
@@ -97,12 +146,14 @@ def main(argv: list[str] | None = None) -> int:
                                check=True, capture_output=True)
             for model in args.model:
                 for config in configs:
-                    r = run_sequence(args.binary, seq, model, config, model.resolve().name)
+                    r = run_sequence(args.binary, seq, model, config, model.resolve().name, reuse=args.reuse,
+                                     key=keys[(model, config)])
                     results.setdefault((model.resolve().name, config), []).append(r)
                     rows.append((scene, motion, seed, model.resolve().name, config, r))
-                    print(f"{scene}/{motion}/{seed} {model.resolve().name} {config}: "
-                          f"{100 * r['ate'] / r['path']:.2f} %" if "ate" in r else f"... failed {r.get('error')}",
-                          file=sys.stderr, flush=True)
+                    outcome = (f"{100 * r['ate'] / r['path']:.2f} %{' (reused)' if r.get('reused') else ''}"
+                               if "ate" in r else f"failed {r.get('error')}")
+                    print(f"{scene}/{motion}/{seed} {model.resolve().name} {config}: {outcome}", file=sys.stderr,
+                          flush=True)
             seed += 1
 
     lines = ["| scene | motion | seed | model | config | frames posed | ATE [m] | ATE % of path | RPE [m/frame] | RPE [deg/frame] |",

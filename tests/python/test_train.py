@@ -7,6 +7,7 @@ relative per row. Fixture reproduction: 1e-12 relative (same code, same inputs).
 different summation order): 1e-4 absolute on values of order 10.
 """
 
+import json
 import math
 
 import numpy as np
@@ -250,8 +251,6 @@ def test_training_checkpoints_and_resumes(tmp_path, monkeypatch):
 
 
 def test_a_run_exports_as_a_model_folder_with_its_card(tmp_path, monkeypatch):
-    import json
-
     from export.train import export
 
     clip = _tiny_clip(frames=4)
@@ -365,3 +364,55 @@ def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, mo
     assert loop.train(loop.build_parser().parse_args(argv))["step"] == 2
     with pytest.raises(SystemExit, match="other settings.*'stage': \\('graph', 'matching'\\)"):
         loop.train(loop.build_parser().parse_args(argv + ["--stage", "matching"]))
+
+
+def test_validation_reuses_a_track_only_while_binary_model_and_config_are_unchanged(tmp_path) -> None:
+    from export.train.validate import fingerprint, run_sequence
+
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    gt = np.array([[i, 0.1 * i, 0, 0, 0, 0, 0, 1] for i in range(5)], dtype=float)
+    np.savetxt(seq / "groundtruth.tum", gt)
+    # A stand-in for the binary: writes the trajectory and the stats it was asked for, and counts its runs.
+    binary = tmp_path / "dvo360"
+    binary.write_text("#!/usr/bin/env python3\n"
+                      "import json, sys\n"
+                      "a = sys.argv\n"
+                      "open(a[a.index('--out') + 1], 'w').write(open(a[a.index('--gt') + 1]).read())\n"
+                      "ev = {'ate_rmse_m': 0.02, 'rpe_translation_rmse_m': 0.01, 'rpe_rotation_rmse_deg': 0.1}\n"
+                      "json.dump({'evaluation': ev, 'wall_s': 1.0}, open(a[a.index('--stats') + 1], 'w'))\n"
+                      f"open({str(tmp_path / 'count')!r}, 'a').write('x')\n")
+    binary.chmod(0o755)
+    model = tmp_path / "m"
+    model.mkdir()
+    (model / "model.json").write_text(json.dumps({"name": "m", "dims": {"fmap": 128}}))
+    (model / "encoder.onnx").write_bytes(b"enc")
+    (model / "update.onnx").write_bytes(b"upd")
+
+    def runs() -> int:
+        return len((tmp_path / "count").read_text())
+
+    def track(reuse=True):
+        return run_sequence(binary, seq, model, "fast", "m", reuse=reuse, key=fingerprint(binary, model, "fast"))
+
+    first = track()
+    assert runs() == 1 and first["posed"] == 5 and first["ate"] == 0.02 and not first.get("reused")
+    assert abs(first["path"] - 0.4) < 1e-12
+    again = track()
+    assert runs() == 1 and again["reused"] and again["ate"] == first["ate"]
+    assert track(reuse=False) and runs() == 2
+    # A renamed model keeps its results; other networks, settings, configurations or binaries do not.
+    (model / "model.json").write_text(json.dumps({"name": "renamed", "dims": {"fmap": 128}}))
+    assert track()["reused"] and runs() == 2
+    (model / "update.onnx").write_bytes(b"other")
+    assert not track().get("reused") and runs() == 3
+    (model / "model.json").write_text(json.dumps({"name": "renamed", "dims": {"fmap": 64}}))
+    assert not track().get("reused") and runs() == 4
+    assert not run_sequence(binary, seq, model, "default", "m", reuse=True).get("reused") and runs() == 5
+    binary.write_text(binary.read_text() + "# another build\n")
+    assert not track().get("reused") and runs() == 6
+    # A failed track leaves no record, so it is never read back.
+    binary.write_text("#!/bin/sh\necho 'cannot align' >&2\nexit 3\n")
+    failed = track()
+    assert failed == {"frames": 5, "posed": 0, "path": failed["path"], "ok": False, "error": ["cannot align"]}
+    assert not (seq / "run-m-fast.json").exists()
