@@ -35,6 +35,20 @@ LOG = "log.jsonl"
 STAGES = ("graph", "matching")
 
 
+def _trim_log(path: Path, step: int) -> int:
+    """Drops the log lines of steps after ``step``: a run stopped between checkpoints logged steps that its
+    checkpoint does not hold, and continuing it runs those steps again. Returns how many lines were dropped."""
+    if not path.exists():
+        return 0
+    lines = path.read_text().splitlines()
+    kept = [line for line in lines if line.strip() and json.loads(line).get("step", 0) <= step]
+    if len(kept) != len(lines):
+        temporary = path.with_suffix(".tmp")
+        temporary.write_text("".join(line + "\n" for line in kept))
+        os.replace(temporary, path)
+    return len(lines) - len(kept)
+
+
 def parse_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -116,7 +130,9 @@ def train(args) -> dict:
         optimiser.load_state_dict(state["optimiser"])
         schedule.load_state_dict(state["schedule"])
         step, wall = state["step"], state["wall_seconds"]
-        print(f"train: continuing {path} at step {step} ({wall / 60:.1f} min so far)", flush=True)
+        dropped = _trim_log(args.out / LOG, step)
+        note = f"; {dropped} log lines after it dropped (their steps were not saved)" if dropped else ""
+        print(f"train: continuing {path} at step {step} ({wall / 60:.1f} min so far){note}", flush=True)
     elif args.init_from:
         start = Path(args.init_from)
         if not start.is_file():

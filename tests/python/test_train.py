@@ -241,10 +241,13 @@ def test_training_checkpoints_and_resumes(tmp_path, monkeypatch):
             "--init-frames", "3", "--update-steps", "3", "--size", "128x64", "--structure-only", "1", "--log-every", "1"]
     state = loop.train(loop.build_parser().parse_args(argv + ["--stop-at", "2"]))
     assert state["step"] == 2
+    # A process stopped after logging step 3 but before its checkpoint: the resumed run logs step 3 once.
+    with (tmp_path / loop.LOG).open("a") as log:
+        log.write(json.dumps({"step": 3, "loss": 1.0}) + "\n")
     state = loop.train(loop.build_parser().parse_args(argv))
     assert state["step"] == 4
     lines = (tmp_path / loop.LOG).read_text().splitlines()
-    assert [__import__("json").loads(l)["step"] for l in lines] == [1, 2, 3, 4]
+    assert [json.loads(l)["step"] for l in lines] == [1, 2, 3, 4]
     with pytest.raises(SystemExit, match="other settings"):
         loop.train(loop.build_parser().parse_args([a if a != "32" else "64" for a in argv]))
     assert data.TRAIN_SEED_BASE >= 1000  # validation seeds stay below it
