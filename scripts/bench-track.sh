@@ -2,10 +2,13 @@
 # Per-frame time of `dvo360 track` with the module breakdown, on rendered sequences:
 # 512x256 with the fast configuration, 1920x960 with the default and the fast configurations.
 # Prints a markdown table (milliseconds per frame, medians are not available per module: these are means over
-# the run, from the --stats JSON). Usage: scripts/bench-track.sh [FRAMES] (default 120).
+# the run, from the --stats JSON). Usage: scripts/bench-track.sh [FRAMES] [MODEL_DIR] (defaults: 120, the default
+# model).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 frames="${1:-120}"
+model=()
+[ -n "${2:-}" ] && model=(--model "$2")
 bin=target/release/dvo360
 py=.venv/bin/python
 work="${TMPDIR:-/tmp}/dvo360-bench-track"
@@ -20,7 +23,7 @@ done
 runs=("512x256 fast" "1920x960 default" "1920x960 fast")
 for run in "${runs[@]}"; do
     read -r size config <<< "$run"
-    "$bin" track "$work/$size/frames" --config "$config" --ba cpu --quiet \
+    "$bin" track "$work/$size/frames" --config "$config" "${model[@]}" --ba cpu --quiet \
         --gt "$work/$size/groundtruth.tum" --out "$work/$size-$config.tum" --stats "$work/$size-$config.json" \
         > /dev/null 2>&1
 done

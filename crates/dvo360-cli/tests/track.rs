@@ -1,11 +1,12 @@
-//! End-to-end tests of `dvo360 track` with the shipped classic model: an image folder and a video rendered by
-//! `dvo360 synth`, the outputs, the GPU assembly (lavapipe in CI) against the CPU one, a mid-run failure that keeps the poses
-//! so far, grayscale/16-bit images (rejected unless `--convert-images`), and bad arguments.
+//! End-to-end tests of `dvo360 track`: an image folder and a video rendered by `dvo360 synth`, the outputs,
+//! the GPU assembly (lavapipe in CI) against the CPU one, a mid-run failure that keeps the poses so far,
+//! grayscale/16-bit images (rejected unless `--convert-images`), and bad arguments.
 //!
-//! The sequence is 512×256 (the resolution the classic model is validated at), 64 frames of the easy walk in
-//! the room scene with seed 21. The classic model gives ATE 0.30 % of the path from the frames and 0.39 % from the
-//! H.264 video on this machine; the bounds (1 % and 1.5 %) leave room for other CPUs' rounding, and a broken loop
-//! gives 50 % or more.
+//! The sequence is 512×256 (the resolution the shipped models are validated at), 64 frames of the easy walk in
+//! the room scene with seed 21. The tests of accuracy and timing name the training-free classic model, so that
+//! their numbers hold whichever model is the default: ATE 0.30 % of the path from the frames and 0.39 % from
+//! the H.264 video on this machine; the bounds (1 % and 1.5 %) leave room for other CPUs' rounding, and a
+//! broken loop gives 50 % or more. The other tests run the default model.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -20,6 +21,11 @@ fn dvo360() -> Command {
     // The repository's models/ and .venv/ are found above the executable.
     command.env_remove("DVO360_MODELS");
     command
+}
+
+/// The shipped classic model.
+fn classic() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/classic")
 }
 
 fn run(command: &mut Command) -> Output {
@@ -82,6 +88,8 @@ fn tracks_an_image_folder_and_writes_every_output() {
         .arg("track")
         .arg(seq.join("frames"))
         .args(["--config", "fast", "--ba", "cpu"])
+        .arg("--model")
+        .arg(classic())
         .arg("--gt")
         .arg(seq.join("groundtruth.tum"))
         .arg("--out")
@@ -144,6 +152,8 @@ fn tracks_an_image_folder_and_writes_every_output() {
         .arg("track")
         .arg(seq.join("frames"))
         .args(["--config", "fast", "--ba", "gpu"])
+        .arg("--model")
+        .arg(classic())
         .arg("--gt")
         .arg(seq.join("groundtruth.tum"))
         .arg("--out")
@@ -162,6 +172,8 @@ fn tracks_a_video() {
         .arg("track")
         .arg(seq.join("walk.mp4"))
         .args(["--config", "fast", "--size", "512x256", "--ba", "cpu"])
+        .arg("--model")
+        .arg(classic())
         .arg("--gt")
         .arg(seq.join("groundtruth.tum"))
         .arg("--out")
@@ -345,6 +357,8 @@ fn ctrl_c_writes_the_trajectory_so_far() {
         .arg("track")
         .arg(seq.join("frames"))
         .args(["--config", "default", "--ba", "cpu", "--threads", "1", "--quiet"])
+        .arg("--model")
+        .arg(classic())
         .arg("--out")
         .arg(out.join("est.tum"))
         .stdout(std::process::Stdio::piped())
