@@ -23,7 +23,8 @@ from .loop import CHECKPOINT, LOG
 VALIDATION_MARK = "## Validation"
 
 
-def _sha256(path: Path) -> str:
+def sha256(path: Path) -> str:
+    """The SHA-256 of a file as hex, read in blocks."""
     digest = hashlib.sha256()
     with path.open("rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -170,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         "trained": True,
         "trainer": "export/train",
         "run": str(args.run),
-        "checkpoint_sha256": _sha256(args.run / CHECKPOINT),
+        "checkpoint_sha256": sha256(args.run / CHECKPOINT),
         "step": state["step"],
         "wall_seconds": round(state["wall_seconds"], 1),
         "hardware": state["hardware"],

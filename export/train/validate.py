@@ -24,21 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from .data import MOTIONS, SCENES
-from .export import VALIDATION_MARK
+from .export import VALIDATION_MARK, sha256
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def path_length(gt: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(gt[:, 1:4], axis=0), axis=1).sum())
-
-
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def fingerprint(binary: Path, model: Path, config: str) -> dict:
