@@ -41,9 +41,9 @@ def test_bundle_adjustment_reproduces_the_committed_rust_parity_fixture(mode):
     fresh = ba_fixture.render(ba_fixture.problem(), mode)
     a, b = np.array(_numbers(committed)), np.array(_numbers(fresh))
     assert a.shape == b.shape
-    # float64 throughout, but the summation order of torch's kernels differs between CPUs: values drift by up to
-    # 5.5e-12 relative (measured on a second 2-core box); the Rust side is held to 1e-9 of the same fixture, and a change to the
-    # solver moves values by far more than either.
+    # float64 throughout, but the summation order of torch's kernels differs between CPUs: values drift by up
+    # to 5.5e-12 relative (measured on a second 2-core box); the Rust side is held to 1e-9 of the same fixture,
+    # and a change to the solver moves values by far more than either.
     np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
 
 
