@@ -9,7 +9,6 @@ added by ``python -m export.train.validate --card OUT/README.md``.
 
 import argparse
 import hashlib
-import json
 import math
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import torch
 from ..checkpoint import VONet
 from ..onnx_export import export_model
 from .data import MOTIONS, SCENES, TRAIN_SEED_BASE
-from .loop import CHECKPOINT, LOG
+from .loop import CHECKPOINT, LOG, read_log
 
 VALIDATION_MARK = "## Validation"
 
@@ -46,7 +45,7 @@ def load_run(run: Path) -> tuple[VONet, dict]:
 def final_losses(run: Path, last: int) -> dict:
     """Means of the last ``last`` logged records (pose-supervised steps only, when there are any) over the keys
     the stage logs."""
-    records = [json.loads(line) for line in (run / LOG).read_text().splitlines() if line.strip()]
+    records = read_log(run / LOG)
     if not records:
         raise SystemExit(f"{run / LOG}: no logged steps (train at least --log-every steps before exporting)")
     posed = [r for r in records if not r.get("structure_only", False)] or records

@@ -35,18 +35,28 @@ LOG = "log.jsonl"
 STAGES = ("graph", "matching")
 
 
-def _trim_log(path: Path, step: int) -> int:
-    """Drops the log lines of steps after ``step``: a run stopped between checkpoints logged steps that its
-    checkpoint does not hold, and continuing it runs those steps again. Returns how many lines were dropped."""
+def read_log(path: Path) -> list[dict]:
+    """The records of a run's ``log.jsonl``, in order (none when it does not exist)."""
     if not path.exists():
-        return 0
-    lines = path.read_text().splitlines()
-    kept = [line for line in lines if line.strip() and json.loads(line).get("step", 0) <= step]
-    if len(kept) != len(lines):
-        temporary = path.with_suffix(".tmp")
-        temporary.write_text("".join(line + "\n" for line in kept))
-        os.replace(temporary, path)
-    return len(lines) - len(kept)
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _replace(path: Path, write) -> None:
+    """Writes ``path`` atomically: ``write`` fills a temporary file beside it, which then replaces it."""
+    tmp = path.with_suffix(".tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _trim_log(path: Path, step: int) -> int:
+    """Drops the log records of steps after ``step``: a run stopped between checkpoints logged steps that its
+    checkpoint does not hold, and continuing it runs those steps again. Returns how many were dropped."""
+    records = read_log(path)
+    kept = [r for r in records if r.get("step", 0) <= step]
+    if len(kept) != len(records):
+        _replace(path, lambda tmp: tmp.write_text("".join(json.dumps(r) + "\n" for r in kept)))
+    return len(records) - len(kept)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -101,9 +111,7 @@ def _settings_changes(saved: dict, given: dict) -> dict:
 
 
 def save_checkpoint(path: Path, state: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    _replace(path, lambda tmp: torch.save(state, tmp))
 
 
 def train(args) -> dict:
@@ -131,7 +139,7 @@ def train(args) -> dict:
         schedule.load_state_dict(state["schedule"])
         step, wall = state["step"], state["wall_seconds"]
         dropped = _trim_log(args.out / LOG, step)
-        note = f"; {dropped} log lines after it dropped (their steps were not saved)" if dropped else ""
+        note = f"; {dropped} log records after it dropped (their steps were not saved)" if dropped else ""
         print(f"train: continuing {path} at step {step} ({wall / 60:.1f} min so far){note}", flush=True)
     elif args.init_from:
         start = Path(args.init_from)
