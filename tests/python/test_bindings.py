@@ -93,7 +93,7 @@ def test_track_agrees_with_dvo360_track(result: dvo360_rs.TrackResult, cli_traje
     assert result.colors.shape == result.points.shape and result.colors.dtype == np.uint8
     stats = result.stats
     assert stats["frames"] == FRAMES and stats["ba"] == "cpu" and stats["initialized"]
-    assert stats["config"]["patches_per_frame"] == "48" and stats["model"].endswith("classic")
+    assert stats["config"]["patches_per_frame"] == "48" and stats["model"].endswith("das128")
     assert set(stats["timing_ms"]) == {"encoder", "patchify", "correlation", "update", "ba", "bookkeeping"}
 
 

@@ -6,7 +6,8 @@
 //! the room scene with seed 21. The tests of accuracy and timing name the training-free classic model, so that
 //! their numbers hold whichever model is the default: ATE 0.30 % of the path from the frames and 0.39 % from
 //! the H.264 video on this machine; the bounds (1 % and 1.5 %) leave room for other CPUs' rounding, and a
-//! broken loop gives 50 % or more. The other tests run the default model.
+//! broken loop gives 50 % or more. The other tests run the default model, the learned das128 (0.17 % on the
+//! frames with `fast`; bound 1 %).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -162,6 +163,30 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert_eq!(read(&out.join("gpu.tum")).len(), 64);
     let gpu = ate_percent(&String::from_utf8_lossy(&output.stdout));
     assert!((gpu - ate).abs() <= 0.5, "ATE {gpu} % (gpu) vs {ate} % (cpu)");
+}
+
+#[test]
+fn the_default_model_is_the_learned_one() {
+    let seq = sequence();
+    let out = scratch("default-model");
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .args(["--config", "fast", "--ba", "cpu", "--quiet"])
+        .arg("--gt")
+        .arg(seq.join("groundtruth.tum"))
+        .arg("--stats")
+        .arg(out.join("stats.json"))
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert!(output.status.success());
+    assert_eq!(read(&out.join("est.tum")).len(), 64);
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    let model = Path::new(stats["model"].as_str().unwrap());
+    assert!(model.ends_with("models/das128"), "{}", model.display());
+    let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
+    assert!(ate < 1.0, "ATE {ate} % of the path");
 }
 
 #[test]

@@ -14,9 +14,9 @@ use crate::networks::ORT_DYLIB_ENV;
 /// Environment variable naming a models folder to use instead of the repository's `models/`.
 pub const MODELS_ENV: &str = "DVO360_MODELS";
 
-/// The default model: the best one shipped. Until a learned model beats it on the validation table, the
-/// training-free classic model.
-pub const DEFAULT_MODEL: &str = "classic";
+/// The default model: the best one shipped on the held-out validation table of its card, the learned
+/// `das128` (better than the training-free `classic` with both the `default` and the `fast` configuration).
+pub const DEFAULT_MODEL: &str = "das128";
 
 /// Where the set-up links the onnxruntime library, relative to the repository root.
 pub const VENV_LINK: &str = ".venv/ort/libonnxruntime.so";
@@ -115,7 +115,8 @@ mod tests {
         let roots = [PathBuf::from("/nonexistent/dvo360")];
         if std::env::var_os(MODELS_ENV).is_none() {
             let error = default_model(&roots).unwrap_err().to_string();
-            assert!(error.contains("models/classic/model.json"), "{error}");
+            let expected = format!("models/{DEFAULT_MODEL}/model.json");
+            assert!(error.contains(&expected), "{error}");
         }
         if std::env::var_os(ORT_DYLIB_ENV).is_none() {
             assert!(matches!(locate_library(&roots), Err(OnnxError::NoLibrary)));
@@ -130,7 +131,11 @@ mod tests {
             .collect();
         if std::env::var_os(MODELS_ENV).is_none() {
             let model = default_model(&roots).unwrap();
-            assert!(model.ends_with("models/classic"), "{}", model.display());
+            assert!(
+                model.ends_with(Path::new("models").join(DEFAULT_MODEL)),
+                "{}",
+                model.display()
+            );
         }
     }
 }
