@@ -11,13 +11,14 @@ export ORT_DYLIB_PATH ?= $(CURDIR)/$(VENV)/ort/libonnxruntime.so
 # runtime-loading crates.
 CORE_DENIED := wgpu|naga|pyo3|clap|anyhow|ort|ffmpeg|image|criterion
 
-.PHONY: help setup setup-system setup-python build demo test lint test-rust test-python check-layers bench train clean
+.PHONY: help setup setup-system setup-python build demo test lint test-rust test-python check-layers bench train train-again clean
 
 help:
 	@echo "make demo   - set up, then run the main job on the built-in example"
 	@echo "make test   - set up, then run every check and test"
 	@echo "make bench  - run the criterion benchmarks"
 	@echo "make train  - continue training the learned model for TRAIN_MINUTES (default 60), then export it"
+	@echo "make train-again - train the shipped model's every stage again from random weights (resumable)"
 
 setup: setup-system setup-python
 
@@ -59,6 +60,15 @@ train: setup
 	$(PY) -m export.train --out $(TRAIN_RUN) $(TRAIN_ARGS) --device $(TRAIN_DEVICE) --checkpoint-minutes 8 \
 		--max-minutes $(TRAIN_MINUTES)
 	$(PY) -m export.train.export $(TRAIN_RUN) models/$(TRAIN_NAME)
+
+# The shipped model's training again from random weights: every stage of $(TRAIN_RUN)'s chain, each with its own
+# settings up to the step it reached, under TRAIN_AGAIN, then exported to $(TRAIN_AGAIN)/model. Resumable: each
+# call trains for at most TRAIN_MINUTES (the whole chain took 7.4 h on the 2-core CPU).
+TRAIN_AGAIN ?= train-again
+
+train-again: setup
+	$(PY) -m export.train.reproduce $(TRAIN_RUN) $(TRAIN_AGAIN) --device $(TRAIN_DEVICE) --checkpoint-minutes 8 \
+		--max-minutes $(TRAIN_MINUTES)
 
 lint: setup
 	cargo fmt --all -- --check

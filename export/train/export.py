@@ -125,7 +125,7 @@ def _reproduce_text(s: dict, chain: list[tuple[Path, dict]]) -> str:
     return "\n".join(lines)
 
 
-def model_card(name: str, state: dict, losses: dict) -> str:
+def model_card(name: str, run: Path, state: dict, losses: dict) -> str:
     s = state["settings"]
     hours = state["wall_seconds"] / 3600
     chain = earlier_stages(s)
@@ -146,8 +146,9 @@ trained by `python -m export.train` on sequences from dvo360's own renderer only
 | final losses | {_losses_text(losses)} |
 | seed | {s['seed']} |
 
-Reproduce (each command is resumable: run it again with the same `--out` to continue), then
-`python -m export.train.export RUN OUT`:
+Reproduce from random weights with one command, `python -m export.train.reproduce {run} ROOT` (resumable:
+run it again to continue; it trains every stage again under `ROOT` and exports `ROOT/model`), or stage by stage
+(each command resumable with the same `--out`), then `python -m export.train.export RUN OUT`:
 
 ```sh
 {_reproduce_text(s, chain)}
@@ -180,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     losses = final_losses(args.run, args.last)
     if not all(math.isfinite(v) for v in losses.values()):
         raise SystemExit(f"{args.run}: the logged losses are not finite")
-    (args.out / "README.md").write_text(model_card(args.out.resolve().name, state, losses))
+    (args.out / "README.md").write_text(model_card(args.out.resolve().name, args.run, state, losses))
     print(f"exported {args.run} (step {state['step']}) to {args.out}")
     return 0
 

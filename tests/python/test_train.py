@@ -272,6 +272,7 @@ def test_a_run_exports_as_a_model_folder_with_its_card(tmp_path, monkeypatch):
     assert meta["source"]["trained"] is True and meta["source"]["step"] == 2
     card = (out / "README.md").read_text()
     assert "steps done | 2 of 2" in card and export.VALIDATION_MARK in card
+    assert f"python -m export.train.reproduce {run} ROOT" in card
     with pytest.raises(SystemExit, match="no checkpoint"):
         export.main([str(tmp_path / "missing"), str(out)])
 
@@ -422,3 +423,36 @@ def test_validation_reuses_a_track_only_while_binary_model_and_config_are_unchan
     failed = track()
     assert failed == {"frames": 5, "posed": 0, "path": failed["path"], "ok": False, "error": ["cannot align"]}
     assert not (seq / "run-m-fast.json").exists()
+
+
+def test_a_chain_of_runs_is_trained_again_from_one_command(tmp_path, monkeypatch, capsys):
+    from export.train import reproduce
+
+    clip = _tiny_clip(frames=3)
+    monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
+    common = ["--steps", "3", "--dim", "32", "--patches", "8", "--frames", "3", "--update-steps", "2", "--size",
+              "128x64", "--structure-only", "0", "--log-every", "1", "--init-frames", "2"]
+    first, second = tmp_path / "orig" / "first", tmp_path / "orig" / "second"
+    loop.train(loop.build_parser().parse_args(["--out", str(first), "--stage", "matching", "--stop-at", "2"] + common))
+    original = loop.train(loop.build_parser().parse_args(
+        ["--out", str(second), "--init-from", str(first / loop.CHECKPOINT), "--seed", "5"] + common))
+
+    root = tmp_path / "again"
+    argvs = reproduce.commands(second, root)
+    assert [a[a.index("--out") + 1] for a in argvs] == [str(root / "first"), str(root / "second")]
+    assert argvs[0][-2:] == ["--stop-at", "2"] and "--init-from" not in argvs[0]
+    assert argvs[1][argvs[1].index("--init-from") + 1] == str(root / "first" / loop.CHECKPOINT)
+    assert reproduce.main([str(second), str(root), "--dry-run"]) == 0
+    assert "--stage matching" in capsys.readouterr().out
+
+    # No time left: nothing is trained; the same command then runs the whole chain. With the same clips (an
+    # uninterrupted original) the weights come out identical, and the last stage is exported with its card.
+    assert reproduce.main([str(second), str(root), "--max-minutes", "1e-9"]) == 0
+    assert reproduce.main([str(second), str(root)]) == 0
+    again = torch.load(root / "second" / loop.CHECKPOINT, map_location="cpu", weights_only=False)
+    assert again["step"] == original["step"] == 3
+    for key, value in original["model"].items():
+        assert torch.equal(again["model"][key], value), key
+    assert json.loads((root / "model" / "model.json").read_text())["source"]["step"] == 3
+    with pytest.raises(SystemExit, match="no checkpoint"):
+        reproduce.commands(tmp_path / "missing", root)
