@@ -31,12 +31,17 @@ def sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def load_run(run: Path) -> tuple[VONet, dict]:
-    """The model of ``run``'s checkpoint (eval mode) and the checkpoint state."""
+def load_state(run: Path) -> dict:
+    """The checkpoint state of ``run`` (on the CPU)."""
     path = run / CHECKPOINT
     if not path.is_file():
         raise SystemExit(f"{path}: no checkpoint (expected the output folder of python -m export.train)")
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def load_run(run: Path) -> tuple[VONet, dict]:
+    """The model of ``run``'s checkpoint (eval mode) and the checkpoint state."""
+    state = load_state(run)
     model = VONet(state["settings"]["dim"])
     model.load_state_dict(state["model"])
     return model.eval(), state

@@ -15,8 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 from . import export, loop
 
 # Settings that are not arguments of ``python -m export.train``.
@@ -25,10 +23,7 @@ _NOT_ARGUMENTS = {"init_from"}
 
 def stages(run: Path) -> list[tuple[Path, dict]]:
     """``(run folder, checkpoint state)`` of every stage behind ``run``'s checkpoint, oldest first, ``run`` last."""
-    path = run / loop.CHECKPOINT
-    if not path.is_file():
-        raise SystemExit(f"{run}: no checkpoint (expected {path}, written by python -m export.train)")
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    state = export.load_state(run)
     return export.earlier_stages(state["settings"]) + [(run, state)]
 
 
