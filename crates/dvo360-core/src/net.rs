@@ -15,6 +15,7 @@
 //! `export/sphereconv.py` are the Python twins of these functions and `tests/data/onnx_parity` holds their
 //! outputs.
 
+use crate::ba::Edge;
 use crate::{Error, Result};
 
 /// Channels of the reference model's matching map `fmap` ([`ModelDims::REFERENCE`]).
@@ -448,18 +449,11 @@ impl EdgeGraph {
     ///
     /// A missing neighbour is mapped to the last edge (the row the reference reads before masking it out) with
     /// mask 0.
-    pub fn from_edges(ii: &[usize], jj: &[usize], kk: &[usize]) -> Result<Self> {
-        for (what, len) in [("edge jj", jj.len()), ("edge kk", kk.len())] {
-            if len != ii.len() {
-                return Err(Error::LengthMismatch {
-                    what,
-                    expected: ii.len(),
-                    found: len,
-                });
-            }
-        }
-        let signed = |v: &[usize]| -> Vec<i64> { v.iter().map(|&x| x as i64).collect() };
-        let (ii, jj, kk) = (signed(ii), signed(jj), signed(kk));
+    pub fn from_edges(edges: &[Edge]) -> Result<Self> {
+        // The ONNX contract's index tensors are int64.
+        let column =
+            |field: fn(&Edge) -> u32| -> Vec<i64> { edges.iter().map(|e| i64::from(field(e))).collect() };
+        let (ii, jj, kk) = (column(|e| e.source), column(|e| e.target), column(|e| e.patch));
         let (ii, jj, kk) = (ii.as_slice(), jj.as_slice(), kk.as_slice());
         let (ix, jx) = neighbors(kk, jj)?;
         let last = ii.len() as i64 - 1;
@@ -653,8 +647,8 @@ mod tests {
     fn edge_graphs_match_the_python_fixtures() {
         for case in ["update0", "update1", "update2"] {
             let load = |name: &str| npy_i64(&format!("{case}_{name}.npy"));
-            let edges = |name: &str| -> Vec<usize> { load(name).iter().map(|&v| v as usize).collect() };
-            let graph = EdgeGraph::from_edges(&edges("ii"), &edges("jj"), &edges("kk")).unwrap();
+            let edges = Edge::from_columns(&load("ii"), &load("jj"), &load("kk")).unwrap();
+            let graph = EdgeGraph::from_edges(&edges).unwrap();
             assert_eq!(graph.ix(), load("ix").as_slice(), "{case} ix");
             assert_eq!(graph.jx(), load("jx").as_slice(), "{case} jx");
             assert_eq!(graph.ix_mask(), npy_f32(&format!("{case}_ix_mask.npy")));
@@ -682,11 +676,14 @@ mod tests {
 
     #[test]
     fn lonely_edges_point_at_the_last_row_with_a_zero_mask() {
-        let graph = EdgeGraph::from_edges(&[0, 1, 2], &[1, 2, 0], &[0, 5, 9]).unwrap();
+        let edges = Edge::from_columns(&[0, 1, 2], &[1, 2, 0], &[0, 5, 9]).unwrap();
+        let graph = EdgeGraph::from_edges(&edges).unwrap();
         assert_eq!(graph.ix(), &[2, 2, 2]);
         assert_eq!(graph.ix_mask(), &[0.0; 3]);
         assert_eq!(graph.kk().group(), &[0, 1, 2]);
-        assert!(EdgeGraph::from_edges(&[0, 1], &[1], &[0, 1]).is_err());
+        assert!(EdgeGraph::from_edges(&[]).is_err());
+        assert!(Edge::from_columns(&[0, 1], &[1], &[0, 1]).is_err());
+        assert!(Edge::from_columns(&[0], &[-1], &[0]).is_err());
     }
 
     #[test]
@@ -723,7 +720,8 @@ mod tests {
 
     #[test]
     fn update_input_checks_every_row_count() {
-        let graph = EdgeGraph::from_edges(&[0, 0], &[1, 2], &[0, 0]).unwrap();
+        let edges = Edge::from_columns(&[0, 0], &[1, 2], &[0, 0]).unwrap();
+        let graph = EdgeGraph::from_edges(&edges).unwrap();
         let net = vec![0.0; 2 * HIDDEN_DIM];
         let corr = vec![0.0; 2 * CORR_DIM];
         let good = UpdateInput {

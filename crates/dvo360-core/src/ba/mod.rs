@@ -54,6 +54,40 @@ pub struct Edge {
     pub patch: u32,
 }
 
+impl Edge {
+    /// Edges from the reference's three index columns `ii` (source), `jj` (target) and `kk` (patch), as the
+    /// Python side and the fixtures store them. Fails when the lengths differ or an index is negative or does
+    /// not fit 32 bits.
+    pub fn from_columns(ii: &[i64], jj: &[i64], kk: &[i64]) -> Result<Vec<Self>> {
+        for (what, len) in [("edge jj", jj.len()), ("edge kk", kk.len())] {
+            if len != ii.len() {
+                return Err(Error::LengthMismatch {
+                    what,
+                    expected: ii.len(),
+                    found: len,
+                });
+            }
+        }
+        let index = |edge: usize, field: &'static str, value: i64| {
+            u32::try_from(value).map_err(|_| Error::EdgeOutOfRange {
+                edge,
+                field,
+                index: usize::try_from(value).unwrap_or(usize::MAX),
+                len: u32::MAX as usize,
+            })
+        };
+        (0..ii.len())
+            .map(|e| {
+                Ok(Self {
+                    source: index(e, "source", ii[e])?,
+                    target: index(e, "target", jj[e])?,
+                    patch: index(e, "patch", kk[e])?,
+                })
+            })
+            .collect()
+    }
+}
+
 /// The poses `[t0, t1)` that the optimisation may move; all others are held fixed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PoseWindow {

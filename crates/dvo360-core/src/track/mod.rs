@@ -4,7 +4,11 @@
 //! - [`features`], [`patchify`], [`correlation`], [`graph`]: feature pyramids, patch selection, the
 //!   correlation of §5.2, the patch graph with its hidden states.
 //! - [`Tracker`]: frames in ([`Tracker::push`]), a pose for every frame out ([`Tracker::finish`]), through a
-//!   [`crate::net::Networks`] implementation and the bundle adjustment of [`crate::ba`].
+//!   [`crate::net::Networks`] implementation and the bundle adjustment of [`crate::ba`]. It calls one stage
+//!   after another, each a module that owns its state: `feature_buffer` (the slot ring), `keyframes` (poses,
+//!   patches, culling, retirement), `motion` (prediction, probe, flow magnitude), `update` (correlation and the
+//!   update operator's targets and weights), `optimize` (window, BA call, rollback), `poses` (a pose for every
+//!   frame) and `stats`.
 //!
 //! Where the loop deliberately departs from the reference, the faithful behaviour stays selectable:
 //! [`FeatureBuffer::Reference`] keeps the 32-slot ring whose old edges read other frames' features,
@@ -16,13 +20,22 @@
 mod config;
 mod config_toml;
 pub mod correlation;
+mod feature_buffer;
 pub mod features;
 pub mod graph;
+mod keyframes;
+mod motion;
+mod optimize;
 pub mod patchify;
+mod poses;
+mod stats;
 mod tracker;
+mod update;
 
 pub use config::{
     CorrelationMode, FIELDS, FeatureBuffer, FlowThresholds, MotionModel, PRESETS, PatchSelection,
     REFERENCE_FEATURE_WIDTH, RejectedFrames, TrackConfig,
 };
-pub use tracker::{FrameOutcome, LOW_CONFIDENCE, Timings, TrackResult, TrackStats, Tracker};
+pub use keyframes::ColouredPoint;
+pub use stats::{LOW_CONFIDENCE, Timings, TrackStats};
+pub use tracker::{FrameOutcome, TrackResult, Tracker};

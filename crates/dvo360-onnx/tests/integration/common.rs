@@ -64,12 +64,12 @@ pub fn f32s(name: &str) -> (Vec<usize>, Vec<f32>) {
     (npy.shape, values)
 }
 
-pub fn usizes(name: &str) -> Vec<usize> {
+pub fn i64s(name: &str) -> Vec<i64> {
     let npy = read_npy(&data().join(name));
     assert_eq!(npy.descr, "<i8", "{name}");
     npy.raw
         .chunks_exact(8)
-        .map(|c| usize::try_from(i64::from_le_bytes(c.try_into().unwrap())).unwrap())
+        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
         .collect()
 }
 

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use dvo360_core::ba::Edge;
 use dvo360_core::net::{
     EdgeGraph, FeatureMaps, FrameRgb, HIDDEN_DIM, ModelDims, Networks, UpdateInput, UpdateOutput,
 };
@@ -15,7 +16,7 @@ use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer
 use dvo360_core::track::{TrackConfig, Tracker};
 use dvo360_onnx::{ActiveProvider, OnnxNetworks};
 
-use crate::common::{bytes_u8, config, f32s, relative_error, root, usizes};
+use crate::common::{bytes_u8, config, f32s, i64s, relative_error, root};
 
 const TOLERANCE: f32 = 1e-5;
 const CASES: [&str; 3] = ["update0", "update1", "update2"];
@@ -64,8 +65,9 @@ fn check_model(dir: &Path, outputs: &str, dims: ModelDims) {
 
     let mut out = UpdateOutput::default();
     for case in CASES {
-        let edges = |name: &str| usizes(&format!("{case}_{name}.npy"));
-        let graph = EdgeGraph::from_edges(&edges("ii"), &edges("jj"), &edges("kk")).unwrap();
+        let column = |name: &str| i64s(&format!("{case}_{name}.npy"));
+        let edges = Edge::from_columns(&column("ii"), &column("jj"), &column("kk")).unwrap();
+        let graph = EdgeGraph::from_edges(&edges).unwrap();
         let (_, net) = f32s(&format!("{case}_net.npy"));
         let (_, inp) = f32s(&format!("{case}_inp.npy"));
         let (net, inp) = (

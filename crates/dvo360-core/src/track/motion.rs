@@ -1,0 +1,138 @@
+//! How far the camera moved: the pose prediction of a new frame (spec §7.8), the flow magnitude that culls
+//! keyframes (§7.7) and the motion probe that rejects frames before initialisation (§7.3 step 6).
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::config::{MotionModel, TrackConfig};
+use super::correlation::PATCH;
+use super::graph::PatchGraph;
+use super::keyframes::Keyframes;
+use crate::ba::ResidualMode;
+use crate::camera::{FEATURE_STRIDE, Intrinsics, RangeGuard};
+use crate::lie::Se3;
+
+/// The predicted pose of the next keyframe from the live ones: the identity for the first two, then the
+/// configuration's motion model; the last pose if the prediction is not finite.
+#[must_use]
+pub(super) fn predict(poses: &[Se3], config: &TrackConfig) -> Se3 {
+    let n = poses.len();
+    if n <= 1 {
+        return Se3::identity();
+    }
+    let (p1, p2) = (poses[n - 1], poses[n - 2]);
+    let predicted = match config.motion_model {
+        MotionModel::Constant => p1,
+        MotionModel::DampedLinear => Se3::exp(&((p1 * p2.inverse()).log() * config.motion_damping)) * p1,
+    };
+    if predicted.to_array().iter().all(|v| v.is_finite()) {
+        predicted
+    } else {
+        p1
+    }
+}
+
+/// A flow threshold of the configuration in feature pixels of an input `width` pixels wide
+/// ([`TrackConfig::flow_thresholds`]).
+#[must_use]
+pub(super) fn flow_threshold(config: &TrackConfig, width: usize, threshold: f64) -> f64 {
+    threshold * config.flow_threshold_scale(width / FEATURE_STRIDE)
+}
+
+/// The motion probe's statistic: the median length of the update's `(x, y)` corrections (non-finite ones
+/// count as 0), interpolated like `torch.quantile`.
+#[must_use]
+pub(super) fn probe_statistic(delta: &[f32]) -> f64 {
+    let mut norms: Vec<f64> = delta
+        .chunks_exact(2)
+        .map(|d| f64::from(d[0]).hypot(f64::from(d[1])))
+        .map(|v| if v.is_finite() { v } else { 0.0 })
+        .collect();
+    norms.sort_by(f64::total_cmp);
+    quantile(&norms, 0.5)
+}
+
+/// Mean flow magnitude (§7.7) over the nine pixels of every edge `a → b`: half the flow of the full relative
+/// motion, half that of its translation alone; `None` without such edges.
+#[must_use]
+pub(super) fn flow_magnitude(
+    keyframes: &Keyframes,
+    graph: &PatchGraph,
+    intrinsics: &Intrinsics,
+    mode: ResidualMode,
+    a: usize,
+    b: usize,
+) -> Option<f64> {
+    const BETA: f64 = 0.5;
+    let g = keyframes.pose(b) * keyframes.pose(a).inverse();
+    let g_translation = Se3::new(UnitQuaternion::identity(), g.translation);
+    let wrap = mode == ResidualMode::SeamAware;
+    let project = |v: &Vector3<f64>| intrinsics.project(v, RangeGuard::REPROJECTION).pixel;
+    let (mut sum, mut count) = (0.0, 0usize);
+    for e in graph.edges() {
+        if e.source as usize != a || e.target as usize != b {
+            continue;
+        }
+        let patch = keyframes.patch(e.patch as usize);
+        for p in 0..PATCH {
+            for q in 0..PATCH {
+                let (x, y) = (patch.x + q as f64 - 1.0, patch.y + p as f64 - 1.0);
+                let point = intrinsics.backproject(x, y, patch.inverse_range);
+                let here = project(&point);
+                let dist = |there: [f64; 2]| {
+                    let dx = there[0] - here[0];
+                    let dx = if wrap { intrinsics.wrap_dx(dx) } else { dx };
+                    dx.hypot(there[1] - here[1])
+                };
+                let flow = BETA * dist(project(&g.act(&point)))
+                    + (1.0 - BETA) * dist(project(&g_translation.act(&point)));
+                sum += flow;
+                count += 1;
+            }
+        }
+    }
+    (count > 0).then(|| sum / count as f64)
+}
+
+/// Linearly interpolated quantile of sorted values (`torch.quantile`).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let pos = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantile_interpolates_like_torch() {
+        assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0], 0.5), 2.5);
+        assert_eq!(quantile(&[1.0, 2.0, 3.0], 0.5), 2.0);
+        assert_eq!(quantile(&[], 0.5), 0.0);
+    }
+
+    #[test]
+    fn the_probe_reads_the_median_correction_and_ignores_non_finite_ones() {
+        // Lengths 5, 0 (NaN), 1, 2: sorted 0 1 2 5, median 1.5.
+        let delta = [3.0, 4.0, f32::NAN, 1.0, 0.0, 1.0, 2.0, 0.0];
+        assert_eq!(probe_statistic(&delta), 1.5);
+    }
+
+    #[test]
+    fn prediction_extrapolates_damped_and_falls_back_to_the_last_pose() {
+        let mut config = TrackConfig::default();
+        config.motion_model = MotionModel::DampedLinear;
+        config.motion_damping = 0.5;
+        assert_eq!(predict(&[], &config), Se3::identity());
+        let step = Se3::exp(&nalgebra::Vector6::new(0.2, 0.0, 0.0, 0.0, 0.0, 0.0));
+        let poses = [Se3::identity(), step];
+        let predicted = predict(&poses, &config);
+        let half = Se3::exp(&nalgebra::Vector6::new(0.3, 0.0, 0.0, 0.0, 0.0, 0.0));
+        assert!((predicted.translation - half.translation).norm() < 1e-12);
+        config.motion_model = MotionModel::Constant;
+        assert_eq!(predict(&poses, &config), step);
+    }
+}

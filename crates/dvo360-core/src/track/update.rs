@@ -1,0 +1,147 @@
+//! The update of spec §7.4 up to the bundle adjustment: reproject every edge's patch, correlate it with its
+//! target frame's features (§5), run the update operator (§6) and turn its corrections and confidences into
+//! the targets and weights the optimisation fits.
+
+use super::config::CorrelationMode;
+use super::correlation::{CORR_DIM, CorrEdge, PATCH_PIXELS, correlate};
+use super::feature_buffer::FeatureRing;
+use super::keyframes::Keyframes;
+use crate::ba::Edge;
+use crate::camera::Intrinsics;
+use crate::net::{EdgeGraph, ModelDims, Networks, UpdateInput, UpdateOutput};
+use crate::{Error, Result};
+
+/// The update stage's buffers, reused across updates: one row per edge of the last update.
+#[derive(Default)]
+pub(super) struct UpdateStage {
+    /// Reprojections of each edge's nine patch pixels into its target frame.
+    coords: Vec<[[f32; 2]; PATCH_PIXELS]>,
+    /// `[E, CORR_DIM]` correlation features.
+    corr: Vec<f32>,
+    /// `[E, imap]` context vectors of each edge's patch.
+    inp: Vec<f32>,
+    outputs: UpdateOutput,
+    /// Target pixel of each edge's patch centre (feature pixels).
+    targets: Vec<[f64; 2]>,
+    /// Confidence of each edge per axis.
+    weights: Vec<[f64; 2]>,
+}
+
+/// What the stage reads to correlate edges.
+pub(super) struct Sources<'a> {
+    pub keyframes: &'a Keyframes,
+    pub features: &'a FeatureRing,
+    pub intrinsics: &'a Intrinsics,
+    pub mode: CorrelationMode,
+}
+
+impl UpdateStage {
+    /// Reprojects and correlates `edges` (global keyframe and patch numbers) and gathers their patches'
+    /// context vectors.
+    pub(super) fn correlate(&mut self, edges: &[Edge], sources: &Sources<'_>) -> Result<()> {
+        let coords = &mut self.coords;
+        coords.clear();
+        coords.extend(edges.iter().map(|e| {
+            let (i, j, k) = (e.source as usize, e.target as usize, e.patch as usize);
+            sources.keyframes.reproject(sources.intrinsics, i, j, k)
+        }));
+        let corr_edges: Vec<CorrEdge<'_>> = edges
+            .iter()
+            .zip(coords.iter())
+            .map(|(e, coords)| CorrEdge {
+                patch: sources.features.patch(e.source as usize, e.patch as usize),
+                frame: sources.features.pyramid(e.target as usize),
+                coords,
+            })
+            .collect();
+        self.corr.clear();
+        self.corr.resize(edges.len() * CORR_DIM, 0.0);
+        let correlated = correlate(&corr_edges, sources.mode, &mut self.corr);
+        self.inp.clear();
+        for e in edges {
+            let context = sources.features.context(e.source as usize, e.patch as usize);
+            self.inp.extend_from_slice(context);
+        }
+        correlated
+    }
+
+    /// Runs the update operator on the correlated edges with hidden states `net` and their `structure`, and
+    /// checks that every output has one row per edge.
+    pub(super) fn run<N: Networks>(
+        &mut self,
+        networks: &mut N,
+        net: &[f32],
+        structure: &EdgeGraph,
+        dims: ModelDims,
+    ) -> Result<&UpdateOutput> {
+        let inputs = UpdateInput {
+            net,
+            inp: &self.inp,
+            corr: &self.corr,
+            graph: structure,
+        };
+        networks
+            .update(&inputs, &mut self.outputs)
+            .map_err(network_error)?;
+        check_outputs(&self.outputs, structure.edges(), dims)?;
+        Ok(&self.outputs)
+    }
+
+    /// The targets and weights of the last update: each edge's patch centre reprojection moved by the
+    /// operator's correction, weighted by its confidence. An edge with a non-finite output gets target
+    /// `(0, 0)` and weight 0, so it has no say in the optimisation.
+    pub(super) fn fit_targets(&mut self) {
+        let centre = PATCH_PIXELS / 2;
+        self.targets.clear();
+        self.weights.clear();
+        let outputs = &self.outputs;
+        for (e, coords) in self.coords.iter().enumerate() {
+            let c = coords[centre];
+            let (dx, dy) = (outputs.delta[2 * e], outputs.delta[2 * e + 1]);
+            let (wx, wy) = (outputs.weight[2 * e], outputs.weight[2 * e + 1]);
+            let target = [f64::from(c[0] + dx), f64::from(c[1] + dy)];
+            let finite = target.iter().all(|v| v.is_finite()) && wx.is_finite() && wy.is_finite();
+            self.targets.push(if finite { target } else { [0.0, 0.0] });
+            self.weights.push(if finite {
+                [f64::from(wx), f64::from(wy)]
+            } else {
+                [0.0, 0.0]
+            });
+        }
+    }
+
+    /// Target pixel of each edge of the last update.
+    pub(super) fn targets(&self) -> &[[f64; 2]] {
+        &self.targets
+    }
+
+    /// Per-axis confidence of each edge of the last update.
+    pub(super) fn weights(&self) -> &[[f64; 2]] {
+        &self.weights
+    }
+}
+
+/// A network failure as the tracker reports it.
+pub(super) fn network_error(error: impl std::error::Error) -> Error {
+    Error::Backend {
+        backend: "networks",
+        message: error.to_string(),
+    }
+}
+
+fn check_outputs(outputs: &UpdateOutput, edges: usize, dims: ModelDims) -> Result<()> {
+    for (what, len, expected) in [
+        ("update output net", outputs.net.len(), edges * dims.hidden),
+        ("update output delta", outputs.delta.len(), edges * 2),
+        ("update output weight", outputs.weight.len(), edges * 2),
+    ] {
+        if len != expected {
+            return Err(Error::LengthMismatch {
+                what,
+                expected,
+                found: len,
+            });
+        }
+    }
+    Ok(())
+}
