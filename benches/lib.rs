@@ -1,6 +1,6 @@
 //! Shared set-up for the dvo360 benchmarks (see `README.md` in this folder).
 
-use dvo360_core::synthetic::{BaProblemData, BaSpec};
+use dvo360_synth::synthetic::{BaProblemData, BaSpec};
 
 /// Bundle-adjustment problem sizes `(edges, patches per frame)`: a fast-config-sized graph, a mid-sized one
 /// and the default config's steady state (about 45 k edges with 96 patches per frame and lifetime 13).

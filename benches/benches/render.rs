@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use dvo360_benches::{criterion_config, smoke};
-use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
+use dvo360_synth::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 
 /// Frames of the motion cycled through: five seconds at 30 frames/s.
 const VIEWS: usize = 150;

@@ -13,15 +13,14 @@
 //!   [`ba::ResidualMode::Reference`] and a seam-aware [`ba::ResidualMode::SeamAware`] mode.
 //! - [`net`]: the [`net::Networks`] trait (frame encoder and update operator) and the graph inputs of the update.
 //! - [`track`]: the odometry loop: patches, correlation, patch graph, keyframes, a pose for every frame.
-//! - [`synthetic`]: seeded problems with exact ground truth for tests and benchmarks.
-//! - [`render`]: synthetic 360° sequences — ray-cast equirectangular frames of procedural scenes with
-//!   inverse-range maps and ground-truth motions.
+//! - [`synthetic`]: the seeded generator and random Lie group elements for tests and benchmarks.
 //! - [`trajectory`]: timestamped `world_from_cam` trajectories; TUM and EuRoC CSV parsing, TUM and KITTI
 //!   formatting, on streams and strings (the caller opens files).
 //! - [`eval`]: ATE and RPE against ground truth as evo computes them — timestamp association, Umeyama
 //!   alignment (Sim(3), SE(3) or none), statistics and a JSON report.
 //!
-//! This crate does no I/O and depends on no GPU, Python or CLI crate.
+//! Rendered 360° sequences and synthetic bundle-adjustment problems with exact ground truth are in the
+//! `dvo360-synth` crate. This crate does no I/O and depends on no GPU, Python or CLI crate.
 
 #![deny(missing_docs)]
 
@@ -31,7 +30,6 @@ mod error;
 pub mod eval;
 pub mod lie;
 pub mod net;
-pub mod render;
 pub mod synthetic;
 pub mod track;
 pub mod trajectory;

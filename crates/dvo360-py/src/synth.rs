@@ -1,7 +1,7 @@
 //! `synth.render`: rendered 360° sequences with ground truth, as numpy arrays.
 
 use dvo360_core::lie::Se3;
-use dvo360_core::render::{
+use dvo360_synth::render::{
     Exposure, MotionBlur, MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind,
 };
 use numpy::{PyArray1, PyArray2, PyArrayMethods};

@@ -10,12 +10,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use dvo360_core::render::{
+use dvo360_core::trajectory::{Trajectory, tum};
+use dvo360_io::{VideoCodec, VideoWriter};
+use dvo360_synth::render::{
     Exposure, Frame, Motion, MotionBlur, MotionKind, ProceduralMotion, RenderSettings, Renderer,
     SampledMotion, Scene, SceneKind,
 };
-use dvo360_core::trajectory::{Trajectory, tum};
-use dvo360_io::{VideoCodec, VideoWriter};
 
 /// Frames rendered when neither `--frames` nor a motion file says how many.
 const DEFAULT_FRAMES: usize = 150;

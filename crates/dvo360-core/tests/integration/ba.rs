@@ -9,7 +9,7 @@ use dvo360_core::ba::{
     BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, PatchColumns, PoseWindow,
     ResidualMode, linearize_edge, residual::RelativePose,
 };
-use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
+use dvo360_synth::synthetic::{BaProblemData, BaSpec, pose_error};
 use faer::Par;
 
 struct Outcome {

@@ -7,10 +7,10 @@
 use dvo360_core::eval::{EvalOptions, evaluate};
 use dvo360_core::lie::Se3;
 use dvo360_core::net::{CORR_DIM, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
-use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 use dvo360_core::track::correlation::{WINDOW, corr_index};
 use dvo360_core::track::{FeatureBuffer, FlowThresholds, FrameOutcome, RejectedFrames, TrackConfig, Tracker};
 use dvo360_core::trajectory::Trajectory;
+use dvo360_synth::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 
 /// Descriptor side.
 const SIDE: usize = 7;

@@ -11,8 +11,8 @@ use dvo360_core::ba::{
     BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations, Observations, PatchColumns,
     PoseWindow, ResidualMode, ResidualParams,
 };
-use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
 use dvo360_gpu::GpuAssembly;
+use dvo360_synth::synthetic::{BaProblemData, BaSpec, pose_error};
 use faer::Par;
 
 fn dense(system: &NormalEquations) -> (Vec<f64>, Vec<f64>, usize) {

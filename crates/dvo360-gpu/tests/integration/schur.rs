@@ -13,8 +13,8 @@ use dvo360_core::ba::{
     PatchColumns, PoseWindow, ReducedSystem, ResidualMode, ResidualParams, retract,
 };
 use dvo360_core::lie::Se3;
-use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
 use dvo360_gpu::GpuAssembly;
+use dvo360_synth::synthetic::{BaProblemData, BaSpec, pose_error};
 use faer::Par;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};

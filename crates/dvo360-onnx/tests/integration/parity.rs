@@ -11,9 +11,9 @@ use std::sync::OnceLock;
 use dvo360_core::net::{
     EdgeGraph, FeatureMaps, FrameRgb, HIDDEN_DIM, ModelDims, Networks, UpdateInput, UpdateOutput,
 };
-use dvo360_core::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 use dvo360_core::track::{TrackConfig, Tracker};
 use dvo360_onnx::{ActiveProvider, OnnxNetworks};
+use dvo360_synth::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 
 use crate::common::{bytes_u8, config, f32s, relative_error, root, usizes};
 

@@ -1,5 +1,9 @@
 //! The renderer: settings checked once, bearing tables, and per frame the poses it is traced at.
 
+use dvo360_core::camera::Intrinsics;
+use dvo360_core::lie::Se3;
+use dvo360_core::synthetic::rng;
+use dvo360_core::{Error, Result};
 use rand::RngExt;
 
 use super::cull::{TILE, TileLists};
@@ -8,10 +12,6 @@ use super::motion::Motion;
 use super::raycast::{Bearings, Pass, resolved, sampled};
 use super::scene::Scene;
 use super::{Exposure, RenderSettings};
-use crate::camera::Intrinsics;
-use crate::lie::Se3;
-use crate::synthetic::rng;
-use crate::{Error, Result};
 
 /// A rendered frame.
 #[derive(Clone, Debug, PartialEq)]

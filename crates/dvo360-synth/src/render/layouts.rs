@@ -3,13 +3,13 @@
 //! Every obstacle that reaches below [`HEADROOM`] keeps [`CLEARANCE`] metres (horizontally) from the walk
 //! loop, so the procedural motions, whose sideways sway stays well inside it, never pass through geometry.
 
+use dvo360_core::synthetic::rng;
 use rand::RngExt;
 use rand::rngs::StdRng;
 
 use super::geometry::{Shape, V3};
 use super::scene::{Scene, SceneKind, WalkLoop};
 use super::texture::{Material, Role, Sky};
-use crate::synthetic::rng;
 
 /// Horizontal distance every low obstacle keeps from the walk loop, metres.
 pub(crate) const CLEARANCE: f64 = 0.9;

@@ -5,13 +5,13 @@ use std::f64::consts::TAU;
 use std::fmt;
 use std::str::FromStr;
 
+use dvo360_core::lie::Se3;
+use dvo360_core::synthetic::rng;
+use dvo360_core::{Error, Result};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::RngExt;
 
 use super::scene::{Scene, WalkLoop};
-use crate::lie::Se3;
-use crate::synthetic::rng;
-use crate::{Error, Result};
 
 /// A camera pose for every instant.
 pub trait Motion: Sync {

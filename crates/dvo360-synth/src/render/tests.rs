@@ -13,13 +13,13 @@
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
+use dvo360_core::camera::{Intrinsics, RangeGuard, wrap_longitude_px};
+use dvo360_core::lie::Se3;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::geometry::{Shape, V3};
 use super::texture::Material;
 use super::*;
-use crate::camera::{Intrinsics, RangeGuard, wrap_longitude_px};
-use crate::lie::Se3;
 
 const UNGUARDED: RangeGuard = RangeGuard::Clamp { min_range: 0.0 };
 

@@ -5,10 +5,10 @@
 
 use std::f64::consts::FRAC_PI_2;
 
+use dvo360_core::camera::{Intrinsics, bearing_to_angles};
 use nalgebra::{Matrix3, Vector3};
 
 use super::scene::Scene;
-use crate::camera::{Intrinsics, bearing_to_angles};
 
 /// Side of a culling tile in pixels; image sizes are multiples of it.
 pub(crate) const TILE: usize = 16;

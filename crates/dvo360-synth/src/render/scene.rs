@@ -4,11 +4,11 @@ use std::f64::consts::PI;
 use std::fmt;
 use std::str::FromStr;
 
+use dvo360_core::{Error, Result};
 use nalgebra::{Vector2, Vector3};
 
 use super::geometry::{Shape, V3};
 use super::texture::{Material, Sky};
-use crate::{Error, Result};
 
 /// The procedural scenes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

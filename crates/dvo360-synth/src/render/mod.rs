@@ -20,9 +20,9 @@
 //! **World frame.** Axes as the camera's at identity: `x` right, `y` down, `z` forward; the ground is
 //! `y = 0`, so heights above it are negative `y`. Poses are `world_from_cam`.
 //!
-//! [`Intrinsics::equirect`]: crate::camera::Intrinsics::equirect
-//! [`Intrinsics::pixel_to_bearing`]: crate::camera::Intrinsics::pixel_to_bearing
-//! [`Intrinsics::project`]: crate::camera::Intrinsics::project
+//! [`Intrinsics::equirect`]: dvo360_core::camera::Intrinsics::equirect
+//! [`Intrinsics::pixel_to_bearing`]: dvo360_core::camera::Intrinsics::pixel_to_bearing
+//! [`Intrinsics::project`]: dvo360_core::camera::Intrinsics::project
 
 mod cull;
 mod geometry;
