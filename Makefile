@@ -7,9 +7,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 # The Rust side loads onnxruntime from the wheel installed in .venv (see scripts/setup-python.sh).
 export ORT_DYLIB_PATH ?= $(CURDIR)/$(VENV)/ort/libonnxruntime.so
-# Names that must never appear in dvo360-core's dependency tree: it stays free of GPU, Python, CLI and
-# runtime-loading crates.
+# Names that must never appear in the dependency trees of dvo360-core and of dvo360-synth (the renderer on top
+# of it): they stay free of GPU, Python, CLI and runtime-loading crates.
 CORE_DENIED := wgpu|naga|pyo3|clap|anyhow|ort|ffmpeg|image|criterion
+LAYERED_CRATES := dvo360-core dvo360-synth
 
 .PHONY: help setup setup-system setup-python build demo test lint test-rust test-python check-layers bench train train-again clean
 
@@ -75,9 +76,13 @@ lint: setup
 	cargo clippy --workspace --all-targets --locked -- -D warnings
 
 check-layers:
-	@if cargo tree -p dvo360-core -e normal --prefix none | grep -E "^($(CORE_DENIED)) " ; then \
-		echo "dvo360-core must not depend on the crates above" >&2; exit 1; \
-	else echo "check-layers: dvo360-core is free of $(CORE_DENIED)"; fi
+	@for crate in $(LAYERED_CRATES); do \
+		deps=$$(cargo tree -p $$crate -e normal --prefix none) || exit 1; \
+		if grep -E "^($(CORE_DENIED)) " <<< "$$deps"; then \
+			echo "check-layers: $$crate must not depend on the crates above" >&2; exit 1; \
+		fi; \
+		echo "check-layers: $$crate is free of $(CORE_DENIED)"; \
+	done
 
 test-rust: setup
 	cargo test --workspace --locked
