@@ -1,6 +1,8 @@
 //! Shared set-up for the dvo360 benchmarks (see `README.md` in this folder).
 
+use dvo360_core::ba::{AssemblyInput, PatchColumns, PoseWindow, ResidualParams};
 use dvo360_core::synthetic::{BaProblemData, BaSpec};
+use faer::Par;
 
 /// Bundle-adjustment problem sizes `(edges, patches per frame)`: a fast-config-sized graph, a mid-sized one
 /// and the default config's steady state (about 45 k edges with 96 patches per frame and lifetime 13).
@@ -30,6 +32,31 @@ pub fn ba_problem(edges: usize, patches_per_frame: usize) -> BaProblemData {
         max_edges: edges,
         seed: 2024,
         ..BaSpec::default()
+    })
+}
+
+/// Runs `f` on the assembly input of [`ba_problem`]`(edges, patches_per_frame)`, perturbed, with the last
+/// [`FREE_POSES`] poses free, the default residual and parallelism `par`.
+pub fn with_assembly_input<R>(
+    edges: usize,
+    patches_per_frame: usize,
+    par: Par,
+    f: impl FnOnce(&AssemblyInput<'_>) -> R,
+) -> R {
+    let data = ba_problem(edges, patches_per_frame);
+    let (poses, patches) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
+    let residual = ResidualParams::default();
+    let mut columns = PatchColumns::default();
+    columns.rebuild(&data.edges, patches.len());
+    f(&AssemblyInput {
+        problem: data.observations().with_state(&data.intrinsics, &poses, &patches),
+        window: PoseWindow {
+            t0: FRAMES - FREE_POSES,
+            t1: FRAMES,
+        },
+        residual: &residual,
+        columns: &columns,
+        par,
     })
 }
 

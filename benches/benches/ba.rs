@@ -5,11 +5,10 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use dvo360_benches::{BA_SIZES, FRAMES, FREE_POSES, ba_problem, criterion_config, smoke};
-use dvo360_core::ba::{
-    BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns, PoseWindow,
-    ResidualParams,
+use dvo360_benches::{
+    BA_SIZES, FRAMES, FREE_POSES, ba_problem, criterion_config, smoke, with_assembly_input,
 };
+use dvo360_core::ba::{BaParams, BundleAdjuster, CpuAssembly, HessianAssembly, NormalEquations};
 use faer::Par;
 
 fn sizes() -> &'static [(usize, usize)] {
@@ -54,23 +53,13 @@ fn ba_call_with(c: &mut Criterion, name: &str, par: Par) {
 
 fn assembly(c: &mut Criterion) {
     let mut group = c.benchmark_group("ba_assembly");
+    let mut cpu = CpuAssembly::new();
     for &(edges, m) in sizes() {
-        let data = ba_problem(edges, m);
-        let (poses, patches) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
-        let problem = data.observations().with_state(&data.intrinsics, &poses, &patches);
-        let window = PoseWindow {
-            t0: FRAMES - FREE_POSES,
-            t1: FRAMES,
-        };
-        let residual = ResidualParams::default();
-        let mut columns = PatchColumns::default();
-        columns.rebuild(&data.edges, patches.len());
-        let mut system = NormalEquations::default();
-        let mut cpu = CpuAssembly::new();
-        group.throughput(Throughput::Elements(edges as u64));
-        group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
-            b.iter(|| {
-                black_box(cpu.linearize(&problem, window, &residual, &columns, Par::rayon(0), &mut system))
+        with_assembly_input(edges, m, Par::rayon(0), |input| {
+            let mut system = NormalEquations::default();
+            group.throughput(Throughput::Elements(edges as u64));
+            group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
+                b.iter(|| black_box(cpu.linearize(input, &mut system)));
             });
         });
     }

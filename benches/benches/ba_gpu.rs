@@ -11,10 +11,12 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use dvo360_benches::{BA_SIZES, FRAMES, FREE_POSES, ba_problem, criterion_config, smoke};
+use dvo360_benches::{
+    BA_SIZES, FRAMES, FREE_POSES, ba_problem, criterion_config, smoke, with_assembly_input,
+};
 use dvo360_core::ba::{
-    BaParams, BaProblem, BundleAdjuster, CostSummary, CpuAssembly, HessianAssembly, NormalEquations,
-    PatchColumns, PoseWindow, ReducedSystem, ResidualParams,
+    AssemblyInput, BaParams, BundleAdjuster, CostSummary, CpuAssembly, HessianAssembly, NormalEquations,
+    ReducedSystem,
 };
 use dvo360_gpu::{AdapterChoice, GpuAssembly, GpuContext};
 use faer::Par;
@@ -45,24 +47,18 @@ fn assembly(c: &mut Criterion) {
     let mut gpu = GpuAssembly::new(context);
     let mut cpu = CpuAssembly::new();
     for &(edges, m) in sizes() {
-        let data = ba_problem(edges, m);
-        let (poses, patches) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
-        let problem = data.observations().with_state(&data.intrinsics, &poses, &patches);
-        let window = PoseWindow {
-            t0: FRAMES - FREE_POSES,
-            t1: FRAMES,
-        };
-        let residual = ResidualParams::default();
-        let mut columns = PatchColumns::default();
-        columns.rebuild(&data.edges, patches.len());
-        let mut system = NormalEquations::default();
-        group.throughput(Throughput::Elements(edges as u64));
-        group.bench_with_input(BenchmarkId::new("gpu", edges), &edges, |b, _| {
-            b.iter(|| black_box(gpu.linearize(&problem, window, &residual, &columns, Par::Seq, &mut system)));
-        });
-        group.bench_with_input(BenchmarkId::new("cpu", edges), &edges, |b, _| {
-            b.iter(|| {
-                black_box(cpu.linearize(&problem, window, &residual, &columns, Par::rayon(0), &mut system))
+        with_assembly_input(edges, m, Par::Seq, |on_gpu| {
+            let on_cpu = AssemblyInput {
+                par: Par::rayon(0),
+                ..*on_gpu
+            };
+            let mut system = NormalEquations::default();
+            group.throughput(Throughput::Elements(edges as u64));
+            group.bench_with_input(BenchmarkId::new("gpu", edges), &edges, |b, _| {
+                b.iter(|| black_box(gpu.linearize(on_gpu, &mut system)));
+            });
+            group.bench_with_input(BenchmarkId::new("cpu", edges), &edges, |b, _| {
+                b.iter(|| black_box(cpu.linearize(&on_cpu, &mut system)));
             });
         });
     }
@@ -76,38 +72,23 @@ fn reduction(c: &mut Criterion) {
     let mut cpu = CpuAssembly::new();
     let depth_damping = 1e-4;
     for &(edges, m) in sizes() {
-        let data = ba_problem(edges, m);
-        let (poses, patches) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
-        let problem = data.observations().with_state(&data.intrinsics, &poses, &patches);
-        let window = PoseWindow {
-            t0: FRAMES - FREE_POSES,
-            t1: FRAMES,
-        };
-        let residual = ResidualParams::default();
-        let mut columns = PatchColumns::default();
-        columns.rebuild(&data.edges, patches.len());
-        let mut system = NormalEquations::default();
-        let mut reduced = ReducedSystem::default();
-        group.throughput(Throughput::Elements(edges as u64));
-        group.bench_with_input(BenchmarkId::new("gpu", edges), &edges, |b, _| {
-            b.iter(|| {
-                black_box(gpu.reduce(
-                    &problem,
-                    window,
-                    &residual,
-                    &columns,
-                    Par::Seq,
-                    depth_damping,
-                    &mut reduced,
-                ))
+        with_assembly_input(edges, m, Par::Seq, |on_gpu| {
+            let on_cpu = AssemblyInput {
+                par: Par::rayon(0),
+                ..*on_gpu
+            };
+            let mut system = NormalEquations::default();
+            let mut reduced = ReducedSystem::default();
+            group.throughput(Throughput::Elements(edges as u64));
+            group.bench_with_input(BenchmarkId::new("gpu", edges), &edges, |b, _| {
+                b.iter(|| black_box(gpu.reduce(on_gpu, depth_damping, &mut reduced)));
             });
-        });
-        group.bench_with_input(BenchmarkId::new("cpu", edges), &edges, |b, _| {
-            b.iter(|| {
-                let linearized =
-                    cpu.linearize(&problem, window, &residual, &columns, Par::rayon(0), &mut system);
-                reduced.reduce(&system, depth_damping);
-                black_box(linearized)
+            group.bench_with_input(BenchmarkId::new("cpu", edges), &edges, |b, _| {
+                b.iter(|| {
+                    let linearized = cpu.linearize(&on_cpu, &mut system);
+                    reduced.reduce(&system, depth_damping);
+                    black_box(linearized)
+                });
             });
         });
     }
@@ -146,26 +127,12 @@ fn ba_call(c: &mut Criterion) {
 struct AssemblyOnly(GpuAssembly);
 
 impl HessianAssembly for AssemblyOnly {
-    fn linearize(
-        &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-        out: &mut NormalEquations,
-    ) -> dvo360_core::Result<()> {
-        self.0.linearize(problem, window, residual, columns, par, out)
+    fn linearize(&mut self, input: &AssemblyInput<'_>, out: &mut NormalEquations) -> dvo360_core::Result<()> {
+        self.0.linearize(input, out)
     }
 
-    fn cost(
-        &mut self,
-        problem: &BaProblem<'_>,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-    ) -> dvo360_core::Result<CostSummary> {
-        self.0.cost(problem, residual, columns, par)
+    fn cost(&mut self, input: &AssemblyInput<'_>) -> dvo360_core::Result<CostSummary> {
+        self.0.cost(input)
     }
 }
 

@@ -14,12 +14,11 @@ use std::sync::Arc;
 use std::sync::mpsc;
 
 use dvo360_core::ba::{
-    BaParams, BaProblem, CostSummary, Edge as CoreEdge, HessianAssembly, NormalEquations, Patch,
-    PatchColumns, PoseWindow, ReducedSystem, ResidualMode, ResidualParams,
+    AssemblyInput, BaParams, CostSummary, Edge as CoreEdge, HessianAssembly, NormalEquations, Patch,
+    PatchColumns, PoseWindow, ReducedSystem, ResidualMode,
 };
 use dvo360_core::camera::{Intrinsics, RangeGuard};
 use dvo360_core::lie::Se3;
-use faer::Par;
 
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, JAC_STRIDE, PAIR_STRIDE, WORKGROUP};
@@ -343,13 +342,15 @@ impl GpuAssembly {
     }
 
     /// Uploads the problem and (re)builds the bind group; the kernels are recorded by [`Self::encode_assembly`].
-    fn upload(
-        &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-    ) -> Result<Uploaded, GpuError> {
+    fn upload(&mut self, input: &AssemblyInput<'_>) -> Result<Uploaded, GpuError> {
+        let AssemblyInput {
+            problem,
+            window,
+            residual,
+            columns,
+            ..
+        } = *input;
+        let problem = &problem;
         let device = &self.context.device;
         let queue = &self.context.queue;
         let free_dim = 6 * window.len();
@@ -505,16 +506,10 @@ impl GpuAssembly {
     }
 
     /// Uploads the problem, runs the assembly kernels and reads the pair and column sums back.
-    fn run_kernels(
-        &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-    ) -> Result<(), GpuError> {
+    fn run_kernels(&mut self, input: &AssemblyInput<'_>) -> Result<(), GpuError> {
         // The column outputs are overwritten: a pending reduction no longer matches them.
         self.reduced_for = None;
-        let up = self.upload(problem, window, residual, columns)?;
+        let up = self.upload(input)?;
         let device = &self.context.device;
         let queue = &self.context.queue;
         let b = &self.buffers;
@@ -566,15 +561,13 @@ impl GpuAssembly {
     /// reduced system.
     fn run_reduction(
         &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
+        input: &AssemblyInput<'_>,
         depth_damping: f64,
         out: &mut ReducedSystem,
     ) -> Result<(), GpuError> {
+        let (window, columns) = (input.window, input.columns);
         self.reduced_for = None;
-        let up = self.upload(problem, window, residual, columns)?;
+        let up = self.upload(input)?;
         let device = &self.context.device;
         let queue = &self.context.queue;
         self.schur.prepare(
@@ -676,17 +669,9 @@ pub(crate) fn read_back(
 }
 
 impl HessianAssembly for GpuAssembly {
-    fn linearize(
-        &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        _par: Par,
-        out: &mut NormalEquations,
-    ) -> dvo360_core::Result<()> {
-        self.run_kernels(problem, window, residual, columns)
-            .map_err(backend_error)?;
+    fn linearize(&mut self, input: &AssemblyInput<'_>, out: &mut NormalEquations) -> dvo360_core::Result<()> {
+        let (window, columns) = (input.window, input.columns);
+        self.run_kernels(input).map_err(backend_error)?;
         out.reset(window.len(), columns.len());
         let n = out.pose_dim();
         let mut valid = 0.0f64;
@@ -727,15 +712,11 @@ impl HessianAssembly for GpuAssembly {
 
     fn reduce(
         &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        _par: Par,
+        input: &AssemblyInput<'_>,
         depth_damping: f64,
         out: &mut ReducedSystem,
     ) -> dvo360_core::Result<bool> {
-        self.run_reduction(problem, window, residual, columns, depth_damping, out)
+        self.run_reduction(input, depth_damping, out)
             .map_err(backend_error)?;
         Ok(true)
     }
@@ -767,16 +748,12 @@ impl HessianAssembly for GpuAssembly {
             .map_err(backend_error)
     }
 
-    fn cost(
-        &mut self,
-        problem: &BaProblem<'_>,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        _par: Par,
-    ) -> dvo360_core::Result<CostSummary> {
-        let window = PoseWindow { t0: 0, t1: 0 };
-        self.run_kernels(problem, window, residual, columns)
-            .map_err(backend_error)?;
+    fn cost(&mut self, input: &AssemblyInput<'_>) -> dvo360_core::Result<CostSummary> {
+        let input = AssemblyInput {
+            window: PoseWindow { t0: 0, t1: 0 },
+            ..*input
+        };
+        self.run_kernels(&input).map_err(backend_error)?;
         let mut summary = CostSummary::default();
         let mut valid = 0.0f64;
         for sums in self.pair_sums.chunks_exact(PAIR_STRIDE) {

@@ -163,29 +163,29 @@ pub struct CostSummary {
     pub valid_edges: usize,
 }
 
+/// What every [`HessianAssembly`] pass reads: the problem at its current state and how to linearise it.
+#[derive(Clone, Copy, Debug)]
+pub struct AssemblyInput<'a> {
+    /// The problem at its current state.
+    pub problem: BaProblem<'a>,
+    /// The poses that are free; [`HessianAssembly::cost`] does not use it.
+    pub window: PoseWindow,
+    /// Residual mode and mask thresholds.
+    pub residual: &'a ResidualParams,
+    /// Patch column of each edge of `problem`.
+    pub columns: &'a PatchColumns,
+    /// The parallelism the implementation may use on the CPU.
+    pub par: Par,
+}
+
 /// A way of building the normal equations of a bundle-adjustment problem.
 pub trait HessianAssembly {
-    /// Linearises every edge of `problem` at its current state and writes the normal equations into `out`
-    /// (which the implementation resets). Only poses in `window` are free; `columns` maps edges to patch
-    /// columns; `par` is the parallelism the implementation may use on the CPU.
-    fn linearize(
-        &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-        out: &mut NormalEquations,
-    ) -> Result<()>;
+    /// Linearises every edge of `input.problem` at its current state and writes the normal equations into
+    /// `out` (which the implementation resets). Only poses in `input.window` are free.
+    fn linearize(&mut self, input: &AssemblyInput<'_>, out: &mut NormalEquations) -> Result<()>;
 
-    /// The residual cost of `problem` at its current state.
-    fn cost(
-        &mut self,
-        problem: &BaProblem<'_>,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-    ) -> Result<CostSummary>;
+    /// The residual cost of `input.problem` at its current state.
+    fn cost(&mut self, input: &AssemblyInput<'_>) -> Result<CostSummary>;
 
     /// Linearises like [`HessianAssembly::linearize`] and eliminates the inverse ranges on the backend's own
     /// device (spec §8.4) with depth damping `depth_damping`, writing the undamped reduced pose system, the
@@ -193,18 +193,13 @@ pub trait HessianAssembly {
     /// [`HessianAssembly::back_substitute`]. Returns `Ok(false)` without touching `out` when the backend does
     /// not reduce itself: then the adjuster linearises with [`HessianAssembly::linearize`] and reduces on the
     /// CPU ([`ReducedSystem::reduce`]). This is the default.
-    #[allow(clippy::too_many_arguments)]
     fn reduce(
         &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
+        input: &AssemblyInput<'_>,
         depth_damping: f64,
         out: &mut ReducedSystem,
     ) -> Result<bool> {
-        let _ = (problem, window, residual, columns, par, depth_damping, out);
+        let _ = (input, depth_damping, out);
         Ok(false)
     }
 
@@ -334,17 +329,21 @@ fn for_each_chunk<T: Send>(par: Par, items: &mut [T], f: impl Fn(usize, &mut T) 
 
 impl CpuAssembly {
     /// Linearises the edges of chunk `chunk`, summing into `sums` and writing `terms` (one per edge).
-    #[allow(clippy::too_many_arguments)]
     fn linearize_chunk(
         &self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
+        input: &AssemblyInput<'_>,
         chunk: usize,
         sums: &mut ChunkSums,
         terms: &mut [EdgeTerms],
     ) {
+        let AssemblyInput {
+            problem,
+            window,
+            residual,
+            columns,
+            ..
+        } = *input;
+        let problem = &problem;
         let n = 6 * window.len();
         sums.b.clear();
         sums.b.resize(n * n, 0.0);
@@ -415,15 +414,15 @@ impl CpuAssembly {
 }
 
 impl HessianAssembly for CpuAssembly {
-    fn linearize(
-        &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-        out: &mut NormalEquations,
-    ) -> Result<()> {
+    fn linearize(&mut self, input: &AssemblyInput<'_>, out: &mut NormalEquations) -> Result<()> {
+        let AssemblyInput {
+            problem,
+            window,
+            columns,
+            par,
+            ..
+        } = *input;
+        let problem = &problem;
         let edges = problem.edges.len();
         out.reset(window.len(), columns.len());
         let n = out.pose_dim();
@@ -441,14 +440,14 @@ impl HessianAssembly for CpuAssembly {
             let pairs = chunks[..chunk_count].iter_mut().zip(terms.chunks_mut(EDGE_CHUNK));
             match par {
                 Par::Seq => pairs.enumerate().for_each(|(c, (sums, t))| {
-                    this.linearize_chunk(problem, window, residual, columns, c, sums, t);
+                    this.linearize_chunk(input, c, sums, t);
                 }),
                 Par::Rayon(_) => chunks[..chunk_count]
                     .par_iter_mut()
                     .zip(terms.par_chunks_mut(EDGE_CHUNK))
                     .enumerate()
                     .for_each(|(c, (sums, t))| {
-                        this.linearize_chunk(problem, window, residual, columns, c, sums, t);
+                        this.linearize_chunk(input, c, sums, t);
                     }),
             }
         }
@@ -489,13 +488,15 @@ impl HessianAssembly for CpuAssembly {
         Ok(())
     }
 
-    fn cost(
-        &mut self,
-        problem: &BaProblem<'_>,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-    ) -> Result<CostSummary> {
+    fn cost(&mut self, input: &AssemblyInput<'_>) -> Result<CostSummary> {
+        let AssemblyInput {
+            problem,
+            residual,
+            columns,
+            par,
+            ..
+        } = *input;
+        let problem = &problem;
         self.prepare(problem, columns);
         let chunk_count = problem.edges.len().div_ceil(EDGE_CHUNK);
         self.costs.clear();

@@ -21,7 +21,7 @@ pub mod residual;
 pub mod schur;
 pub mod solve;
 
-pub use assembly::{CostSummary, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
+pub use assembly::{AssemblyInput, CostSummary, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
 pub use residual::{EdgeLinearization, ResidualMode, ResidualParams, linearize_edge};
 pub use schur::ReducedSystem;
 pub use solve::{BaParams, BaReport, BundleAdjuster, Damping, retract, retract_inverse_range};

@@ -6,10 +6,10 @@ use faer::linalg::cholesky::llt;
 use faer::{MatMut, Par};
 use nalgebra::Vector6;
 
-use super::assembly::{CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
+use super::assembly::{AssemblyInput, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
 use super::residual::ResidualParams;
 use super::schur::ReducedSystem;
-use super::{Observations, Patch, PoseWindow};
+use super::{BaProblem, Observations, Patch, PoseWindow};
 use crate::Result;
 use crate::camera::Intrinsics;
 use crate::lie::Se3;
@@ -176,24 +176,16 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
 
         let mut report = BaReport::default();
         for iteration in 0..params.iterations {
-            let on_device = self.assembly.reduce(
-                &observations.with_state(intrinsics, poses, patches),
-                params.window,
-                &params.residual,
+            let input = assembly_input(
+                observations.with_state(intrinsics, poses, patches),
+                params,
                 &self.columns,
-                params.par,
-                params.damping.depth,
-                &mut self.workspace.reduced,
-            )?;
+            );
+            let on_device =
+                self.assembly
+                    .reduce(&input, params.damping.depth, &mut self.workspace.reduced)?;
             if !on_device {
-                self.assembly.linearize(
-                    &observations.with_state(intrinsics, poses, patches),
-                    params.window,
-                    &params.residual,
-                    &self.columns,
-                    params.par,
-                    &mut self.system,
-                )?;
+                self.assembly.linearize(&input, &mut self.system)?;
                 self.workspace.reduced.reduce(&self.system, params.damping.depth);
             }
             if iteration == 0 {
@@ -230,12 +222,11 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
             }
             report.iterations += 1;
         }
-        let after = self.assembly.cost(
-            &observations.with_state(intrinsics, poses, patches),
-            &params.residual,
+        let after = self.assembly.cost(&assembly_input(
+            observations.with_state(intrinsics, poses, patches),
+            params,
             &self.columns,
-            params.par,
-        )?;
+        ))?;
         report.cost_after = after.cost;
         report.masked_edges_after = edges - after.valid_edges;
         if params.iterations == 0 {
@@ -289,6 +280,21 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
     }
 }
 
+/// The assembly input of `problem` under `params`.
+fn assembly_input<'a>(
+    problem: BaProblem<'a>,
+    params: &'a BaParams,
+    columns: &'a PatchColumns,
+) -> AssemblyInput<'a> {
+    AssemblyInput {
+        problem,
+        window: params.window,
+        residual: &params.residual,
+        columns,
+        par: params.par,
+    }
+}
+
 /// The retractions of spec §8.5 on the CPU: `T ← exp(Δξ) T` for the free poses, and for each patch column
 /// `d ← d + Δd`, reset to [`BaParams::reset_inverse_range`] above [`BaParams::max_inverse_range`], floored at
 /// [`BaParams::min_inverse_range`].
@@ -323,7 +329,7 @@ pub fn retract_inverse_range(inverse_range: f64, step: f64, params: &BaParams) -
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ba::{BaProblem, CostSummary};
+    use crate::ba::CostSummary;
     use crate::synthetic::{BaProblemData, BaSpec};
 
     /// The CPU assembly behind the device-side entry points: reduces and retracts itself, on the CPU.
@@ -337,40 +343,21 @@ mod tests {
     }
 
     impl HessianAssembly for ReducingCpu {
-        fn linearize(
-            &mut self,
-            problem: &BaProblem<'_>,
-            window: PoseWindow,
-            residual: &ResidualParams,
-            columns: &PatchColumns,
-            par: Par,
-            out: &mut NormalEquations,
-        ) -> Result<()> {
-            self.inner.linearize(problem, window, residual, columns, par, out)
+        fn linearize(&mut self, input: &AssemblyInput<'_>, out: &mut NormalEquations) -> Result<()> {
+            self.inner.linearize(input, out)
         }
 
-        fn cost(
-            &mut self,
-            problem: &BaProblem<'_>,
-            residual: &ResidualParams,
-            columns: &PatchColumns,
-            par: Par,
-        ) -> Result<CostSummary> {
-            self.inner.cost(problem, residual, columns, par)
+        fn cost(&mut self, input: &AssemblyInput<'_>) -> Result<CostSummary> {
+            self.inner.cost(input)
         }
 
         fn reduce(
             &mut self,
-            problem: &BaProblem<'_>,
-            window: PoseWindow,
-            residual: &ResidualParams,
-            columns: &PatchColumns,
-            par: Par,
+            input: &AssemblyInput<'_>,
             depth_damping: f64,
             out: &mut ReducedSystem,
         ) -> Result<bool> {
-            self.inner
-                .linearize(problem, window, residual, columns, par, &mut self.system)?;
+            self.inner.linearize(input, &mut self.system)?;
             self.reduced.reduce(&self.system, depth_damping);
             out.clone_from(&self.reduced);
             self.reductions += 1;

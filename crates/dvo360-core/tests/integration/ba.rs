@@ -6,8 +6,8 @@
 
 use dvo360_core::Error;
 use dvo360_core::ba::{
-    BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, PatchColumns, PoseWindow,
-    ResidualMode, linearize_edge, residual::RelativePose,
+    AssemblyInput, BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, PatchColumns,
+    PoseWindow, ResidualMode, linearize_edge, residual::RelativePose,
 };
 use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
 use faer::Par;
@@ -211,9 +211,14 @@ fn assembly_matches_brute_force_normal_equations() {
         let mut columns = PatchColumns::default();
         columns.rebuild(&data.edges, patches.len());
         let mut system = dvo360_core::ba::NormalEquations::default();
-        CpuAssembly::new()
-            .linearize(&problem, window, &residual, &columns, Par::Seq, &mut system)
-            .unwrap();
+        let input = AssemblyInput {
+            problem,
+            window,
+            residual: &residual,
+            columns: &columns,
+            par: Par::Seq,
+        };
+        CpuAssembly::new().linearize(&input, &mut system).unwrap();
         let (h, g) = system.to_dense();
 
         let np = window.len();

@@ -13,7 +13,6 @@ use dvo360_core::ba::{
 };
 use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
 use dvo360_gpu::GpuAssembly;
-use faer::Par;
 
 fn dense(system: &NormalEquations) -> (Vec<f64>, Vec<f64>, usize) {
     let (h, g) = system.to_dense();
@@ -71,10 +70,16 @@ fn dense_systems_match_the_cpu() {
             };
             let mut on_cpu = NormalEquations::default();
             let mut on_gpu = NormalEquations::default();
-            cpu.linearize(&problem, window, &residual, &columns, Par::Seq, &mut on_cpu)
-                .unwrap();
-            gpu.linearize(&problem, window, &residual, &columns, Par::Seq, &mut on_gpu)
-                .unwrap();
+            cpu.linearize(
+                &crate::seq_input(&problem, window, &residual, &columns),
+                &mut on_cpu,
+            )
+            .unwrap();
+            gpu.linearize(
+                &crate::seq_input(&problem, window, &residual, &columns),
+                &mut on_gpu,
+            )
+            .unwrap();
             assert_eq!(on_cpu.valid_edges, on_gpu.valid_edges, "case {case} {mode:?}");
             if max_residual < 10.0 {
                 assert!(
@@ -173,10 +178,16 @@ fn near_the_poles_agreement_is_looser() {
     let residual = ResidualParams::default();
     let (mut on_cpu, mut on_gpu) = (NormalEquations::default(), NormalEquations::default());
     CpuAssembly::new()
-        .linearize(&problem, window, &residual, &columns, Par::Seq, &mut on_cpu)
+        .linearize(
+            &crate::seq_input(&problem, window, &residual, &columns),
+            &mut on_cpu,
+        )
         .unwrap();
     GpuAssembly::new(context)
-        .linearize(&problem, window, &residual, &columns, Par::Seq, &mut on_gpu)
+        .linearize(
+            &crate::seq_input(&problem, window, &residual, &columns),
+            &mut on_gpu,
+        )
         .unwrap();
     let (hc, gc, n) = dense(&on_cpu);
     let (hg, gg, _) = dense(&on_gpu);
@@ -205,10 +216,16 @@ fn repeated_calls_are_deterministic() {
     let residual = ResidualParams::default();
     let mut first = NormalEquations::default();
     let mut second = NormalEquations::default();
-    gpu.linearize(&problem, window, &residual, &columns, Par::Seq, &mut first)
-        .unwrap();
-    gpu.linearize(&problem, window, &residual, &columns, Par::Seq, &mut second)
-        .unwrap();
+    gpu.linearize(
+        &crate::seq_input(&problem, window, &residual, &columns),
+        &mut first,
+    )
+    .unwrap();
+    gpu.linearize(
+        &crate::seq_input(&problem, window, &residual, &columns),
+        &mut second,
+    )
+    .unwrap();
     assert_eq!(first.b, second.b);
     assert_eq!(first.e, second.e);
     assert_eq!(first.v, second.v);

@@ -11,8 +11,9 @@ mod shader_validation;
 
 use std::sync::{Arc, OnceLock};
 
-use dvo360_core::ba::Patch;
+use dvo360_core::ba::{AssemblyInput, BaProblem, Patch, PatchColumns, PoseWindow, ResidualParams};
 use dvo360_gpu::{AdapterChoice, GpuContext};
+use faer::Par;
 
 /// The shared context, or `None` (after printing why) when no adapter exists.
 pub fn context() -> Option<Arc<GpuContext>> {
@@ -32,6 +33,22 @@ pub fn context() -> Option<Arc<GpuContext>> {
             }
         })
         .clone()
+}
+
+/// The assembly input of `problem` with `window`, `residual` and `columns`, sequential on the CPU.
+pub fn seq_input<'a>(
+    problem: &BaProblem<'a>,
+    window: PoseWindow,
+    residual: &'a ResidualParams,
+    columns: &'a PatchColumns,
+) -> AssemblyInput<'a> {
+    AssemblyInput {
+        problem: *problem,
+        window,
+        residual,
+        columns,
+        par: Par::Seq,
+    }
 }
 
 /// Checks inverse ranges after whole bundle-adjustment calls on the GPU against the CPU's: each within 1e-5

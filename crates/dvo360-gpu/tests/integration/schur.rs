@@ -15,7 +15,6 @@ use dvo360_core::ba::{
 use dvo360_core::lie::Se3;
 use dvo360_core::synthetic::{BaProblemData, BaSpec, pose_error};
 use dvo360_gpu::GpuAssembly;
-use faer::Par;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
@@ -40,7 +39,7 @@ fn cpu_reduction(
 ) -> (NormalEquations, ReducedSystem) {
     let mut system = NormalEquations::default();
     CpuAssembly::new()
-        .linearize(problem, window, residual, columns, Par::Seq, &mut system)
+        .linearize(&crate::seq_input(problem, window, residual, columns), &mut system)
         .unwrap();
     let mut reduced = ReducedSystem::default();
     reduced.reduce(&system, depth_damping);
@@ -95,11 +94,7 @@ fn reduced_systems_match_the_cpu() {
                 let mut on_gpu = ReducedSystem::default();
                 let reduced = gpu
                     .reduce(
-                        &problem,
-                        window,
-                        &residual,
-                        &columns,
-                        Par::Seq,
+                        &crate::seq_input(&problem, window, &residual, &columns),
                         depth_damping,
                         &mut on_gpu,
                     )
@@ -163,7 +158,11 @@ fn a_window_without_free_poses_reduces_to_the_cost_alone() {
     let (_, cpu) = cpu_reduction(&problem, window, &residual, &columns, 1e-4);
     let mut on_gpu = ReducedSystem::default();
     GpuAssembly::new(context)
-        .reduce(&problem, window, &residual, &columns, Par::Seq, 1e-4, &mut on_gpu)
+        .reduce(
+            &crate::seq_input(&problem, window, &residual, &columns),
+            1e-4,
+            &mut on_gpu,
+        )
         .unwrap();
     assert!(on_gpu.s.is_empty() && on_gpu.y.is_empty());
     assert_eq!(on_gpu.valid_edges, cpu.valid_edges);
@@ -189,10 +188,18 @@ fn repeated_reductions_are_deterministic() {
     let mut gpu = GpuAssembly::new(context);
     let mut first = ReducedSystem::default();
     let mut second = ReducedSystem::default();
-    gpu.reduce(&problem, window, &residual, &columns, Par::Seq, 1e-4, &mut first)
-        .unwrap();
-    gpu.reduce(&problem, window, &residual, &columns, Par::Seq, 1e-4, &mut second)
-        .unwrap();
+    gpu.reduce(
+        &crate::seq_input(&problem, window, &residual, &columns),
+        1e-4,
+        &mut first,
+    )
+    .unwrap();
+    gpu.reduce(
+        &crate::seq_input(&problem, window, &residual, &columns),
+        1e-4,
+        &mut second,
+    )
+    .unwrap();
     assert_eq!(first.s, second.s);
     assert_eq!(first.y, second.y);
     assert_eq!(first.cost, second.cost);
@@ -287,11 +294,7 @@ fn retractions_of_a_given_step_match_the_cpu() {
         );
         let mut on_gpu = ReducedSystem::default();
         gpu.reduce(
-            &problem,
-            case.params.window,
-            &case.params.residual,
-            &case.columns,
-            Par::Seq,
+            &crate::seq_input(&problem, case.params.window, &case.params.residual, &case.columns),
             depth,
             &mut on_gpu,
         )
@@ -361,11 +364,7 @@ fn a_step_that_is_not_finite_changes_nothing() {
         .with_state(&case.data.intrinsics, &case.poses, &case.patches);
     let mut reduced = ReducedSystem::default();
     gpu.reduce(
-        &problem,
-        case.params.window,
-        &case.params.residual,
-        &case.columns,
-        Par::Seq,
+        &crate::seq_input(&problem, case.params.window, &case.params.residual, &case.columns),
         case.params.damping.depth,
         &mut reduced,
     )
@@ -412,11 +411,7 @@ fn back_substitution_needs_a_matching_reduction() {
     let problem = data.observations().with_state(&data.intrinsics, &poses, &patches);
     let mut reduced = ReducedSystem::default();
     gpu.reduce(
-        &problem,
-        params.window,
-        &params.residual,
-        &case.columns,
-        Par::Seq,
+        &crate::seq_input(&problem, params.window, &params.residual, &case.columns),
         params.damping.depth,
         &mut reduced,
     )
@@ -435,11 +430,7 @@ fn back_substitution_needs_a_matching_reduction() {
     // A linearisation or a cost pass overwrites what the back-substitution reads.
     let mut system = NormalEquations::default();
     gpu.linearize(
-        &problem,
-        params.window,
-        &params.residual,
-        &case.columns,
-        Par::Seq,
+        &crate::seq_input(&problem, params.window, &params.residual, &case.columns),
         &mut system,
     )
     .unwrap();
