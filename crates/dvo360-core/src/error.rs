@@ -1,7 +1,10 @@
 //! The error type of dvo360-core.
 
 /// Everything that can go wrong in dvo360-core. Each variant says which input was wrong and how.
-#[derive(Debug, thiserror::Error, PartialEq)]
+///
+/// [`Error::Backend`] keeps the backend's own error as its [`std::error::Error::source`]: print the whole
+/// chain (for example with anyhow's `{:#}`) to see why a backend failed.
+#[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
     /// An edge refers to a pose or patch that does not exist.
@@ -168,14 +171,32 @@ pub enum Error {
         /// The parser's message.
         message: String,
     },
-    /// A pluggable backend (for example the GPU assembly) failed; the message is the backend's own error.
-    #[error("{backend} backend: {message}")]
+    /// A pluggable backend (the networks, the GPU assembly) failed; its own error is the source.
+    #[error("{backend} backend failed")]
     Backend {
         /// Which backend.
         backend: &'static str,
-        /// The backend's error, rendered.
-        message: String,
+        /// The backend's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
+}
+
+/// Displays an error followed by each of its causes ([`std::error::Error::source`]), joined by `": "`, the
+/// way anyhow's `{:#}` does: for front ends that print an error as one line of text.
+#[derive(Clone, Copy, Debug)]
+pub struct ErrorChain<'a>(pub &'a (dyn std::error::Error + 'static));
+
+impl std::fmt::Display for ErrorChain<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)?;
+        let mut cause = self.0.source();
+        while let Some(error) = cause {
+            write!(f, ": {error}")?;
+            cause = error.source();
+        }
+        Ok(())
+    }
 }
 
 /// Result with the dvo360-core [`Error`].

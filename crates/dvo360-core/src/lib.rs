@@ -36,7 +36,7 @@ pub mod synthetic;
 pub mod track;
 pub mod trajectory;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorChain, Result};
 
 #[cfg(test)]
 mod testing {

@@ -72,7 +72,7 @@ impl ModelDims {
         };
         Err(Error::Backend {
             backend: "networks",
-            message: format!("{model}: model widths {self}: {problem}"),
+            source: format!("{model}: model widths {self}: {problem}").into(),
         })
     }
 }
@@ -779,7 +779,8 @@ mod tests {
         };
         trained.validate("trained").unwrap();
         let mismatched = ModelDims { imap: 256, ..trained };
-        let message = mismatched.validate("models/narrow").unwrap_err().to_string();
+        let err = mismatched.validate("models/narrow").unwrap_err();
+        let message = crate::ErrorChain(&err).to_string();
         assert!(
             message.contains(
                 "models/narrow: model widths fmap 96, imap 256, hidden 128: imap must equal hidden"
@@ -788,9 +789,7 @@ mod tests {
         );
         let empty = ModelDims { fmap: 0, ..trained };
         assert!(
-            empty
-                .validate("empty")
-                .unwrap_err()
+            crate::ErrorChain(&empty.validate("empty").unwrap_err())
                 .to_string()
                 .contains("at least 1")
         );

@@ -768,7 +768,7 @@ impl HessianAssembly for GpuAssembly {
 fn backend_error(err: GpuError) -> dvo360_core::Error {
     dvo360_core::Error::Backend {
         backend: "gpu",
-        message: err.to_string(),
+        source: Box::new(err),
     }
 }
 

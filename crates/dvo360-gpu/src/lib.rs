@@ -35,7 +35,7 @@ pub const BA_SCHUR_WGSL: &str = include_str!("../../../shaders/ba_schur.wgsl");
 /// WGSL source of the back-substitution and retraction kernels.
 pub const BA_RETRACT_WGSL: &str = include_str!("../../../shaders/ba_retract.wgsl");
 
-/// Errors of the GPU backends.
+/// Errors of the GPU backends. wgpu's own error, where there is one, is the [`std::error::Error::source`].
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum GpuError {
@@ -48,7 +48,7 @@ pub enum GpuError {
         present: String,
     },
     /// The adapter refused to create a device.
-    #[error("creating a device on {adapter}: {source}")]
+    #[error("creating a device on {adapter}")]
     RequestDevice {
         /// Adapter name.
         adapter: String,
@@ -57,10 +57,10 @@ pub enum GpuError {
         source: wgpu::RequestDeviceError,
     },
     /// Waiting for the GPU failed.
-    #[error("waiting for the GPU: {0}")]
+    #[error("waiting for the GPU")]
     Poll(#[from] wgpu::PollError),
     /// Reading a result buffer back failed.
-    #[error("reading {what} back from the GPU: {source}")]
+    #[error("reading {what} back from the GPU")]
     Readback {
         /// Which buffer.
         what: &'static str,
@@ -69,7 +69,7 @@ pub enum GpuError {
         source: wgpu::BufferAsyncError,
     },
     /// A mapped result buffer could not be viewed.
-    #[error("viewing {what} on the host: {source}")]
+    #[error("viewing {what} on the host")]
     MapRange {
         /// Which buffer.
         what: &'static str,

@@ -1,8 +1,10 @@
 //! The error type of dvo360-onnx.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
-/// Everything that can go wrong loading or running a model. Each variant names the file or graph involved.
+/// Everything that can go wrong loading or running a model. Each variant names the file or graph involved;
+/// the underlying onnxruntime, I/O or JSON error, where there is one, is its [`std::error::Error::source`].
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum OnnxError {
@@ -13,6 +15,9 @@ pub enum OnnxError {
         path: PathBuf,
         /// What went wrong.
         message: String,
+        /// The loader's or onnxruntime's error, when the library would not load.
+        #[source]
+        source: Option<LibraryError>,
     },
     /// No onnxruntime library was found.
     #[error(
@@ -36,20 +41,22 @@ pub enum OnnxError {
         name: &'static str,
     },
     /// A file of the model folder does not exist or cannot be read.
-    #[error("{}: cannot read: {message}", path.display())]
+    #[error("{}: cannot read", path.display())]
     Read {
         /// The file.
         path: PathBuf,
-        /// The I/O error, rendered.
-        message: String,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
     },
     /// `model.json` is not valid JSON.
-    #[error("{}: not valid JSON: {message}", path.display())]
+    #[error("{}: not valid JSON", path.display())]
     Json {
         /// The file.
         path: PathBuf,
-        /// The parser's message.
-        message: String,
+        /// The parser's error.
+        #[source]
+        source: serde_json::Error,
     },
     /// A value in `model.json`, or in an ONNX file's header, is not what this runtime supports.
     #[error("{}: {field}: expected {expected}, found {found}", path.display())]
@@ -72,12 +79,13 @@ pub enum OnnxError {
         message: String,
     },
     /// onnxruntime refused to build a session for a graph.
-    #[error("{}: onnxruntime cannot load it: {message}", path.display())]
+    #[error("{}: onnxruntime cannot load it", path.display())]
     Session {
         /// The file.
         path: PathBuf,
-        /// onnxruntime's message.
-        message: String,
+        /// onnxruntime's error.
+        #[source]
+        source: ort::Error,
     },
     /// The requested execution provider is not in the loaded onnxruntime library.
     #[error("execution provider {provider} is not available in the loaded onnxruntime (it has: {available})")]
@@ -94,12 +102,21 @@ pub enum OnnxError {
         name: String,
     },
     /// Running a graph failed.
-    #[error("{graph} graph: onnxruntime run failed: {message}")]
+    #[error("{graph} graph: onnxruntime run failed")]
     Run {
         /// `encoder` or `update`.
         graph: &'static str,
-        /// onnxruntime's message.
-        message: String,
+        /// onnxruntime's error.
+        #[source]
+        source: ort::Error,
+    },
+    /// A graph did not return one of its outputs.
+    #[error("{graph} graph: no output {output}")]
+    MissingOutput {
+        /// `encoder` or `update`.
+        graph: &'static str,
+        /// The output's name.
+        output: String,
     },
     /// A graph returned an output of an unexpected shape.
     #[error("{graph} graph: output {output} has shape {found:?}, expected {expected:?}")]
@@ -117,6 +134,10 @@ pub enum OnnxError {
     #[error(transparent)]
     Core(#[from] dvo360_core::Error),
 }
+
+/// Why the onnxruntime library would not load, shared: the environment is made once per process, and so is
+/// its error.
+pub type LibraryError = Arc<dyn std::error::Error + Send + Sync + 'static>;
 
 /// Result with [`OnnxError`].
 pub type Result<T, E = OnnxError> = std::result::Result<T, E>;

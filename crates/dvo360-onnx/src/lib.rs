@@ -23,5 +23,5 @@ pub mod locate;
 pub mod model;
 mod networks;
 
-pub use error::{OnnxError, Result};
+pub use error::{LibraryError, OnnxError, Result};
 pub use networks::{ActiveProvider, ExecutionProvider, ORT_DYLIB_ENV, OnnxConfig, OnnxNetworks};

@@ -88,6 +88,7 @@ pub fn locate_library(roots: &[PathBuf]) -> Result<LocatedLibrary> {
             return Err(OnnxError::Library {
                 message: format!("{ORT_DYLIB_ENV} does not name a file (expected libonnxruntime.so*)"),
                 path,
+                source: None,
             });
         }
         return Ok(LocatedLibrary {

@@ -164,13 +164,13 @@ impl ModelInfo {
     /// integers with `imap == hidden` (the update adds `inp` to `net`).
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join("model.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| OnnxError::Read {
+        let text = std::fs::read_to_string(&path).map_err(|source| OnnxError::Read {
             path: path.clone(),
-            message: e.to_string(),
+            source,
         })?;
-        let json: Value = serde_json::from_str(&text).map_err(|e| OnnxError::Json {
+        let json: Value = serde_json::from_str(&text).map_err(|source| OnnxError::Json {
             path: path.clone(),
-            message: e.to_string(),
+            source,
         })?;
         for (pointer, expected) in required_values() {
             let found = json.pointer(pointer);
@@ -246,9 +246,9 @@ fn read_dims(json: &Value, path: &Path) -> Result<ModelDims> {
 /// Reads an ONNX file and checks its header: IR version at most [`MAX_IR_VERSION`], default-domain opset
 /// exactly [`OPSET`]. Returns the file's bytes.
 pub fn read_onnx(path: &Path) -> Result<Vec<u8>> {
-    let bytes = std::fs::read(path).map_err(|e| OnnxError::Read {
+    let bytes = std::fs::read(path).map_err(|source| OnnxError::Read {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source,
     })?;
     let corrupt = |message: &str| OnnxError::Corrupt {
         path: path.to_path_buf(),

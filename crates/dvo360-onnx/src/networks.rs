@@ -3,8 +3,9 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
+use dvo360_core::ErrorChain;
 use dvo360_core::net::{
     self, CORR_DIM, EdgeGraph, FEATURE_STRIDE, FeatureMaps, FrameRgb, ModelDims, Networks, STEM_TAPS,
     UpdateInput, UpdateOutput,
@@ -14,7 +15,7 @@ use ort::ep::{CUDA, ExecutionProvider as _, ExecutionProviderDispatch};
 use ort::session::{Session, SessionOutputs};
 use ort::value::TensorRef;
 
-use crate::error::{OnnxError, Result};
+use crate::error::{LibraryError, OnnxError, Result};
 use crate::model::{self, ModelInfo};
 
 /// Environment variable naming the onnxruntime shared library (set by `.cargo/config.toml` and `make`).
@@ -68,8 +69,12 @@ pub struct OnnxConfig {
     pub library: Option<PathBuf>,
 }
 
+/// Why the onnxruntime environment could not be made: the library path, what went wrong and onnxruntime's
+/// own error, if it gave one.
+type EnvironmentFailure = (PathBuf, &'static str, Option<LibraryError>);
+
 /// The process-wide onnxruntime environment (onnxruntime allows one per process).
-static ENVIRONMENT: OnceLock<std::result::Result<Environment, (PathBuf, String)>> = OnceLock::new();
+static ENVIRONMENT: OnceLock<std::result::Result<Environment, EnvironmentFailure>> = OnceLock::new();
 
 fn environment(library: Option<&Path>) -> Result<&'static Environment> {
     let made = ENVIRONMENT.get_or_init(|| {
@@ -80,24 +85,33 @@ fn environment(library: Option<&Path>) -> Result<&'static Environment> {
                 None => {
                     return Err((
                         PathBuf::from(format!("${ORT_DYLIB_ENV}")),
-                        "not set: point it at a libonnxruntime.so".to_string(),
+                        "not set: point it at a libonnxruntime.so",
+                        None,
                     ));
                 }
             },
         };
         if !path.is_file() {
-            return Err((path, "no such file".to_string()));
+            return Err((path, "no such file", None));
         }
-        let builder = ort::init_from(&path).map_err(|e| (path.clone(), e.to_string()))?;
-        builder
+        let failed = |e: LibraryError| (path.clone(), "cannot load it", Some(e));
+        ort::init_from(&path)
+            .map_err(|e| failed(Arc::new(e)))?
             .with_name("dvo360")
             .build()
-            .map_err(|e| (path.clone(), e.to_string()))
+            .map_err(|e| failed(Arc::new(e)))
     });
-    made.as_ref().map_err(|(path, message)| OnnxError::Library {
-        path: path.clone(),
-        message: message.clone(),
-    })
+    made.as_ref()
+        .map_err(|(path, message, source)| OnnxError::Library {
+            path: path.clone(),
+            message: (*message).to_owned(),
+            source: source.clone(),
+        })
+}
+
+/// The error of a failed onnxruntime call while running `graph`.
+fn run_error(graph: &'static str) -> impl Fn(ort::Error) -> OnnxError + Copy {
+    move |source| OnnxError::Run { graph, source }
 }
 
 /// The execution provider a loaded model actually runs on.
@@ -152,24 +166,22 @@ impl OnnxNetworks {
         let env = environment(config.library.as_deref())?;
         let providers = choose_provider(config.execution_provider)?;
         let build = |path: &Path, bytes: &[u8], cuda: bool| -> Result<Session> {
-            let session_error = |message: String| OnnxError::Session {
+            let session_error = |error: ort::Error| OnnxError::Session {
                 path: path.to_path_buf(),
-                message,
+                source: error,
             };
-            let mut builder = Session::builder(env).map_err(|e| session_error(e.to_string()))?;
+            let mut builder = Session::builder(env).map_err(session_error)?;
             if config.intra_op_threads > 0 {
                 builder = builder
                     .with_intra_threads(config.intra_op_threads)
-                    .map_err(|e| session_error(e.to_string()))?;
+                    .map_err(|e| session_error(e.into()))?;
             }
             if cuda {
                 builder = builder
                     .with_execution_providers([cuda_dispatch()])
-                    .map_err(|e| session_error(e.to_string()))?;
+                    .map_err(|e| session_error(e.into()))?;
             }
-            builder
-                .commit_from_memory(bytes)
-                .map_err(|e| session_error(e.to_string()))
+            builder.commit_from_memory(bytes).map_err(session_error)
         };
         let both = |cuda: bool| -> Result<(Session, Session)> {
             Ok((
@@ -184,7 +196,8 @@ impl OnnxNetworks {
                 Ok(sessions) => (ActiveProvider::Cuda, sessions),
                 Err(err) => {
                     eprintln!(
-                        "dvo360-onnx: the CUDA execution provider did not start ({err}); using the CPU"
+                        "dvo360-onnx: the CUDA execution provider did not start ({}); using the CPU",
+                        ErrorChain(&err)
                     );
                     (ActiveProvider::Cpu, both(false)?)
                 }
@@ -276,10 +289,7 @@ impl OnnxNetworks {
         let Some(stem) = self.stem.as_ref() else {
             return Ok(());
         };
-        let run_error = |e: ort::Error| OnnxError::Run {
-            graph: "encoder",
-            message: e.to_string(),
-        };
+        let run_error = run_error("encoder");
         let image = TensorRef::from_array_view(([1, 3, height, width], image)).map_err(run_error)?;
         let index = TensorRef::from_array_view(([STEM_TAPS, stem.h1, stem.w1], stem.index.as_slice()))
             .map_err(run_error)?;
@@ -314,10 +324,7 @@ impl Networks for OnnxNetworks {
         let dims = self.info.dims;
         let edges = input.validate(dims)?;
         let graph: &EdgeGraph = input.graph;
-        let run_error = |e: ort::Error| OnnxError::Run {
-            graph: "update",
-            message: e.to_string(),
-        };
+        let run_error = run_error("update");
         let (kk, ij) = (graph.kk(), graph.ij());
         let (gk, lk, gij, lij) = (kk.groups(), kk.max_size(), ij.groups(), ij.max_size());
         let outputs = self
@@ -400,14 +407,11 @@ fn copy_output(
     expected: &[usize],
     out: &mut Vec<f32>,
 ) -> Result<()> {
-    let value = outputs.get(name).ok_or_else(|| OnnxError::Run {
+    let value = outputs.get(name).ok_or_else(|| OnnxError::MissingOutput {
         graph,
-        message: format!("no output {name}"),
+        output: name.to_owned(),
     })?;
-    let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| OnnxError::Run {
-        graph,
-        message: e.to_string(),
-    })?;
+    let (shape, data) = value.try_extract_tensor::<f32>().map_err(run_error(graph))?;
     let expected: Vec<i64> = expected.iter().map(|&d| d as i64).collect();
     if shape.to_vec() != expected {
         return Err(OnnxError::OutputShape {

@@ -1,7 +1,8 @@
-//! Every error of the crates below becomes a Python exception carrying its message: `FileNotFoundError` for
-//! missing inputs, `ValueError` for inputs that are wrong, `OSError` for failed reads, `RuntimeError` for
+//! Every error of the crates below becomes a Python exception carrying its message, followed by its causes:
+//! `FileNotFoundError` for missing inputs, `ValueError` for inputs that are wrong, `OSError` for failed reads, `RuntimeError` for
 //! failures while running.
 
+use dvo360_core::ErrorChain;
 use pyo3::PyErr;
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyValueError};
 
@@ -14,9 +15,9 @@ pub fn core(error: dvo360_core::Error) -> PyErr {
 pub fn core_in(context: &str, error: dvo360_core::Error) -> PyErr {
     use dvo360_core::Error as E;
     let message = if context.is_empty() {
-        error.to_string()
+        ErrorChain(&error).to_string()
     } else {
-        format!("{context}: {error}")
+        format!("{context}: {}", ErrorChain(&error))
     };
     match error {
         E::Backend { .. } => PyRuntimeError::new_err(message),
@@ -28,17 +29,18 @@ pub fn core_in(context: &str, error: dvo360_core::Error) -> PyErr {
 /// A dvo360-onnx error.
 pub fn onnx(error: dvo360_onnx::OnnxError) -> PyErr {
     use dvo360_onnx::OnnxError as E;
+    let message = ErrorChain(&error).to_string();
     match error {
         E::Core(inner) => core(inner),
-        E::Read { ref path, .. } if !path.exists() => PyFileNotFoundError::new_err(error.to_string()),
-        E::Read { .. } => PyOSError::new_err(error.to_string()),
+        E::Read { ref path, .. } if !path.exists() => PyFileNotFoundError::new_err(message),
+        E::Read { .. } => PyOSError::new_err(message),
         E::NoLibrary | E::NoDefaultModel { .. } | E::ModelsEnv { .. } => {
-            PyFileNotFoundError::new_err(error.to_string())
+            PyFileNotFoundError::new_err(message)
         }
         E::Json { .. } | E::Mismatch { .. } | E::Corrupt { .. } | E::UnknownProvider { .. } => {
-            PyValueError::new_err(error.to_string())
+            PyValueError::new_err(message)
         }
-        _ => PyRuntimeError::new_err(error.to_string()),
+        _ => PyRuntimeError::new_err(message),
     }
 }
 
@@ -64,7 +66,7 @@ pub fn io(error: dvo360_io::Error) -> PyErr {
 
 /// A dvo360-gpu error: no adapter, or a failure on the device.
 pub fn gpu(error: &dvo360_gpu::GpuError) -> PyErr {
-    PyRuntimeError::new_err(format!("GPU bundle adjustment: {error}"))
+    PyRuntimeError::new_err(format!("GPU bundle adjustment: {}", ErrorChain(error)))
 }
 
 /// A `ValueError` with `message`.

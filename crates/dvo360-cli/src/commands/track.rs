@@ -163,7 +163,8 @@ fn backend(choice: BaBackend) -> Result<Backend> {
         BaBackend::Auto => match GpuContext::new(AdapterChoice::Hardware) {
             Ok(context) => Ok(Backend::Gpu(Arc::new(context))),
             Err(error) => {
-                eprintln!("dvo360: bundle adjustment on the CPU (no hardware GPU adapter: {error})");
+                let error = anyhow::Error::from(error);
+                eprintln!("dvo360: bundle adjustment on the CPU (no hardware GPU adapter: {error:#})");
                 Ok(Backend::Cpu)
             }
         },

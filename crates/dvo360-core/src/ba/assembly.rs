@@ -220,7 +220,7 @@ pub trait HessianAssembly {
         let _ = (step_poses, params, columns, poses, patches);
         Err(Error::Backend {
             backend: "assembly",
-            message: "back_substitute needs a reduction on the device (reduce returned false)".to_owned(),
+            source: "back_substitute needs a reduction on the device (reduce returned false)".into(),
         })
     }
 }

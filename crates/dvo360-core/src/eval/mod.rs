@@ -234,14 +234,14 @@ mod tests {
             delta: 50,
             ..EvalOptions::default()
         };
-        assert_eq!(
+        assert!(matches!(
             evaluate(&gt, &gt, &options),
             Err(Error::TooFewPoses {
                 delta: 50,
                 needed: 51,
                 found: 50
             })
-        );
+        ));
         let options = EvalOptions {
             max_dt: -1.0,
             ..EvalOptions::default()

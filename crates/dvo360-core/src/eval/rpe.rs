@@ -119,14 +119,14 @@ mod tests {
         let poses = powers(screw(0.1, 1.0), 10);
         assert_eq!(rpe(&poses, &poses, 3).unwrap().translation, vec![0.0; 3]);
         assert_eq!(rpe(&poses, &poses, 9).unwrap().rotation_deg, vec![0.0]);
-        assert_eq!(
+        assert!(matches!(
             rpe(&poses, &poses, 10),
             Err(Error::TooFewPoses {
                 delta: 10,
                 needed: 11,
                 found: 10
             })
-        );
+        ));
         assert_eq!(
             rpe(&poses, &poses, 0).unwrap_err().to_string(),
             "delta = 0: expected at least 1 frame"

@@ -189,7 +189,7 @@ mod tests {
         ));
         let one = [Vector3::new(1.0, 2.0, 3.0)];
         assert!(umeyama(&one, &one, false).is_err());
-        assert_eq!(align(&line, &line, Alignment::None), Ok(Sim3::identity()));
+        assert_eq!(align(&line, &line, Alignment::None).unwrap(), Sim3::identity());
         assert!(matches!(
             umeyama(&line, &line[1..], true),
             Err(Error::LengthMismatch { .. })

@@ -564,8 +564,8 @@ fn settings_are_checked() {
     };
     assert!(Renderer::new(blur(0, 0.5)).is_err());
     assert!(Renderer::new(blur(3, 1.5)).is_err());
-    assert_eq!("forest".parse::<SceneKind>(), Ok(SceneKind::Forest));
-    assert_eq!("hard".parse::<MotionKind>(), Ok(MotionKind::Hard));
+    assert_eq!("forest".parse::<SceneKind>().unwrap(), SceneKind::Forest);
+    assert_eq!("hard".parse::<MotionKind>().unwrap(), MotionKind::Hard);
     let err = "moon".parse::<SceneKind>().unwrap_err();
     assert!(err.to_string().contains("room, street, forest"), "{err}");
 }

@@ -347,14 +347,14 @@ mod tests {
         }];
         let mut out = vec![0.0; CORR_DIM];
         let err = correlate(&edges, CorrelationMode::SeamAware, &mut out).unwrap_err();
-        assert_eq!(
+        assert!(matches!(
             err,
             Error::LengthMismatch {
                 what: "correlation patch (9 · the target frame's channels)",
-                expected: 9 * 64,
-                found: 9 * 128,
+                expected: 576,
+                found: 1152,
             }
-        );
+        ));
         let fits = [CorrEdge {
             patch: &patch[..PATCH_PIXELS * 64],
             ..edges[0]

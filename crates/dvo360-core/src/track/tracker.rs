@@ -924,10 +924,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     }
 }
 
-fn network_error(error: impl std::error::Error) -> Error {
+fn network_error(error: impl std::error::Error + Send + Sync + 'static) -> Error {
     Error::Backend {
         backend: "networks",
-        message: error.to_string(),
+        source: Box::new(error),
     }
 }
 

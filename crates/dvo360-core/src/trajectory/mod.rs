@@ -99,14 +99,14 @@ mod tests {
     fn new_checks_lengths_and_order() {
         let p = Se3::identity();
         assert!(Trajectory::new(vec![0.0, 1.0], vec![p, p]).is_ok());
-        assert_eq!(
+        assert!(matches!(
             Trajectory::new(vec![0.0], vec![p, p]),
             Err(Error::LengthMismatch {
                 what: "trajectory",
                 expected: 2,
                 found: 1
             })
-        );
+        ));
         let err = Trajectory::new(vec![0.0, 2.0, 2.0], vec![p, p, p]).unwrap_err();
         assert_eq!(
             err.to_string(),

@@ -126,14 +126,14 @@ mod tests {
 
     #[test]
     fn zero_quaternion_is_an_error() {
-        assert_eq!(
+        assert!(matches!(
             parse("0 1 2 3 0 0 0 1\n1 1 2 3 0 0 0 0\n", "gt.txt"),
             Err(Error::TrajectoryParse {
-                input: "gt.txt".to_owned(),
+                input,
                 line: 2,
                 problem: ParseProblem::ZeroQuaternion
-            })
-        );
+            }) if input == "gt.txt"
+        ));
         assert_eq!(
             message("0 1 2 3 0 -0 0 0\n"),
             "gt.txt:1: the orientation quaternion has zero norm"

@@ -402,7 +402,7 @@ fn bad_inputs_are_errors() {
         patch,
     };
     let p = BaParams::new(2, 12);
-    assert_eq!(
+    assert!(matches!(
         run(&[edge(0, 12, 0)], &[[0.0, 0.0]], p),
         Err(Error::EdgeOutOfRange {
             edge: 0,
@@ -410,34 +410,34 @@ fn bad_inputs_are_errors() {
             index: 12,
             len: 12
         })
-    );
+    ));
     assert!(matches!(
         run(&[edge(0, 1, 100_000)], &[[0.0, 0.0]], p),
         Err(Error::EdgeOutOfRange { field: "patch", .. })
     ));
-    assert_eq!(
+    assert!(matches!(
         run(&[edge(0, 1, 0)], &[], p),
         Err(Error::LengthMismatch {
             what: "targets",
             expected: 1,
             found: 0
         })
-    );
-    assert_eq!(
+    ));
+    assert!(matches!(
         run(&[edge(0, 1, 0)], &[[0.0, 0.0]], BaParams::new(5, 13)),
         Err(Error::InvalidWindow {
             t0: 5,
             t1: 13,
             poses: 12
         })
-    );
-    assert_eq!(
+    ));
+    assert!(matches!(
         run(&[edge(0, 1, 0)], &[[f64::NAN, 0.0]], p),
         Err(Error::NonFinite {
             what: "target",
             index: 0
         })
-    );
+    ));
     let message = run(&[edge(3, 1, 0)], &[[0.0, 0.0]], BaParams::new(2, 20))
         .unwrap_err()
         .to_string();

@@ -6,6 +6,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod ba;
+mod network_errors;
 mod track;
 
 use std::alloc::{GlobalAlloc, Layout, System};

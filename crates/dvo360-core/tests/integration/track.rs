@@ -461,7 +461,7 @@ fn networks_whose_widths_cannot_run_are_refused() {
     let Err(e) = Tracker::new(TrackConfig::default(), network) else {
         panic!("imap 128 with hidden 96 was accepted");
     };
-    let message = e.to_string();
+    let message = dvo360_core::ErrorChain(&e).to_string();
     assert!(message.contains("MatchingNetwork"), "{message}");
     assert!(
         message.contains("fmap 64, imap 128, hidden 96: imap must equal hidden"),

@@ -389,7 +389,8 @@ fn fails(gpu: &mut GpuAssembly, case: &mut StepCase, step: &[f64], params: &BaPa
     let err = gpu
         .back_substitute(step, params, &case.columns, &mut case.poses, &mut case.patches)
         .unwrap_err();
-    assert!(err.to_string().contains(needle), "{err}");
+    let message = dvo360_core::ErrorChain(&err).to_string();
+    assert!(message.contains(needle), "{message}");
 }
 
 #[test]

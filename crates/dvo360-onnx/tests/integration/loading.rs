@@ -43,6 +43,28 @@ fn missing_model_json_is_named() {
     assert!(err.to_string().contains("model.json"), "{err}");
 }
 
+#[test]
+fn a_bad_model_file_keeps_its_cause() {
+    use std::error::Error as _;
+    let dir = classic_with_json("bad_json", &[("{", "{{")]);
+    let err = load_error(&dir);
+    assert!(
+        matches!(&err, OnnxError::Json { path, .. } if path == &dir.join("model.json")),
+        "{err}"
+    );
+    let cause = err.source().unwrap();
+    assert!(cause.downcast_ref::<serde_json::Error>().is_some(), "{cause:?}");
+
+    std::fs::remove_file(dir.join("model.json")).unwrap();
+    let err = load_error(&dir);
+    let cause = err.source().and_then(|e| e.downcast_ref::<std::io::Error>());
+    assert_eq!(
+        cause.map(std::io::Error::kind),
+        Some(std::io::ErrorKind::NotFound),
+        "{err:?}"
+    );
+}
+
 /// `models/classic` with the first `from` replaced by `to` in its `model.json`, for each `(from, to)`.
 fn classic_with_json(name: &str, edits: &[(&str, &str)]) -> PathBuf {
     let dir = classic_copy(name);
