@@ -11,157 +11,22 @@
 //!   host's pose step and reads back only the retracted free poses and inverse ranges.
 
 use std::sync::Arc;
-use std::sync::mpsc;
 
 use dvo360_core::ba::{
-    AssemblyInput, BaParams, CostSummary, Edge as CoreEdge, HessianAssembly, NormalEquations, Patch,
-    PatchColumns, PoseWindow, ReducedSystem, ResidualMode,
+    AssemblyInput, BaParams, CostSummary, HessianAssembly, NormalEquations, Patch, PatchColumns, PoseWindow,
+    ReducedSystem, ResidualMode,
 };
 use dvo360_core::camera::{Intrinsics, RangeGuard};
 use dvo360_core::lie::Se3;
 
-use crate::buffers::GrowBuffer;
-use crate::gpu_data::{self, JAC_STRIDE, PAIR_STRIDE, WORKGROUP};
+use crate::gpu_data::{self, JAC_STRIDE, PAIR_STRIDE};
+use crate::pipeline::{
+    MAX_GROUPS, bind_buffers, build_kernels, groups_for, read_back, storage_entry, uniform_entry,
+};
 use crate::reduce::SchurKernels;
 use crate::retract::{RetractInput, RetractKernels};
+use crate::state::{AssemblyBuffers, Structure, Uploaded};
 use crate::{BA_ASSEMBLY_WGSL, GpuContext, GpuError};
-
-/// Largest workgroup count per dispatch dimension guaranteed by WebGPU.
-pub(crate) const MAX_GROUPS: u32 = 65_535;
-
-/// Edge orderings that depend only on the graph: rebuilt when the edges or the columns change.
-#[derive(Debug, Default)]
-pub(crate) struct Structure {
-    edges: Vec<CoreEdge>,
-    column_count: usize,
-    /// Bumped on every rebuild, so that structures derived from this one know when to follow.
-    pub(crate) version: u64,
-    /// Distinct `(source, target)` frame pairs, sorted.
-    pub(crate) pairs: Vec<(u32, u32)>,
-    pair_of_edge: Vec<u32>,
-    pair_ranges: Vec<[u32; 2]>,
-    pair_edges: Vec<u32>,
-    /// `(start, count)` in `column_edges` per patch column.
-    pub(crate) column_ranges: Vec<[u32; 2]>,
-    /// Edges grouped by patch column, in edge order within a column.
-    pub(crate) column_edges: Vec<u32>,
-}
-
-impl Structure {
-    fn rebuild(&mut self, edges: &[CoreEdge], columns: &PatchColumns) {
-        if self.edges == edges && self.column_count == columns.len() {
-            return;
-        }
-        self.version += 1;
-        self.edges.clear();
-        self.edges.extend_from_slice(edges);
-        self.column_count = columns.len();
-
-        // Pairs: edges sorted by (source, target), then by position, so each pair's sum has a fixed order.
-        self.pair_edges.clear();
-        self.pair_edges.extend(0..edges.len() as u32);
-        self.pair_edges.sort_unstable_by_key(|&e| {
-            let edge = &edges[e as usize];
-            (edge.source, edge.target, e)
-        });
-        self.pairs.clear();
-        self.pair_ranges.clear();
-        self.pair_of_edge.clear();
-        self.pair_of_edge.resize(edges.len(), 0);
-        for (position, &e) in self.pair_edges.iter().enumerate() {
-            let edge = &edges[e as usize];
-            let key = (edge.source, edge.target);
-            if self.pairs.last() != Some(&key) {
-                self.pairs.push(key);
-                self.pair_ranges.push([position as u32, 0]);
-            }
-            self.pair_of_edge[e as usize] = (self.pairs.len() - 1) as u32;
-            if let Some(range) = self.pair_ranges.last_mut() {
-                range[1] += 1;
-            }
-        }
-
-        // Columns: a counting sort by patch column keeps edge order within a column.
-        self.column_ranges.clear();
-        self.column_ranges.resize(columns.len(), [0, 0]);
-        for &column in &columns.of_edge {
-            self.column_ranges[column as usize][1] += 1;
-        }
-        let mut start = 0;
-        for range in &mut self.column_ranges {
-            range[0] = start;
-            start += range[1];
-        }
-        self.column_edges.clear();
-        self.column_edges.resize(edges.len(), 0);
-        let mut fill: Vec<u32> = self.column_ranges.iter().map(|r| r[0]).collect();
-        for (e, &column) in columns.of_edge.iter().enumerate() {
-            let slot = &mut fill[column as usize];
-            self.column_edges[*slot as usize] = e as u32;
-            *slot += 1;
-        }
-    }
-}
-
-#[derive(Debug)]
-pub(crate) struct Buffers {
-    params: GrowBuffer,
-    poses: GrowBuffer,
-    pub(crate) columns: GrowBuffer,
-    edges: GrowBuffer,
-    jac: GrowBuffer,
-    pair_ranges: GrowBuffer,
-    pair_edges: GrowBuffer,
-    column_ranges: GrowBuffer,
-    column_edges: GrowBuffer,
-    pub(crate) pair_out: GrowBuffer,
-    pub(crate) column_out: GrowBuffer,
-    pair_staging: GrowBuffer,
-    column_staging: GrowBuffer,
-}
-
-impl Buffers {
-    fn new(device: &wgpu::Device) -> Self {
-        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
-        let output = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
-        let staging = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
-        Self {
-            params: GrowBuffer::new(
-                device,
-                "ba params",
-                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            ),
-            poses: GrowBuffer::new(device, "ba poses", storage),
-            columns: GrowBuffer::new(device, "ba columns", storage),
-            edges: GrowBuffer::new(device, "ba edges", storage),
-            jac: GrowBuffer::new(device, "ba jacobians", wgpu::BufferUsages::STORAGE),
-            pair_ranges: GrowBuffer::new(device, "ba pair ranges", storage),
-            pair_edges: GrowBuffer::new(device, "ba pair edges", storage),
-            column_ranges: GrowBuffer::new(device, "ba column ranges", storage),
-            column_edges: GrowBuffer::new(device, "ba column edges", storage),
-            pair_out: GrowBuffer::new(device, "ba pair sums", output),
-            column_out: GrowBuffer::new(device, "ba column sums", output),
-            pair_staging: GrowBuffer::new(device, "ba pair readback", staging),
-            column_staging: GrowBuffer::new(device, "ba column readback", staging),
-        }
-    }
-
-    fn bindings(&self) -> [&wgpu::Buffer; 11] {
-        [
-            self.params.buffer(),
-            self.poses.buffer(),
-            self.columns.buffer(),
-            self.edges.buffer(),
-            self.jac.buffer(),
-            self.pair_ranges.buffer(),
-            self.pair_edges.buffer(),
-            self.column_ranges.buffer(),
-            self.column_edges.buffer(),
-            self.pair_out.buffer(),
-            self.column_out.buffer(),
-        ]
-    }
-}
 
 /// The ODBA assembly on the GPU. Pipelines and the bind-group layout are built once in [`GpuAssembly::new`];
 /// buffers grow to the largest problem seen.
@@ -172,7 +37,7 @@ pub struct GpuAssembly {
     linearize: wgpu::ComputePipeline,
     reduce_pairs: wgpu::ComputePipeline,
     reduce_columns: wgpu::ComputePipeline,
-    buffers: Buffers,
+    buffers: AssemblyBuffers,
     bind_group: Option<wgpu::BindGroup>,
     /// Bumped whenever an assembly buffer is replaced, so that the Schur and retraction bind groups, which
     /// read those buffers, are rebuilt.
@@ -187,112 +52,6 @@ pub struct GpuAssembly {
     host_edges: Vec<gpu_data::Edge>,
     pair_sums: Vec<f32>,
     column_sums: Vec<f32>,
-}
-
-pub(crate) fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-/// The layout entry of a uniform buffer at `binding`.
-pub(crate) fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-/// A bind group of `layout` binding `buffers` whole, in order, to bindings `0, 1, …`.
-pub(crate) fn bind_buffers(
-    device: &wgpu::Device,
-    layout: &wgpu::BindGroupLayout,
-    label: &'static str,
-    buffers: &[&wgpu::Buffer],
-) -> wgpu::BindGroup {
-    let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
-        .iter()
-        .enumerate()
-        .map(|(i, buffer)| wgpu::BindGroupEntry {
-            binding: i as u32,
-            resource: buffer.as_entire_binding(),
-        })
-        .collect();
-    device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some(label),
-        layout,
-        entries: &entries,
-    })
-}
-
-/// The bind-group layout of `entries` and one compute pipeline per entry point of the WGSL `source` (named
-/// `file`), all labelled `label`: the set-up every kernel struct does once.
-pub(crate) fn build_kernels<const N: usize>(
-    device: &wgpu::Device,
-    file: &'static str,
-    source: &'static str,
-    label: &'static str,
-    entries: &[wgpu::BindGroupLayoutEntry],
-    entry_points: [&str; N],
-) -> (wgpu::BindGroupLayout, [wgpu::ComputePipeline; N]) {
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(file),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
-    });
-    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some(label),
-        entries,
-    });
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some(label),
-        bind_group_layouts: &[Some(&layout)],
-        immediate_size: 0,
-    });
-    let pipelines = entry_points.map(|entry| {
-        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(entry),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some(entry),
-            compilation_options: wgpu::PipelineCompilationOptions::default(),
-            cache: None,
-        })
-    });
-    (layout, pipelines)
-}
-
-/// Workgroup counts covering `invocations` in rows of at most [`MAX_GROUPS`] groups.
-pub(crate) fn groups_for(invocations: usize) -> (u32, u32) {
-    let groups = invocations.div_ceil(WORKGROUP as usize).max(1) as u32;
-    if groups <= MAX_GROUPS {
-        (groups, 1)
-    } else {
-        (MAX_GROUPS, groups.div_ceil(MAX_GROUPS))
-    }
-}
-
-/// What [`GpuAssembly::upload`] prepared: the sizes of the dispatches and of the outputs.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Uploaded {
-    edges: usize,
-    pub(crate) pair_count: usize,
-    pub(crate) free_dim: usize,
-    pub(crate) columns: usize,
-    pair_bytes: u64,
-    column_bytes: u64,
 }
 
 impl GpuAssembly {
@@ -311,7 +70,7 @@ impl GpuAssembly {
             &entries,
             ["linearize_edges", "reduce_pairs", "reduce_columns"],
         );
-        let buffers = Buffers::new(device);
+        let buffers = AssemblyBuffers::new(device);
         let schur = SchurKernels::new(device);
         let retract = RetractKernels::new(device);
         Self {
@@ -635,37 +394,6 @@ impl GpuAssembly {
         }
         Ok(())
     }
-}
-
-/// Maps `bytes` of `staging`, copies them into `out` as f32 and unmaps.
-pub(crate) fn read_back(
-    device: &wgpu::Device,
-    staging: &wgpu::Buffer,
-    bytes: u64,
-    what: &'static str,
-    out: &mut Vec<f32>,
-) -> Result<(), GpuError> {
-    out.clear();
-    if bytes == 0 {
-        return Ok(());
-    }
-    let slice = staging.slice(..bytes);
-    let (sender, receiver) = mpsc::channel();
-    slice.map_async(wgpu::MapMode::Read, move |result| {
-        // The receiver outlives the poll below; a failed send only means nobody waits any more.
-        let _ = sender.send(result);
-    });
-    device.poll(wgpu::PollType::wait_indefinitely())?;
-    let mapped = receiver.recv().unwrap_or(Err(wgpu::BufferAsyncError));
-    mapped.map_err(|source| GpuError::Readback { what, source })?;
-    {
-        let view = slice
-            .get_mapped_range()
-            .map_err(|source| GpuError::MapRange { what, source })?;
-        out.extend_from_slice(bytemuck::cast_slice(&view));
-    }
-    staging.unmap();
-    Ok(())
 }
 
 impl HessianAssembly for GpuAssembly {

@@ -14,7 +14,26 @@
 //!   (`ba_retract.wgsl`). Only the reduced system and the retracted state are read back.
 //! - [`gpu_data`]: the host-side mirrors of the WGSL structs, with compile-time size checks.
 //!
-//! The shaders compute in f32 (WGSL has no f64); the CPU path computes in f64.
+//! The shaders compute in f32 (WGSL has no f64); the CPU path computes in f64. The build script copies them
+//! from `shaders/` into the build's output directory, from which they are embedded ([`BA_ASSEMBLY_WGSL`] and
+//! the others), so that a packaged crate carries them too.
+//!
+//! ## Modules
+//!
+//! The private modules form layers; each uses only the layers below it, so there is no cycle:
+//!
+//! ```text
+//! assembly                     GpuAssembly, the upload, the assembly kernels, the HessianAssembly impl
+//!    │
+//!    ├──> reduce, retract      the Schur and the retraction kernels (neither uses the other)
+//!    │       │
+//!    └───────┴──> state        the graph's edge orderings, the assembly's buffers, the last upload's sizes
+//!                   │
+//!                   └──> pipeline, buffers, gpu_data, context
+//!                              layouts, binds, pipelines, dispatch sizes, readback; grow-only buffers
+//! ```
+//!
+//! `assembly`, `reduce` and `retract` use the bottom layer directly too.
 
 #![deny(missing_docs)]
 
@@ -22,18 +41,20 @@ mod assembly;
 mod buffers;
 mod context;
 pub mod gpu_data;
+mod pipeline;
 mod reduce;
 mod retract;
+mod state;
 
 pub use assembly::GpuAssembly;
 pub use context::{AdapterChoice, GpuContext};
 
 /// WGSL source of the ODBA assembly kernels.
-pub const BA_ASSEMBLY_WGSL: &str = include_str!("../../../shaders/ba_assembly.wgsl");
+pub const BA_ASSEMBLY_WGSL: &str = include_str!(concat!(env!("OUT_DIR"), "/ba_assembly.wgsl"));
 /// WGSL source of the Schur-complement kernels.
-pub const BA_SCHUR_WGSL: &str = include_str!("../../../shaders/ba_schur.wgsl");
+pub const BA_SCHUR_WGSL: &str = include_str!(concat!(env!("OUT_DIR"), "/ba_schur.wgsl"));
 /// WGSL source of the back-substitution and retraction kernels.
-pub const BA_RETRACT_WGSL: &str = include_str!("../../../shaders/ba_retract.wgsl");
+pub const BA_RETRACT_WGSL: &str = include_str!(concat!(env!("OUT_DIR"), "/ba_retract.wgsl"));
 
 /// Errors of the GPU backends. wgpu's own error, where there is one, is the [`std::error::Error::source`].
 #[derive(Debug, thiserror::Error)]

@@ -8,12 +8,10 @@
 
 use dvo360_core::ba::{PoseWindow, ReducedSystem};
 
-use crate::assembly::{
-    Buffers, MAX_GROUPS, Structure, Uploaded, bind_buffers, build_kernels, read_back, storage_entry,
-    uniform_entry,
-};
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, PAIR_RHS, PAIR_STRIDE, SchurBlock};
+use crate::pipeline::{MAX_GROUPS, bind_buffers, build_kernels, read_back, storage_entry, uniform_entry};
+use crate::state::{AssemblyBuffers, Structure, Uploaded};
 use crate::{BA_SCHUR_WGSL, GpuError};
 
 /// Offset of the sub-block of half `(row_half, col_half)` in a pair's 12×12 block (row-major).
@@ -203,7 +201,7 @@ impl SchurKernels {
         window: PoseWindow,
         up: &Uploaded,
         depth_damping: f64,
-        assembly: &Buffers,
+        assembly: &AssemblyBuffers,
         generation: u64,
     ) -> Result<(), GpuError> {
         let free_poses = window.len();

@@ -7,11 +7,10 @@ use dvo360_core::ba::{BaParams, Patch, PatchColumns};
 use dvo360_core::lie::Se3;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use crate::assembly::{
-    Buffers, bind_buffers, build_kernels, groups_for, read_back, storage_entry, uniform_entry,
-};
 use crate::buffers::GrowBuffer;
 use crate::gpu_data::{self, FreePose, WORKGROUP};
+use crate::pipeline::{bind_buffers, build_kernels, groups_for, read_back, storage_entry, uniform_entry};
+use crate::state::AssemblyBuffers;
 use crate::{BA_RETRACT_WGSL, GpuContext, GpuError};
 
 const F32_BYTES: u64 = std::mem::size_of::<f32>() as u64;
@@ -97,19 +96,32 @@ impl RetractKernels {
     pub(crate) fn run(
         &mut self,
         context: &GpuContext,
-        assembly: &Buffers,
+        assembly: &AssemblyBuffers,
         generation: u64,
         input: &RetractInput<'_>,
         poses: &mut [Se3],
         patches: &mut [Patch],
     ) -> Result<bool, GpuError> {
-        let device = &context.device;
-        let queue = &context.queue;
-        let params = input.params;
-        let window = params.window;
-        let free_poses = window.len();
-        let column_count = input.columns.len();
+        let sizes = self.stage(input, poses, patches);
+        self.upload(context, assembly, generation, input.params, &sizes);
+        let Some(bind_group) = &self.bind_group else {
+            return Ok(false);
+        };
+        self.submit(context, bind_group, &sizes);
+        read_back(
+            &context.device,
+            self.staging.buffer(),
+            sizes.readback_bytes(),
+            "retracted state",
+            &mut self.readback,
+        )?;
+        Ok(self.apply(input, &sizes, poses, patches))
+    }
 
+    /// Fills the host-side inputs: the pose step as hi then lo parts, the free poses and the lo parts of the
+    /// inverse ranges.
+    fn stage(&mut self, input: &RetractInput<'_>, poses: &[Se3], patches: &[Patch]) -> RetractSizes {
+        let window = input.params.window;
         // The step as hi then lo parts: the back-substitution carries it to about twice f32's digits.
         self.host_steps.clear();
         self.host_steps.extend(input.step_poses.iter().map(|&v| v as f32));
@@ -131,19 +143,31 @@ impl RetractKernels {
                 .iter()
                 .map(|&k| gpu_data::split(patches[k as usize].inverse_range).1),
         );
+        RetractSizes::new(window.len(), input.columns.len())
+    }
+
+    /// Writes the parameters and the staged inputs to the device, grows the outputs and rebinds when a buffer
+    /// (here or in the assembly) was replaced.
+    fn upload(
+        &mut self,
+        context: &GpuContext,
+        assembly: &AssemblyBuffers,
+        generation: u64,
+        params: &BaParams,
+        sizes: &RetractSizes,
+    ) {
+        let device = &context.device;
+        let queue = &context.queue;
         let uniform = gpu_data::RetractParams {
-            free_poses: free_poses as u32,
-            free_dim: (6 * free_poses) as u32,
-            rows: (6 * free_poses + 2) as u32,
-            column_count: column_count as u32,
+            free_poses: sizes.free_poses as u32,
+            free_dim: (6 * sizes.free_poses) as u32,
+            rows: (6 * sizes.free_poses + 2) as u32,
+            column_count: sizes.column_count as u32,
             depth_damping: params.damping.depth as f32,
             max_inverse_range: params.max_inverse_range as f32,
             reset_inverse_range: params.reset_inverse_range as f32,
             min_inverse_range: params.min_inverse_range as f32,
         };
-
-        let pose_bytes = (free_poses * POSE_FLOATS) as u64 * F32_BYTES;
-        let range_bytes = 2 * column_count as u64 * F32_BYTES;
         let mut grown = false;
         grown |= self.params.write(device, queue, bytemuck::bytes_of(&uniform));
         grown |= self
@@ -155,9 +179,9 @@ impl RetractKernels {
         grown |= self
             .ranges_lo
             .write(device, queue, bytemuck::cast_slice(&self.host_ranges_lo));
-        grown |= self.retracted_poses.ensure(device, pose_bytes);
-        grown |= self.retracted_ranges.ensure(device, range_bytes);
-        self.staging.ensure(device, pose_bytes + range_bytes + F32_BYTES);
+        grown |= self.retracted_poses.ensure(device, sizes.pose_bytes);
+        grown |= self.retracted_ranges.ensure(device, sizes.range_bytes);
+        self.staging.ensure(device, sizes.readback_bytes());
         if grown || self.bind_group.is_none() || self.bound_generation != generation {
             let buffers = [
                 self.params.buffer(),
@@ -173,13 +197,16 @@ impl RetractKernels {
             self.bind_group = Some(bind_buffers(device, &self.layout, "ba retract", &buffers));
             self.bound_generation = generation;
         }
-        let Some(bind_group) = &self.bind_group else {
-            return Ok(false);
-        };
+    }
 
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("ba retract"),
-        });
+    /// Records both kernels and the copies of the retracted state and the status flag into the readback
+    /// buffer, and submits them.
+    fn submit(&self, context: &GpuContext, bind_group: &wgpu::BindGroup, sizes: &RetractSizes) {
+        let mut encoder = context
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("ba retract"),
+            });
         encoder.clear_buffer(self.status.buffer(), 0, Some(F32_BYTES));
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -187,16 +214,17 @@ impl RetractKernels {
                 timestamp_writes: None,
             });
             pass.set_bind_group(0, bind_group, &[]);
-            if column_count > 0 {
-                let (x, y) = groups_for(column_count);
+            if sizes.column_count > 0 {
+                let (x, y) = groups_for(sizes.column_count);
                 pass.set_pipeline(&self.ranges_pipeline);
                 pass.dispatch_workgroups(x, y, 1);
             }
-            if free_poses > 0 {
+            if sizes.free_poses > 0 {
                 pass.set_pipeline(&self.poses_pipeline);
-                pass.dispatch_workgroups(free_poses.div_ceil(WORKGROUP as usize) as u32, 1, 1);
+                pass.dispatch_workgroups(sizes.free_poses.div_ceil(WORKGROUP as usize) as u32, 1, 1);
             }
         }
+        let (pose_bytes, range_bytes) = (sizes.pose_bytes, sizes.range_bytes);
         if pose_bytes > 0 {
             encoder.copy_buffer_to_buffer(
                 self.retracted_poses.buffer(),
@@ -222,20 +250,23 @@ impl RetractKernels {
             pose_bytes + range_bytes,
             F32_BYTES,
         );
-        queue.submit([encoder.finish()]);
-        read_back(
-            device,
-            self.staging.buffer(),
-            pose_bytes + range_bytes + F32_BYTES,
-            "retracted state",
-            &mut self.readback,
-        )?;
+        context.queue.submit([encoder.finish()]);
+    }
 
-        let pose_floats = free_poses * POSE_FLOATS;
-        let (retracted_poses, rest) = self.readback.split_at(pose_floats);
-        let (ranges, status) = rest.split_at(2 * column_count);
+    /// After the readback: unless the status flag is set, writes the retracted free poses and inverse ranges
+    /// into `poses` and `patches`. Returns whether it did.
+    fn apply(
+        &self,
+        input: &RetractInput<'_>,
+        sizes: &RetractSizes,
+        poses: &mut [Se3],
+        patches: &mut [Patch],
+    ) -> bool {
+        let window = input.params.window;
+        let (retracted_poses, rest) = self.readback.split_at(sizes.free_poses * POSE_FLOATS);
+        let (ranges, status) = rest.split_at(2 * sizes.column_count);
         if status.first().is_none_or(|flag| flag.to_bits() != 0) {
-            return Ok(false);
+            return false;
         }
         let retracted: &[FreePose] = bytemuck::cast_slice(retracted_poses);
         for (pose, parts) in poses[window.t0..window.t1].iter_mut().zip(retracted) {
@@ -248,8 +279,34 @@ impl RetractKernels {
         for (&k, d) in input.columns.patches.iter().zip(ranges.chunks_exact(2)) {
             // f32 cannot hold the floor exactly; the floor is applied once more in f64.
             let d = f64::from(d[0]) + f64::from(d[1]);
-            patches[k as usize].inverse_range = d.max(params.min_inverse_range);
+            patches[k as usize].inverse_range = d.max(input.params.min_inverse_range);
         }
-        Ok(true)
+        true
+    }
+}
+
+/// The sizes of one retraction: free poses, patch columns and the bytes of the retracted poses and inverse
+/// ranges (each followed in the readback buffer by the next, then by the status flag).
+#[derive(Clone, Copy, Debug)]
+struct RetractSizes {
+    free_poses: usize,
+    column_count: usize,
+    pose_bytes: u64,
+    range_bytes: u64,
+}
+
+impl RetractSizes {
+    fn new(free_poses: usize, column_count: usize) -> Self {
+        Self {
+            free_poses,
+            column_count,
+            pose_bytes: (free_poses * POSE_FLOATS) as u64 * F32_BYTES,
+            range_bytes: 2 * column_count as u64 * F32_BYTES,
+        }
+    }
+
+    /// Bytes read back: the retracted poses, the retracted inverse ranges (hi and lo) and the status flag.
+    fn readback_bytes(&self) -> u64 {
+        self.pose_bytes + self.range_bytes + F32_BYTES
     }
 }

@@ -1,10 +1,22 @@
 //! Every `.wgsl` file under `shaders/` parses and validates with naga, without a device.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// The crate's `shaders/` (a link to the repository's in a checkout, the files in a package), else the
+/// repository's, as the build script finds them.
+fn shader_dir() -> PathBuf {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let own = manifest.join("shaders");
+    if own.is_dir() {
+        own
+    } else {
+        manifest.join("../../shaders")
+    }
+}
 
 #[test]
 fn every_shader_validates() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
+    let dir = shader_dir();
     let mut count = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
@@ -31,7 +43,7 @@ fn every_shader_validates() {
 
 #[test]
 fn the_embedded_sources_are_the_files() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
+    let dir = shader_dir();
     for (name, embedded) in [
         ("ba_assembly.wgsl", dvo360_gpu::BA_ASSEMBLY_WGSL),
         ("ba_schur.wgsl", dvo360_gpu::BA_SCHUR_WGSL),
