@@ -41,24 +41,32 @@ fn context() -> Option<Arc<GpuContext>> {
     }
 }
 
+/// Runs `f` on the assembly inputs of the GPU (sequential on the host) and of the CPU (all cores) for the
+/// benchmark problem with `edges` edges and `m` patches per frame.
+fn with_inputs(edges: usize, m: usize, f: impl FnOnce(&AssemblyInput<'_>, &AssemblyInput<'_>)) {
+    with_assembly_input(edges, m, Par::Seq, |on_gpu| {
+        let on_cpu = AssemblyInput {
+            par: Par::rayon(0),
+            ..*on_gpu
+        };
+        f(on_gpu, &on_cpu);
+    });
+}
+
 fn assembly(c: &mut Criterion) {
     let Some(context) = context() else { return };
     let mut group = c.benchmark_group("ba_assembly_gpu_vs_cpu");
     let mut gpu = GpuAssembly::new(context);
     let mut cpu = CpuAssembly::new();
     for &(edges, m) in sizes() {
-        with_assembly_input(edges, m, Par::Seq, |on_gpu| {
-            let on_cpu = AssemblyInput {
-                par: Par::rayon(0),
-                ..*on_gpu
-            };
+        with_inputs(edges, m, |on_gpu, on_cpu| {
             let mut system = NormalEquations::default();
             group.throughput(Throughput::Elements(edges as u64));
             group.bench_with_input(BenchmarkId::new("gpu", edges), &edges, |b, _| {
                 b.iter(|| black_box(gpu.linearize(on_gpu, &mut system)));
             });
             group.bench_with_input(BenchmarkId::new("cpu", edges), &edges, |b, _| {
-                b.iter(|| black_box(cpu.linearize(&on_cpu, &mut system)));
+                b.iter(|| black_box(cpu.linearize(on_cpu, &mut system)));
             });
         });
     }
@@ -72,11 +80,7 @@ fn reduction(c: &mut Criterion) {
     let mut cpu = CpuAssembly::new();
     let depth_damping = 1e-4;
     for &(edges, m) in sizes() {
-        with_assembly_input(edges, m, Par::Seq, |on_gpu| {
-            let on_cpu = AssemblyInput {
-                par: Par::rayon(0),
-                ..*on_gpu
-            };
+        with_inputs(edges, m, |on_gpu, on_cpu| {
             let mut system = NormalEquations::default();
             let mut reduced = ReducedSystem::default();
             group.throughput(Throughput::Elements(edges as u64));
@@ -85,7 +89,7 @@ fn reduction(c: &mut Criterion) {
             });
             group.bench_with_input(BenchmarkId::new("cpu", edges), &edges, |b, _| {
                 b.iter(|| {
-                    let linearized = cpu.linearize(&on_cpu, &mut system);
+                    let linearized = cpu.linearize(on_cpu, &mut system);
                     reduced.reduce(&system, depth_damping);
                     black_box(linearized)
                 });
