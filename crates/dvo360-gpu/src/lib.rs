@@ -14,7 +14,26 @@
 //!   (`ba_retract.wgsl`). Only the reduced system and the retracted state are read back.
 //! - [`gpu_data`]: the host-side mirrors of the WGSL structs, with compile-time size checks.
 //!
-//! The shaders compute in f32 (WGSL has no f64); the CPU path computes in f64.
+//! The shaders compute in f32 (WGSL has no f64); the CPU path computes in f64. The build script copies them
+//! from `shaders/` into the build's output directory, from which they are embedded ([`BA_ASSEMBLY_WGSL`] and
+//! the others), so that a packaged crate carries them too.
+//!
+//! ## Modules
+//!
+//! The private modules form layers; each uses only the layers below it, so there is no cycle:
+//!
+//! ```text
+//! assembly                     GpuAssembly, the upload, the assembly kernels, the HessianAssembly impl
+//!    │
+//!    ├──> reduce, retract      the Schur and the retraction kernels (neither uses the other)
+//!    │       │
+//!    └───────┴──> state        the graph's edge orderings, the assembly's buffers, the last upload's sizes
+//!                   │
+//!                   └──> pipeline, buffers, gpu_data, context
+//!                              layouts, binds, pipelines, dispatch sizes, readback; grow-only buffers
+//! ```
+//!
+//! `assembly`, `reduce` and `retract` use the bottom layer directly too.
 
 #![deny(missing_docs)]
 
@@ -22,20 +41,22 @@ mod assembly;
 mod buffers;
 mod context;
 pub mod gpu_data;
+mod pipeline;
 mod reduce;
 mod retract;
+mod state;
 
 pub use assembly::GpuAssembly;
 pub use context::{AdapterChoice, GpuContext};
 
 /// WGSL source of the ODBA assembly kernels.
-pub const BA_ASSEMBLY_WGSL: &str = include_str!("../../../shaders/ba_assembly.wgsl");
+pub const BA_ASSEMBLY_WGSL: &str = include_str!(concat!(env!("OUT_DIR"), "/ba_assembly.wgsl"));
 /// WGSL source of the Schur-complement kernels.
-pub const BA_SCHUR_WGSL: &str = include_str!("../../../shaders/ba_schur.wgsl");
+pub const BA_SCHUR_WGSL: &str = include_str!(concat!(env!("OUT_DIR"), "/ba_schur.wgsl"));
 /// WGSL source of the back-substitution and retraction kernels.
-pub const BA_RETRACT_WGSL: &str = include_str!("../../../shaders/ba_retract.wgsl");
+pub const BA_RETRACT_WGSL: &str = include_str!(concat!(env!("OUT_DIR"), "/ba_retract.wgsl"));
 
-/// Errors of the GPU backends.
+/// Errors of the GPU backends. wgpu's own error, where there is one, is the [`std::error::Error::source`].
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum GpuError {
@@ -48,7 +69,7 @@ pub enum GpuError {
         present: String,
     },
     /// The adapter refused to create a device.
-    #[error("creating a device on {adapter}: {source}")]
+    #[error("creating a device on {adapter}")]
     RequestDevice {
         /// Adapter name.
         adapter: String,
@@ -57,10 +78,10 @@ pub enum GpuError {
         source: wgpu::RequestDeviceError,
     },
     /// Waiting for the GPU failed.
-    #[error("waiting for the GPU: {0}")]
+    #[error("waiting for the GPU")]
     Poll(#[from] wgpu::PollError),
     /// Reading a result buffer back failed.
-    #[error("reading {what} back from the GPU: {source}")]
+    #[error("reading {what} back from the GPU")]
     Readback {
         /// Which buffer.
         what: &'static str,
@@ -69,7 +90,7 @@ pub enum GpuError {
         source: wgpu::BufferAsyncError,
     },
     /// A mapped result buffer could not be viewed.
-    #[error("viewing {what} on the host: {source}")]
+    #[error("viewing {what} on the host")]
     MapRange {
         /// Which buffer.
         what: &'static str,

@@ -6,10 +6,10 @@ use faer::linalg::cholesky::llt;
 use faer::{MatMut, Par};
 use nalgebra::Vector6;
 
-use super::assembly::{CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
+use super::assembly::{AssemblyInput, CpuAssembly, HessianAssembly, NormalEquations, PatchColumns};
 use super::residual::ResidualParams;
 use super::schur::ReducedSystem;
-use super::{Observations, Patch, PoseWindow};
+use super::{BaProblem, Observations, Patch, PoseWindow};
 use crate::Result;
 use crate::camera::Intrinsics;
 use crate::lie::Se3;
@@ -176,24 +176,16 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
 
         let mut report = BaReport::default();
         for iteration in 0..params.iterations {
-            let on_device = self.assembly.reduce(
-                &observations.with_state(intrinsics, poses, patches),
-                params.window,
-                &params.residual,
+            let input = assembly_input(
+                observations.with_state(intrinsics, poses, patches),
+                params,
                 &self.columns,
-                params.par,
-                params.damping.depth,
-                &mut self.workspace.reduced,
-            )?;
+            );
+            let on_device =
+                self.assembly
+                    .reduce(&input, params.damping.depth, &mut self.workspace.reduced)?;
             if !on_device {
-                self.assembly.linearize(
-                    &observations.with_state(intrinsics, poses, patches),
-                    params.window,
-                    &params.residual,
-                    &self.columns,
-                    params.par,
-                    &mut self.system,
-                )?;
+                self.assembly.linearize(&input, &mut self.system)?;
                 self.workspace.reduced.reduce(&self.system, params.damping.depth);
             }
             if iteration == 0 {
@@ -230,12 +222,11 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
             }
             report.iterations += 1;
         }
-        let after = self.assembly.cost(
-            &observations.with_state(intrinsics, poses, patches),
-            &params.residual,
+        let after = self.assembly.cost(&assembly_input(
+            observations.with_state(intrinsics, poses, patches),
+            params,
             &self.columns,
-            params.par,
-        )?;
+        ))?;
         report.cost_after = after.cost;
         report.masked_edges_after = edges - after.valid_edges;
         if params.iterations == 0 {
@@ -286,6 +277,21 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
         let y = MatMut::from_column_major_slice_mut(&mut ws.step_poses, n, 1);
         llt::solve::solve_in_place(s.as_ref(), y, Par::Seq, stack);
         ws.step_poses.iter().all(|v| v.is_finite())
+    }
+}
+
+/// The assembly input of `problem` under `params`.
+fn assembly_input<'a>(
+    problem: BaProblem<'a>,
+    params: &'a BaParams,
+    columns: &'a PatchColumns,
+) -> AssemblyInput<'a> {
+    AssemblyInput {
+        problem,
+        window: params.window,
+        residual: &params.residual,
+        columns,
+        par: params.par,
     }
 }
 

@@ -122,10 +122,10 @@ impl UpdateStage {
 }
 
 /// A network failure as the tracker reports it.
-pub(super) fn network_error(error: impl std::error::Error) -> Error {
+pub(super) fn network_error(error: impl std::error::Error + Send + Sync + 'static) -> Error {
     Error::Backend {
         backend: "networks",
-        message: error.to_string(),
+        source: Box::new(error),
     }
 }
 

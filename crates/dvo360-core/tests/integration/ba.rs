@@ -6,8 +6,8 @@
 
 use dvo360_core::Error;
 use dvo360_core::ba::{
-    BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, PatchColumns, PoseWindow,
-    ResidualMode, linearize_edge, residual::RelativePose,
+    AssemblyInput, BaParams, BundleAdjuster, CpuAssembly, Edge, HessianAssembly, Observations, PatchColumns,
+    PoseWindow, ResidualMode, linearize_edge, residual::RelativePose,
 };
 use dvo360_synth::synthetic::{BaProblemData, BaSpec, pose_error};
 use faer::Par;
@@ -211,9 +211,14 @@ fn assembly_matches_brute_force_normal_equations() {
         let mut columns = PatchColumns::default();
         columns.rebuild(&data.edges, patches.len());
         let mut system = dvo360_core::ba::NormalEquations::default();
-        CpuAssembly::new()
-            .linearize(&problem, window, &residual, &columns, Par::Seq, &mut system)
-            .unwrap();
+        let input = AssemblyInput {
+            problem,
+            window,
+            residual: &residual,
+            columns: &columns,
+            par: Par::Seq,
+        };
+        CpuAssembly::new().linearize(&input, &mut system).unwrap();
         let (h, g) = system.to_dense();
 
         let np = window.len();
@@ -397,7 +402,7 @@ fn bad_inputs_are_errors() {
         patch,
     };
     let p = BaParams::new(2, 12);
-    assert_eq!(
+    assert!(matches!(
         run(&[edge(0, 12, 0)], &[[0.0, 0.0]], p),
         Err(Error::EdgeOutOfRange {
             edge: 0,
@@ -405,34 +410,34 @@ fn bad_inputs_are_errors() {
             index: 12,
             len: 12
         })
-    );
+    ));
     assert!(matches!(
         run(&[edge(0, 1, 100_000)], &[[0.0, 0.0]], p),
         Err(Error::EdgeOutOfRange { field: "patch", .. })
     ));
-    assert_eq!(
+    assert!(matches!(
         run(&[edge(0, 1, 0)], &[], p),
         Err(Error::LengthMismatch {
             what: "targets",
             expected: 1,
             found: 0
         })
-    );
-    assert_eq!(
+    ));
+    assert!(matches!(
         run(&[edge(0, 1, 0)], &[[0.0, 0.0]], BaParams::new(5, 13)),
         Err(Error::InvalidWindow {
             t0: 5,
             t1: 13,
             poses: 12
         })
-    );
-    assert_eq!(
+    ));
+    assert!(matches!(
         run(&[edge(0, 1, 0)], &[[f64::NAN, 0.0]], p),
         Err(Error::NonFinite {
             what: "target",
             index: 0
         })
-    );
+    ));
     let message = run(&[edge(3, 1, 0)], &[[0.0, 0.0]], BaParams::new(2, 20))
         .unwrap_err()
         .to_string();

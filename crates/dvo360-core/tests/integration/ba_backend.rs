@@ -2,12 +2,11 @@
 
 use dvo360_core::Result;
 use dvo360_core::ba::{
-    BaParams, BaProblem, BundleAdjuster, CostSummary, CpuAssembly, HessianAssembly, NormalEquations, Patch,
-    PatchColumns, PoseWindow, ReducedSystem, ResidualParams, retract,
+    AssemblyInput, BaParams, BundleAdjuster, CostSummary, CpuAssembly, HessianAssembly, NormalEquations,
+    Patch, PatchColumns, ReducedSystem, retract,
 };
 use dvo360_core::lie::Se3;
 use dvo360_synth::synthetic::{BaProblemData, BaSpec};
-use faer::Par;
 
 /// The CPU assembly behind the device-side entry points: reduces and retracts itself, on the CPU.
 #[derive(Default)]
@@ -20,40 +19,21 @@ struct ReducingCpu {
 }
 
 impl HessianAssembly for ReducingCpu {
-    fn linearize(
-        &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-        out: &mut NormalEquations,
-    ) -> Result<()> {
-        self.inner.linearize(problem, window, residual, columns, par, out)
+    fn linearize(&mut self, input: &AssemblyInput<'_>, out: &mut NormalEquations) -> Result<()> {
+        self.inner.linearize(input, out)
     }
 
-    fn cost(
-        &mut self,
-        problem: &BaProblem<'_>,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
-    ) -> Result<CostSummary> {
-        self.inner.cost(problem, residual, columns, par)
+    fn cost(&mut self, input: &AssemblyInput<'_>) -> Result<CostSummary> {
+        self.inner.cost(input)
     }
 
     fn reduce(
         &mut self,
-        problem: &BaProblem<'_>,
-        window: PoseWindow,
-        residual: &ResidualParams,
-        columns: &PatchColumns,
-        par: Par,
+        input: &AssemblyInput<'_>,
         depth_damping: f64,
         out: &mut ReducedSystem,
     ) -> Result<bool> {
-        self.inner
-            .linearize(problem, window, residual, columns, par, &mut self.system)?;
+        self.inner.linearize(input, &mut self.system)?;
         self.reduced.reduce(&self.system, depth_damping);
         out.clone_from(&self.reduced);
         self.reductions += 1;

@@ -7,6 +7,7 @@
 
 mod ba;
 mod ba_backend;
+mod network_errors;
 mod track;
 
 use std::alloc::{GlobalAlloc, Layout, System};
