@@ -9,10 +9,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import contract
-from .checkpoint import CheckpointError, load_checkpoint
-from .contract import sha256_file
-from .onnx_export import export_model, random_init_source, random_model
+from .to_onnx import contract
+from .nets.checkpoint import CheckpointError, load_checkpoint
+from .to_onnx.contract import sha256_file
+from .to_onnx.exporter import export_model, random_init_source, random_model
 
 
 def main(argv: list[str] | None = None) -> int:

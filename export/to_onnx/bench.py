@@ -1,4 +1,4 @@
-"""``python -m export.bench MODEL_DIR``: onnxruntime CPU timings of a model's update and encoder graphs.
+"""``python -m export.to_onnx.bench MODEL_DIR``: onnxruntime CPU timings of a model's update and encoder graphs.
 
 The update runs on the most recent ``E`` edges of the reference's sliding-window graph (96 patches per frame,
 lifetime 13); the share of each operator type comes from onnxruntime's profiler. For the learned networks the
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from .graph import sliding_window_edges, update_inputs
-from .sphereconv import flat_stem_index
+from ..reference.graph import sliding_window_edges, update_inputs
+from ..nets.sphereconv import flat_stem_index
 
 PATCHES = 96
 LIFETIME = 13
@@ -137,7 +137,7 @@ def bench_encoder(path: Path, height: int, width: int, threads: int, repeats: in
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m export.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m export.to_onnx.bench", description=__doc__.splitlines()[0])
     parser.add_argument("model", type=Path, help="folder with encoder.onnx and update.onnx")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)

@@ -1,6 +1,6 @@
 """A training-free model with the learned models' ONNX contract, built with the ``onnx`` package only.
 
-``python -m export.classic --out models/classic [--matcher peak|softargmax]``
+``python -m export.to_onnx.classic --out models/classic [--matcher peak|softargmax]``
 
 - **Encoder.** The same spherical stem samples as DAS-Feat (``stem_index``) are blurred with a fixed Gaussian
   over the 7x7 taps and the three channels (a spherical low-pass at 1/2 resolution), then 2x2 average-pooled to
@@ -328,7 +328,7 @@ def build(out_dir: Path, matcher: str = "peak") -> dict:
         "normalised 7x7 neighbourhoods as matching features, intensity gradients as context) and an update that "
         f"{_MATCHING[matcher]}. No learned weights, no hidden state."
     )
-    source = {"builder": "export/classic.py", "trained": False}
+    source = {"builder": "export/to_onnx/classic.py", "trained": False}
     parameters = {"stem_sigma_taps": STEM_SIGMA, "neighbourhood": NEIGHBOURHOOD, "norm_eps": NORM_EPS, "matcher": matcher}
     if matcher == "peak":
         parameters |= {
@@ -343,7 +343,7 @@ def build(out_dir: Path, matcher: str = "peak") -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m export.classic", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m export.to_onnx.classic", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("models/classic"))
     parser.add_argument("--matcher", choices=MATCHERS, default="peak", help="the update (default: peak)")
     args = parser.parse_args(argv)

@@ -205,7 +205,7 @@ def write_model_json(
             "kernel": 7,
             "stride": 2,
             "index": "int32 [(r+3)*7 + (c+3), a, b] = rows*W + cols of the nearest sample of kernel tap (r, c), "
-            "r, c in -3..3, for stem output (a, b); export.sphereconv.flat_stem_index",
+            "r, c in -3..3, for stem output (a, b); export.nets.sphereconv.flat_stem_index",
         },
         "onnx": {"opset": OPSET, "ir_version": IR_VERSION, "dimensions": DIMENSIONS},
         "graphs": graphs,

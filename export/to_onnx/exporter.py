@@ -14,10 +14,10 @@ import torch
 from torch import nn
 
 from . import contract
-from .checkpoint import VONet, random_init
-from .encoder import DasFeat
-from .graph import sliding_window_edges, update_inputs
-from .sphereconv import flat_stem_index
+from ..nets.checkpoint import VONet, random_init
+from ..nets.encoder import DasFeat
+from ..reference.graph import sliding_window_edges, update_inputs
+from ..nets.sphereconv import flat_stem_index
 
 # Shapes used only to trace the graphs; every size is dynamic in the exported files.
 TRACE_IMAGE = (1, 3, 32, 64)

@@ -1,6 +1,6 @@
 """Patchify and the update operator's 882-d correlation input in PyTorch (spec §4.1, §5.2-§5.3).
 
-The same numbers as the runtime (``dvo360_core::track::correlation``) and as ``export/correlation.py``: for every
+The same numbers as the runtime (``dvo360_core::track::correlation``) and as ``export/reference/correlation.py``: for every
 edge and each of the nine patch pixels, the 7x7 window of bilinearly interpolated dot products between the
 patch's level-0 feature and the target frame's level-0 map at ``coords + offset`` and its 4x4-pooled level-1 map
 at ``coords/4 + offset``, laid out as ``(((alpha*7 + beta)*3 + p)*3 + q)*2 + level``. Taps outside the map are

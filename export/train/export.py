@@ -14,8 +14,8 @@ from pathlib import Path
 
 import torch
 
-from ..checkpoint import VONet
-from ..onnx_export import export_model
+from ..nets.checkpoint import VONet
+from ..to_onnx.exporter import export_model
 from .data import MOTIONS, SCENES, TRAIN_SEED_BASE
 from .loop import CHECKPOINT, LOG, read_log
 

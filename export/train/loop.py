@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from ..checkpoint import VONet
+from ..nets.checkpoint import VONet
 from .ba import BaSettings
 from .data import ClipSource
 from .matching import MatchSettings, match_step

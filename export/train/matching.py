@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..checkpoint import VONet
+from ..nets.checkpoint import VONet
 from . import corr, geometry
 from .data import Clip
 from .model import UPDATE_GRAPH_INPUTS, _graph_tensors, encode_patches

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .. import graph as edge_graph
-from ..checkpoint import VONet
-from ..sphereconv import flat_stem_index
+from ..reference import graph as edge_graph
+from ..nets.checkpoint import VONet
+from ..nets.sphereconv import flat_stem_index
 from . import corr, geometry
 from .ba import BaSettings, bundle_adjust
 from .data import Clip

@@ -6,11 +6,11 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 
-from export import classic, contract
-from export.correlation import correlation, patch_coords, patchify
-from export.gen_fixtures import fixture_inputs, model_outputs
-from export.graph import update_inputs
-from export.sphereconv import flat_stem_index
+from export.to_onnx import classic, contract
+from export.reference.correlation import correlation, patch_coords, patchify
+from export.fixtures.onnx_parity import fixture_inputs, model_outputs
+from export.reference.graph import update_inputs
+from export.nets.sphereconv import flat_stem_index
 
 HEIGHT, WIDTH = 128, 256
 

@@ -11,10 +11,10 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from export import contract
-from export.checkpoint import CheckpointError, load_checkpoint, random_init
-from export.graph import sliding_window_edges, update_inputs
-from export.sphereconv import flat_stem_index
+from export.to_onnx import contract
+from export.nets.checkpoint import CheckpointError, load_checkpoint, random_init
+from export.reference.graph import sliding_window_edges, update_inputs
+from export.nets.sphereconv import flat_stem_index
 
 
 def official_checkpoint(path: Path, seed: int = 11, edit=None) -> dict[str, torch.Tensor]:

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from export.correlation import correlation, patch_coords, patchify, pyramid
+from export.reference.correlation import correlation, patch_coords, patchify, pyramid
 
 
 def bilinear_dot(patch_feature, fmap, x, y):

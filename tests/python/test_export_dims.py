@@ -9,14 +9,14 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from export import contract
+from export.to_onnx import contract
 from export.__main__ import main
-from export.checkpoint import VONet, random_init
-from export.encoder import DasFeat
-from export.gen_fixtures import NARROW_DIM, NARROW_FMAP_DIM, RANDOM_INIT_SEED, fixture_inputs, model_outputs
-from export.graph import sliding_window_edges, update_inputs
-from export.onnx_export import export_model, model_dims, random_init_source, random_model
-from export.sphereconv import flat_stem_index, reference_stem
+from export.nets.checkpoint import VONet, random_init
+from export.nets.encoder import DasFeat
+from export.fixtures.onnx_parity import NARROW_DIM, NARROW_FMAP_DIM, RANDOM_INIT_SEED, fixture_inputs, model_outputs
+from export.reference.graph import sliding_window_edges, update_inputs
+from export.to_onnx.exporter import export_model, model_dims, random_init_source, random_model
+from export.nets.sphereconv import flat_stem_index, reference_stem
 
 SEED = 3
 TOLERANCE = 1e-4

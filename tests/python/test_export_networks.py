@@ -5,9 +5,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from export.checkpoint import VONet, random_init
-from export.graph import PAIR_HASH, group_members, neighbors, sliding_window_edges, update_inputs
-from export.sphereconv import flat_stem_index, reference_stem, sphere_grid, stem_index, to_taps
+from export.nets.checkpoint import VONet, random_init
+from export.reference.graph import PAIR_HASH, group_members, neighbors, sliding_window_edges, update_inputs
+from export.nets.sphereconv import flat_stem_index, reference_stem, sphere_grid, stem_index, to_taps
 
 ENCODER_LAYOUT = [
     ("conv1", [32, 3, 7, 7]),

@@ -9,12 +9,12 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from export import contract
-from export.checkpoint import random_init
-from export.gen_fixtures import fixture_inputs, model_outputs
-from export.graph import sliding_window_edges, update_inputs
-from export.onnx_export import export_model, random_init_source
-from export.sphereconv import flat_stem_index, reference_stem
+from export.to_onnx import contract
+from export.nets.checkpoint import random_init
+from export.fixtures.onnx_parity import fixture_inputs, model_outputs
+from export.reference.graph import sliding_window_edges, update_inputs
+from export.to_onnx.exporter import export_model, random_init_source
+from export.nets.sphereconv import flat_stem_index, reference_stem
 
 SEED = 7
 TOLERANCE = 1e-4

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 import torch
 
-from export import correlation as np_corr
-from export.checkpoint import VONet
-from export.train import ba, ba_fixture, corr, geometry, loop
+from export.reference import correlation as np_corr
+from export.nets.checkpoint import VONet
+from export.fixtures import ba_parity
+from export.train import ba, corr, geometry, loop
 from export.train.data import make_clip
 from export.train.geometry import Intrinsics
 from export.train.model import GraphSettings, unroll
@@ -35,10 +36,10 @@ def _numbers(text: str) -> list[float]:
     return out
 
 
-@pytest.mark.parametrize("mode", sorted(ba_fixture.MODES))
+@pytest.mark.parametrize("mode", sorted(ba_parity.MODES))
 def test_bundle_adjustment_reproduces_the_committed_rust_parity_fixture(mode):
-    committed = (ba_fixture.FIXTURE_DIR / f"{mode}.txt").read_text()
-    fresh = ba_fixture.render(ba_fixture.problem(), mode)
+    committed = (ba_parity.FIXTURE_DIR / f"{mode}.txt").read_text()
+    fresh = ba_parity.render(ba_parity.problem(), mode)
     a, b = np.array(_numbers(committed)), np.array(_numbers(fresh))
     assert a.shape == b.shape
     # float64 throughout, but the summation order of torch's kernels differs between CPUs: values drift by up
@@ -48,7 +49,7 @@ def test_bundle_adjustment_reproduces_the_committed_rust_parity_fixture(mode):
 
 
 def _random_edges(rng, count, k):
-    rot = torch.tensor(ba_fixture.quaternion_to_matrix(rng.normal(size=(2, 4)) * [0.2, 0.2, 0.2, 1]))
+    rot = torch.tensor(ba_parity.quaternion_to_matrix(rng.normal(size=(2, 4)) * [0.2, 0.2, 0.2, 1]))
     rot = rot / torch.linalg.det(rot)[:, None, None] ** (1 / 3)
     tra = torch.tensor(rng.normal(scale=0.3, size=(2, 3)))
     centres = torch.tensor(np.stack([rng.uniform(0, 2 * k.cx, count), rng.uniform(3, 2 * k.cy - 3, count)], -1))
@@ -107,11 +108,11 @@ def test_exponential_matches_the_closed_form_and_is_smooth_at_zero():
 
 
 def test_bundle_adjustment_recovers_poses_up_to_scale_from_exact_targets():
-    p = ba_fixture.problem()
+    p = ba_parity.problem()
     k = p["intrinsics"]
     rng = np.random.default_rng(1)
     edges = torch.tensor(p["edges"])
-    true_rot = torch.tensor(ba_fixture.quaternion_to_matrix(p["quats"]))
+    true_rot = torch.tensor(ba_parity.quaternion_to_matrix(p["quats"]))
     true_tra = torch.tensor(p["trans"]) * 0
     true_tra[:, 0] = torch.arange(6) * 0.15
     true_d = torch.tensor(rng.uniform(0.3, 1.2, len(p["centres"])))
@@ -132,11 +133,11 @@ def test_bundle_adjustment_recovers_poses_up_to_scale_from_exact_targets():
 
 
 def test_bundle_adjustment_gradients_reach_targets_and_weights():
-    p = ba_fixture.problem()
+    p = ba_parity.problem()
     sub = p["edges"][:40]
     k = p["intrinsics"]
     edges = torch.tensor(sub)
-    rot = torch.tensor(ba_fixture.quaternion_to_matrix(p["quats"]))
+    rot = torch.tensor(ba_parity.quaternion_to_matrix(p["quats"]))
     tra = torch.tensor(p["trans"])
     centres = torch.tensor(p["centres"])
     d = torch.tensor(p["inverse_range"])

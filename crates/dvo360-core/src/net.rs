@@ -11,8 +11,8 @@
 //! - [`EdgeGraph`]: the update's neighbour indices and masks (§6.2) and the two SoftAgg groupings (§6.3), as
 //!   dense group ids plus padded member tables.
 //!
-//! The layouts are those of the ONNX contract in `export/README.md`; `export/graph.py` and
-//! `export/sphereconv.py` are the Python twins of these functions and `tests/data/onnx_parity` holds their
+//! The layouts are those of the ONNX contract in `export/README.md`; `export/reference/graph.py` and
+//! `export/nets/sphereconv.py` are the Python twins of these functions and `tests/data/onnx_parity` holds their
 //! outputs.
 
 use crate::{Error, Result};
@@ -243,7 +243,7 @@ pub fn stem_size(height: usize, width: usize) -> (usize, usize) {
 /// `grid_sample(mode='nearest', align_corners=True)` reads for kernel tap `(r, c)` of stem output `(a, b)`
 /// (spec §3.1, quirks included): the grid in `f64` exactly as `GridGenerator` orders its operations, cast to
 /// `f32`, then un-normalised by `size - 1` and rounded half to even in `f32`. It is a port of
-/// `export.sphereconv.flat_stem_index` and reproduces it bit for bit.
+/// `export.nets.sphereconv.flat_stem_index` and reproduces it bit for bit.
 pub fn stem_index(height: usize, width: usize) -> Result<Vec<i32>> {
     if height == 0 || width == 0 || height.saturating_mul(width) > i32::MAX as usize {
         return Err(Error::InvalidImageSize {
@@ -523,7 +523,7 @@ impl EdgeGraph {
 
 #[cfg(test)]
 mod tests {
-    //! Fixtures: `tests/data/onnx_parity`, written by `python -m export.gen_fixtures`; integer tables must match
+    //! Fixtures: `tests/data/onnx_parity`, written by `python -m export.fixtures onnx_parity`; integer tables must match
     //! exactly.
 
     use super::*;

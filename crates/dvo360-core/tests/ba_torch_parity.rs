@@ -1,6 +1,6 @@
 //! The runtime's bundle adjustment against the differentiable PyTorch version used in training
 //! (`export/train/ba.py`), on the seeded problems of `tests/data/ba_parity` (written by
-//! `python -m export.train.ba_fixture`, which `tests/python/test_train.py` keeps in step with the Python code).
+//! `python -m export.fixtures ba_parity`, which `tests/python/test_train.py` keeps in step with the Python code).
 //!
 //! Both run two Gauss–Newton iterations in f64 on the same inputs, with the same mask, damping and clamps, but
 //! with different summation orders and factorisations (faer vs LAPACK). Tolerance: 1e-9 absolute on every

@@ -1,6 +1,6 @@
 //! The odometry loop end to end on rendered sequences, driven by a small matching network written here:
 //! normalised 7×7 intensity descriptors and a soft-argmax of the correlation window, the idea of the first
-//! classic model (`python -m export.classic --matcher softargmax`), so the loop is tested without onnxruntime.
+//! classic model (`python -m export.to_onnx.classic --matcher softargmax`), so the loop is tested without onnxruntime.
 //! Its widths are a parameter: the reference's by default, or narrower ones as a model trained at another width
 //! would have.
 

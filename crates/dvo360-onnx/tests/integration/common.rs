@@ -1,4 +1,4 @@
-//! Paths and a minimal `.npy` reader for the fixtures of `python -m export.gen_fixtures`.
+//! Paths and a minimal `.npy` reader for the fixtures of `python -m export.fixtures onnx_parity`.
 
 use std::path::{Path, PathBuf};
 

@@ -1,5 +1,5 @@
 //! Rust onnxruntime against the Python onnxruntime outputs in `tests/data/onnx_parity` (written by
-//! `python -m export.gen_fixtures`, one CPU thread): `models/classic`, the random-init model
+//! `python -m export.fixtures onnx_parity`, one CPU thread): `models/classic`, the random-init model
 //! (`python -m export --random-init 0`) and a random-init model of other widths (`... --dim 64 --fmap-dim 32`,
 //! whose update reads the first 64 columns of the fixtures' `net` and `inp`), both re-exported here into a
 //! temporary folder (the export is deterministic). Tolerance: 1e-5 of each tensor's largest magnitude.
