@@ -11,7 +11,8 @@ export ORT_DYLIB_PATH ?= $(CURDIR)/$(VENV)/ort/libonnxruntime.so
 # runtime-loading crates.
 CORE_DENIED := wgpu|naga|pyo3|clap|anyhow|ort|ffmpeg|image|criterion
 
-.PHONY: help setup setup-system setup-python build demo test lint test-rust test-python check-layers bench train train-again clean
+.PHONY: help setup setup-system setup-python build demo test lint lint-python test-rust test-python check-layers bench train \
+	train-again clean
 
 help:
 	@echo "make demo   - set up, then run the main job on the built-in example"
@@ -74,6 +75,14 @@ lint: setup
 	cargo fmt --all -- --check
 	cargo clippy --workspace --all-targets --locked -- -D warnings
 
+# ruff with the settings of export/pyproject.toml: lint and format check of the Python code.
+RUFF := $(VENV)/bin/ruff --config export/pyproject.toml
+PY_SOURCES := export tests/python
+
+lint-python: setup-python
+	$(RUFF) check $(PY_SOURCES)
+	$(RUFF) format --check $(PY_SOURCES)
+
 check-layers:
 	@if cargo tree -p dvo360-core -e normal --prefix none | grep -E "^($(CORE_DENIED)) " ; then \
 		echo "dvo360-core must not depend on the crates above" >&2; exit 1; \
@@ -86,7 +95,7 @@ test-rust: setup
 test-python: setup build
 	$(PY) -m pytest -q tests/python
 
-test: lint check-layers test-rust test-python
+test: lint lint-python check-layers test-rust test-python
 
 bench: setup
 	cargo bench -p dvo360-benches
