@@ -1,16 +1,16 @@
 """``python -m export``: export 360DVO networks to ONNX.
 
-    python -m export --checkpoint 360dvo.pth --out models/360dvo
-    python -m export --random-init 0 --out /tmp/random0
-    python -m export --random-init 0 --dim 128 --fmap-dim 64 --out /tmp/random0-128
+python -m export --checkpoint 360dvo.pth --out models/360dvo
+python -m export --random-init 0 --out /tmp/random0
+python -m export --random-init 0 --dim 128 --fmap-dim 64 --out /tmp/random0-128
 """
 
 import argparse
 import sys
 from pathlib import Path
 
-from .to_onnx import contract
 from .nets.checkpoint import CheckpointError, load_checkpoint
+from .to_onnx import contract
 from .to_onnx.contract import sha256_file
 from .to_onnx.exporter import export_model, random_init_source, random_model
 

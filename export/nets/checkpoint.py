@@ -59,7 +59,7 @@ def load_checkpoint(path: Path) -> VONet:
     path = Path(path)
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - any unreadable file is reported the same way
+    except Exception as err:
         raise CheckpointError(f"{path} cannot be read as a PyTorch checkpoint: {err}") from err
     if not isinstance(raw, Mapping):
         raise CheckpointError(f"{path} holds a {type(raw).__name__}, not a state dict")

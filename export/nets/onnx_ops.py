@@ -27,4 +27,3 @@ class _GatherStem(torch.autograd.Function):
 def gather_stem(image: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """``out[n, ch, t, a, b] = image[n, ch].flat[index[t, a, b]]``: the stem samples, ``(N, 3, 49, h1, w1)``."""
     return _GatherStem.apply(image, index)
-

@@ -117,4 +117,3 @@ class SphereConv2d(nn.Conv2d):
 
     def forward(self, taps: torch.Tensor) -> torch.Tensor:
         return F.conv2d(taps.flatten(1, 2), self.weight.flatten(1)[:, :, None, None], self.bias)
-

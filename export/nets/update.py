@@ -14,7 +14,6 @@ parallelises over the indices without synchronisation) and ``ScatterElements`` i
 import torch
 from torch import nn
 
-
 DIM = 384
 CORR_DIM = 2 * 49 * 3 * 3  # two levels x 7x7 window x 3x3 patch pixels
 LN_EPS = 1e-3

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from ..reference.graph import sliding_window_edges, update_inputs
 from ..nets.sphereconv import flat_stem_index
+from ..reference.graph import sliding_window_edges, update_inputs
 
 PATCHES = 96
 LIFETIME = 13

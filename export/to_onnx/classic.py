@@ -329,7 +329,12 @@ def build(out_dir: Path, matcher: str = "peak") -> dict:
         f"{_MATCHING[matcher]}. No learned weights, no hidden state."
     )
     source = {"builder": "export/to_onnx/classic.py", "trained": False}
-    parameters = {"stem_sigma_taps": STEM_SIGMA, "neighbourhood": NEIGHBOURHOOD, "norm_eps": NORM_EPS, "matcher": matcher}
+    parameters = {
+        "stem_sigma_taps": STEM_SIGMA,
+        "neighbourhood": NEIGHBOURHOOD,
+        "norm_eps": NORM_EPS,
+        "matcher": matcher,
+    }
     if matcher == "peak":
         parameters |= {
             "match_floor": MATCH_FLOOR,

@@ -13,11 +13,11 @@ import onnx
 import torch
 from torch import nn
 
-from . import contract
 from ..nets.checkpoint import VONet, random_init
 from ..nets.encoder import DasFeat
-from ..reference.graph import sliding_window_edges, update_inputs
 from ..nets.sphereconv import flat_stem_index
+from ..reference.graph import sliding_window_edges, update_inputs
+from . import contract
 
 # Shapes used only to trace the graphs; every size is dynamic in the exported files.
 TRACE_IMAGE = (1, 3, 32, 64)
@@ -111,9 +111,7 @@ def random_init_source(seed: int, dims: contract.ModelDims = contract.REFERENCE_
     return source
 
 
-def random_model(
-    seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = contract.FMAP_DIM
-) -> VONet:
+def random_model(seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = contract.FMAP_DIM) -> VONet:
     """A random ``VONet`` of context/update width ``dim`` and matching width ``fmap_dim``, in eval mode.
 
     At the reference widths this is ``checkpoint.random_init(seed)``; at others the same recipe: the modules drawn

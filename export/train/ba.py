@@ -98,7 +98,9 @@ def step(rotation, translation, centres, inverse_range, ii, jj, kk, target, weig
     As in the runtime, a failed Cholesky factorisation or a non-finite step leaves the state unchanged and
     returns ``applied = False``.
     """
-    residual, mask, j_i, j_j, j_d = linearize(rotation, translation, centres, inverse_range, ii, jj, kk, target, k, settings)
+    residual, mask, j_i, j_j, j_d = linearize(
+        rotation, translation, centres, inverse_range, ii, jj, kk, target, k, settings
+    )
     w = weight * mask[:, None].to(weight.dtype)  # (E, 2)
     patches, column = torch.unique(kk, return_inverse=True)
     size = max(t1 - t0, 0)
@@ -127,7 +129,9 @@ def step(rotation, translation, centres, inverse_range, ii, jj, kk, target, weig
         # E[:, kappa]: one column per patch, rows of the free poses.
         e_i = (wj_i * j_d[..., None]).sum(1)  # (E, 6)
         e_j = (wj_j * j_d[..., None]).sum(1)
-        e = _scatter_columns(size, count, pi, column, e_i, free_i) + _scatter_columns(size, count, pj, column, e_j, free_j)
+        e = _scatter_columns(size, count, pi, column, e_i, free_i) + _scatter_columns(
+            size, count, pj, column, e_j, free_j
+        )
         eq = e * q[None, :]
         s = b - eq @ e.T
         y = v - eq @ u
@@ -153,7 +157,9 @@ def step(rotation, translation, centres, inverse_range, ii, jj, kk, target, weig
     return rotation, translation, inverse_range, True
 
 
-def bundle_adjust(rotation, translation, centres, inverse_range, ii, jj, kk, target, weight, t0, t1, k, settings=BaSettings()):
+def bundle_adjust(
+    rotation, translation, centres, inverse_range, ii, jj, kk, target, weight, t0, t1, k, settings=BaSettings()
+):
     """``settings.iterations`` Gauss-Newton iterations on poses ``[t0, t1)`` and the touched inverse ranges.
 
     ``rotation`` ``(N, 3, 3)``, ``translation`` ``(N, 3)``: world-to-camera poses; ``centres`` ``(K, 2)`` and

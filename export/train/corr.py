@@ -1,7 +1,7 @@
 """Patchify and the update operator's 882-d correlation input in PyTorch (spec §4.1, §5.2-§5.3).
 
-The same numbers as the runtime (``dvo360_core::track::correlation``) and as ``export/reference/correlation.py``: for every
-edge and each of the nine patch pixels, the 7x7 window of bilinearly interpolated dot products between the
+The same numbers as the runtime (``dvo360_core::track::correlation``) and as ``export/reference/correlation.py``:
+for every edge and each of the nine patch pixels, the 7x7 window of bilinearly interpolated dot products between the
 patch's level-0 feature and the target frame's level-0 map at ``coords + offset`` and its 4x4-pooled level-1 map
 at ``coords/4 + offset``, laid out as ``(((alpha*7 + beta)*3 + p)*3 + q)*2 + level``. Taps outside the map are
 zero, except columns in seam-aware mode, which wrap around the longitude seam. Coordinates do not receive
@@ -191,7 +191,7 @@ def correlation(gmap, fmaps, coords, kk, jj, wrap: bool = True, pyramid: tuple |
 def patchify(fmap: torch.Tensor, centres: torch.Tensor, radius: int) -> torch.Tensor:
     """Windows ``(M, C, 2r+1, 2r+1)`` of ``fmap`` ``(C, h, w)`` around integer ``centres`` ``(M, 2)`` as ``(x, y)``,
     zero outside; element ``[m, c, a, b] = fmap[c, y_m + a - r, x_m + b - r]``."""
-    c, h, w = fmap.shape
+    _c, _h, _w = fmap.shape  # a (C, h, w) map
     padded = torch.nn.functional.pad(fmap, (radius, radius, radius, radius))
     side = 2 * radius + 1
     rows = centres[:, 1, None] + torch.arange(side, device=fmap.device)

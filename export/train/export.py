@@ -117,15 +117,28 @@ def _start_text(chain: list[tuple[Path, dict]]) -> str:
 
 
 def _arguments(s: dict) -> str:
-    keys = ("stage", "init_from", "steps", "dim", "patches", "frames", "init_frames", "update_steps",
-            "structure_only", "lr", "seed")
+    keys = (
+        "stage",
+        "init_from",
+        "steps",
+        "dim",
+        "patches",
+        "frames",
+        "init_frames",
+        "update_steps",
+        "structure_only",
+        "lr",
+        "seed",
+    )
     defaults = {"stage": "graph", "init_from": ""}
     shown = [k for k in keys if k in s and not (k in defaults and s[k] == defaults[k])]
     return " ".join(f"--{k.replace('_', '-')} {s[k]}" for k in shown)
 
 
 def _reproduce_text(s: dict, chain: list[tuple[Path, dict]]) -> str:
-    lines = [f"python -m export.train --out {run} {_arguments(b['settings'])} --stop-at {b['step']}" for run, b in chain]
+    lines = [
+        f"python -m export.train --out {run} {_arguments(b['settings'])} --stop-at {b['step']}" for run, b in chain
+    ]
     lines.append(f"python -m export.train --out RUN {_arguments(s)}")
     return "\n".join(lines)
 
@@ -135,21 +148,30 @@ def model_card(name: str, run: Path, state: dict, losses: dict) -> str:
     hours = state["wall_seconds"] / 3600
     chain = earlier_stages(s)
     total = (state["wall_seconds"] + sum(b["wall_seconds"] for _, b in chain)) / 3600
+    data = (
+        f"`dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure "
+        f"changes 30 %, motion blur 20 %; render seeds from {TRAIN_SEED_BASE} on (validation uses seeds below 1000); "
+        f"{s['size'][0]}x{s['size'][1]}, clips of {s['frames']} frames, frame step 1-2"
+    )
+    optimiser = (
+        f"AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient "
+        f"clip {s['clip_grad']}{_structure_text(s)}"
+    )
     return f"""# {name}
 
-A learned 360DVO model (DAS-Feat encoders and update operator of width {s['dim']}, matching features 128 wide)
+A learned 360DVO model (DAS-Feat encoders and update operator of width {s["dim"]}, matching features 128 wide)
 trained by `python -m export.train` on sequences from dvo360's own renderer only.
 
 | | |
 |---|---|
-| data | `dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure changes 30 %, motion blur 20 %; render seeds from {TRAIN_SEED_BASE} on (validation uses seeds below 1000); {s['size'][0]}x{s['size'][1]}, clips of {s['frames']} frames, frame step 1-2 |
+| data | {data} |
 | graph | {_graph_text(s)} |
-{_start_text(chain)}| optimiser | AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient clip {s['clip_grad']}{_structure_text(s)} |
-| steps done | {state['step']} of {s['steps']} |
+{_start_text(chain)}| optimiser | {optimiser} |
+| steps done | {state["step"]} of {s["steps"]} |
 | wall time | {hours:.2f} h{f" ({total:.2f} h with the stages it started from)" if chain else ""} |
-| hardware | {state['hardware']} |
+| hardware | {state["hardware"]} |
 | final losses | {_losses_text(losses)} |
-| seed | {s['seed']} |
+| seed | {s["seed"]} |
 
 Reproduce from random weights with one command, `python -m export.train.reproduce {run} ROOT` (resumable:
 run it again to continue; it trains every stage again under `ROOT` and exports `ROOT/model`), or stage by stage

@@ -125,7 +125,11 @@ def train(args) -> dict:
     model = VONet(args.dim).to(device)
     optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     schedule = torch.optim.lr_scheduler.OneCycleLR(
-        optimiser, max_lr=args.lr, total_steps=args.steps, pct_start=0.01, anneal_strategy="linear",
+        optimiser,
+        max_lr=args.lr,
+        total_steps=args.steps,
+        pct_start=0.01,
+        anneal_strategy="linear",
         cycle_momentum=False,
     )
     step, wall = 0, 0.0

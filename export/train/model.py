@@ -18,12 +18,11 @@ The pose term counts from step 2 on and not in the structure-only phase.
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
-from ..reference import graph as edge_graph
 from ..nets.checkpoint import VONet
 from ..nets.sphereconv import flat_stem_index
+from ..reference import graph as edge_graph
 from . import corr, geometry
 from .ba import BaSettings, bundle_adjust
 from .data import Clip
@@ -81,7 +80,15 @@ def _graph_tensors(ii, jj, kk) -> dict[str, torch.Tensor]:
 
 
 UPDATE_GRAPH_INPUTS = (
-    "ix", "jx", "ix_mask", "jx_mask", "kk_group", "kk_members", "kk_member_mask", "ij_group", "ij_members",
+    "ix",
+    "jx",
+    "ix_mask",
+    "jx_mask",
+    "kk_group",
+    "kk_members",
+    "kk_member_mask",
+    "ij_group",
+    "ij_members",
     "ij_member_mask",
 )
 
@@ -140,8 +147,14 @@ class StepLog:
     edges: int
 
 
-def unroll(net: VONet, clip: Clip, settings: GraphSettings, generator: torch.Generator, structure_only: bool,
-           ba_settings: BaSettings = BaSettings()):
+def unroll(
+    net: VONet,
+    clip: Clip,
+    settings: GraphSettings,
+    generator: torch.Generator,
+    structure_only: bool,
+    ba_settings: BaSettings = BaSettings(),
+):
     """Runs the unrolled graph on ``clip``; returns the total loss (a scalar tensor) and one ``StepLog`` per step."""
     n = clip.images.shape[0]
     m = settings.patches

@@ -85,8 +85,18 @@ def main(argv: list[str] | None = None) -> int:
             budget = args.max_minutes - (time.monotonic() - started) / 60
             if budget <= 0:
                 break
-        options = ["--device", args.device, "--threads", str(args.threads), "--checkpoint-minutes",
-                   str(args.checkpoint_minutes), "--log-every", str(args.log_every), "--max-minutes", str(budget)]
+        options = [
+            "--device",
+            args.device,
+            "--threads",
+            str(args.threads),
+            "--checkpoint-minutes",
+            str(args.checkpoint_minutes),
+            "--log-every",
+            str(args.log_every),
+            "--max-minutes",
+            str(budget),
+        ]
         parsed = loop.build_parser().parse_args(stage + options)
         state = loop.train(parsed)
         if state["step"] < parsed.stop_at:

@@ -54,13 +54,21 @@ def read_result(seq: Path, est: Path, stats: Path) -> dict:
     gt = np.loadtxt(seq / "groundtruth.tum")
     s = json.loads(stats.read_text())
     e = s["evaluation"]
-    return {"frames": len(gt), "path": path_length(gt), "ok": True, "posed": len(np.loadtxt(est, ndmin=2)),
-            "ate": e["ate_rmse_m"], "rpe_t": e["rpe_translation_rmse_m"], "rpe_r": e["rpe_rotation_rmse_deg"],
-            "seconds": s.get("wall_s")}
+    return {
+        "frames": len(gt),
+        "path": path_length(gt),
+        "ok": True,
+        "posed": len(np.loadtxt(est, ndmin=2)),
+        "ate": e["ate_rmse_m"],
+        "rpe_t": e["rpe_translation_rmse_m"],
+        "rpe_r": e["rpe_rotation_rmse_deg"],
+        "seconds": s.get("wall_s"),
+    }
 
 
-def run_sequence(binary: Path, seq: Path, model: Path, config: str, tag: str, *, reuse: bool = False,
-                 key: dict | None = None) -> dict:
+def run_sequence(
+    binary: Path, seq: Path, model: Path, config: str, tag: str, *, reuse: bool = False, key: dict | None = None
+) -> dict:
     """Tracks ``seq`` with ``model`` and ``config`` (or, with ``reuse``, reads back an earlier track whose record
     equals ``key``, the :func:`fingerprint` of this one)."""
     label = f"{tag}-{Path(config).stem if Path(config).is_file() else config}"
@@ -73,16 +81,37 @@ def run_sequence(binary: Path, seq: Path, model: Path, config: str, tag: str, *,
         except (ValueError, KeyError, TypeError):
             pass  # an unreadable record or stats file: track again
     record.unlink(missing_ok=True)
-    cmd = [str(binary), "track", str(seq / "frames"), "--model", str(model), "--config", config, "--ba", "cpu",
-           "--quiet", "--gt", str(seq / "groundtruth.tum"), "--out", str(est), "--stats", str(stats)]
+    cmd = [
+        str(binary),
+        "track",
+        str(seq / "frames"),
+        "--model",
+        str(model),
+        "--config",
+        config,
+        "--ba",
+        "cpu",
+        "--quiet",
+        "--gt",
+        str(seq / "groundtruth.tum"),
+        "--out",
+        str(est),
+        "--stats",
+        str(stats),
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode == 0 and stats.is_file():
         out = read_result(seq, est, stats)
         record.write_text(json.dumps(key, indent=1) + "\n")
         return out
     gt = np.loadtxt(seq / "groundtruth.tum")
-    return {"frames": len(gt), "posed": 0, "path": path_length(gt), "ok": False,
-            "error": (done.stderr or done.stdout).strip().splitlines()[-1:] or ["failed"]}
+    return {
+        "frames": len(gt),
+        "posed": 0,
+        "path": path_length(gt),
+        "ok": False,
+        "error": (done.stderr or done.stdout).strip().splitlines()[-1:] or ["failed"],
+    }
 
 
 def summary(results: dict, success_ate: float) -> list[str]:
@@ -91,8 +120,11 @@ def summary(results: dict, success_ate: float) -> list[str]:
     Means are over the runs that could be evaluated, with how many those were when some failed; a failed run
     is never a success.
     """
-    lines = [f"| model | config | mean ATE % of path | mean RPE [deg/frame] | success (all posed, ATE ≤ {success_ate:g} %) |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "| model | config | mean ATE % of path | mean RPE [deg/frame] | "
+        f"success (all posed, ATE ≤ {success_ate:g} %) |",
+        "|---|---|---|---|---|",
+    ]
     for (model, config), rs in results.items():
         done = [r for r in rs if "ate" in r]
         ates = [100 * r["ate"] / r["path"] for r in done]
@@ -115,9 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, default=Path("/tmp/dvo360-validation"))
     p.add_argument("--binary", type=Path, default=ROOT / "target" / "release" / "dvo360")
     p.add_argument("--card", type=Path, help="model card whose validation section is replaced by the tables")
-    p.add_argument("--reuse", action="store_true",
-                   help="read back tracks whose record matches the binary, model and configuration instead of "
-                        "running them again")
+    p.add_argument(
+        "--reuse",
+        action="store_true",
+        help="read back tracks whose record matches the binary, model and configuration instead of running them again",
+    )
     args = p.parse_args(argv)
     configs = args.config or ["default", "fast"]
     if not args.binary.is_file():
@@ -133,27 +167,61 @@ def main(argv: list[str] | None = None) -> int:
         for motion in MOTIONS:
             seq = args.work / f"{scene}-{motion}-{seed}-{args.size}-{args.frames}"
             if not (seq / "groundtruth.tum").is_file():
-                subprocess.run([str(args.binary), "synth", str(seq), "--scene", scene, "--motion", motion,
-                                "--frames", str(args.frames), "--size", args.size, "--seed", str(seed)],
-                               check=True, capture_output=True)
+                subprocess.run(
+                    [
+                        str(args.binary),
+                        "synth",
+                        str(seq),
+                        "--scene",
+                        scene,
+                        "--motion",
+                        motion,
+                        "--frames",
+                        str(args.frames),
+                        "--size",
+                        args.size,
+                        "--seed",
+                        str(seed),
+                    ],
+                    check=True,
+                    capture_output=True,
+                )
             for model in args.model:
                 for config in configs:
-                    r = run_sequence(args.binary, seq, model, config, model.resolve().name, reuse=args.reuse,
-                                     key=keys[(model, config)])
+                    r = run_sequence(
+                        args.binary,
+                        seq,
+                        model,
+                        config,
+                        model.resolve().name,
+                        reuse=args.reuse,
+                        key=keys[(model, config)],
+                    )
                     results.setdefault((model.resolve().name, config), []).append(r)
                     rows.append((scene, motion, seed, model.resolve().name, config, r))
-                    outcome = (f"{100 * r['ate'] / r['path']:.2f} %{' (reused)' if r.get('reused') else ''}"
-                               if "ate" in r else f"failed {r.get('error')}")
-                    print(f"{scene}/{motion}/{seed} {model.resolve().name} {config}: {outcome}", file=sys.stderr,
-                          flush=True)
+                    outcome = (
+                        f"{100 * r['ate'] / r['path']:.2f} %{' (reused)' if r.get('reused') else ''}"
+                        if "ate" in r
+                        else f"failed {r.get('error')}"
+                    )
+                    print(
+                        f"{scene}/{motion}/{seed} {model.resolve().name} {config}: {outcome}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
             seed += 1
 
-    lines = ["| scene | motion | seed | model | config | frames posed | ATE [m] | ATE % of path | RPE [m/frame] | RPE [deg/frame] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| scene | motion | seed | model | config | frames posed | ATE [m] | ATE % of path | RPE [m/frame] | "
+        "RPE [deg/frame] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for scene, motion, row_seed, model, config, r in rows:
         if "ate" in r:
-            lines.append(f"| {scene} | {motion} | {row_seed} | {model} | {config} | {r['posed']}/{r['frames']} | "
-                         f"{r['ate']:.3f} | {100 * r['ate'] / r['path']:.2f} | {r['rpe_t']:.4f} | {r['rpe_r']:.3f} |")
+            lines.append(
+                f"| {scene} | {motion} | {row_seed} | {model} | {config} | {r['posed']}/{r['frames']} | "
+                f"{r['ate']:.3f} | {100 * r['ate'] / r['path']:.2f} | {r['rpe_t']:.4f} | {r['rpe_r']:.3f} |"
+            )
         else:
             lines.append(f"| {scene} | {motion} | {row_seed} | {model} | {config} | failed | | | | |")
     lines += ["", *summary(results, args.success_ate)]
@@ -163,8 +231,10 @@ def main(argv: list[str] | None = None) -> int:
         text = args.card.read_text()
         head = text.split(VALIDATION_MARK)[0]
         sizes = f"{args.size}, {args.frames} frames, seeds {args.seed}-{seed - 1}"
-        args.card.write_text(f"{head}{VALIDATION_MARK}\n\nHeld-out rendered sequences ({sizes}), "
-                             f"`python -m export.train.validate` with models {', '.join(str(m) for m in args.model)}:\n\n{table}\n")
+        args.card.write_text(
+            f"{head}{VALIDATION_MARK}\n\nHeld-out rendered sequences ({sizes}), "
+            f"`python -m export.train.validate` with models {', '.join(str(m) for m in args.model)}:\n\n{table}\n"
+        )
     return 0
 
 

@@ -57,9 +57,7 @@ def read_tum(path: Path) -> np.ndarray:
 
 
 def test_stubs_match_the_module() -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "mypy.stubtest", "dvo360_rs"], capture_output=True, text=True, cwd="/"
-    )
+    out = subprocess.run([sys.executable, "-m", "mypy.stubtest", "dvo360_rs"], capture_output=True, text=True, cwd="/")
     assert out.returncode == 0, out.stdout + out.stderr
     package = Path(dvo360_rs.__file__).parent
     assert (package / "py.typed").is_file()
@@ -121,14 +119,19 @@ def test_odometry_streams_the_same_poses(rendered: synth.SynthSequence, result: 
 
 
 def test_evaluate_agrees_with_dvo360_eval(
-    dvo360_bin: Path, sequence: Path, cli_trajectory: Path, rendered: synth.SynthSequence,
+    dvo360_bin: Path,
+    sequence: Path,
+    cli_trajectory: Path,
+    rendered: synth.SynthSequence,
     result: dvo360_rs.TrackResult,
 ) -> None:
     gt = sequence / "groundtruth.tum"
     for align, delta in (("sim3", 1), ("se3", 5), ("none", 2)):
         cli = subprocess.run(
             [dvo360_bin, "eval", gt, cli_trajectory, "--align", align, "--delta", str(delta), "--json", "-"],
-            check=True, capture_output=True, text=True,
+            check=True,
+            capture_output=True,
+            text=True,
         )
         assert evaluate(gt, cli_trajectory, align=align, delta=delta) == json.loads(cli.stdout)
     from_arrays = evaluate((rendered.timestamps, rendered.poses), result)

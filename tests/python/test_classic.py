@@ -1,4 +1,5 @@
-"""The training-free classic model: committed as built, same contract as the learned one, and it finds shifts\n(both matchers; sub-pixel shifts and repeated texture for the shipped peak matcher)."""
+"""The training-free classic model: committed as built, same contract as the learned one, and it finds shifts
+(both matchers; sub-pixel shifts and repeated texture for the shipped peak matcher)."""
 
 import json
 
@@ -6,11 +7,11 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 
-from export.to_onnx import classic, contract
-from export.reference.correlation import correlation, patch_coords, patchify
 from export.fixtures.onnx_parity import fixture_inputs, model_outputs
-from export.reference.graph import update_inputs
 from export.nets.sphereconv import flat_stem_index
+from export.reference.correlation import correlation, patch_coords, patchify
+from export.reference.graph import update_inputs
+from export.to_onnx import classic, contract
 
 HEIGHT, WIDTH = 128, 256
 
@@ -89,7 +90,7 @@ def run_update(update, gmap, fmap2, centres, coords=None):
     return update.run(None, feeds)
 
 
-@pytest.mark.parametrize("axis,shift", [(2, -3), (2, -2), (2, -1), (2, 1), (2, 2), (2, 3), (1, -2), (1, 1)])
+@pytest.mark.parametrize(("axis", "shift"), [(2, -3), (2, -2), (2, -1), (2, 1), (2, 2), (2, 3), (1, -2), (1, 1)])
 def test_update_recovers_a_known_shift(matcher_sessions, axis, shift):
     encoder, update = matcher_sessions
     image = texture(np.random.default_rng(0))
@@ -100,7 +101,6 @@ def test_update_recovers_a_known_shift(matcher_sessions, axis, shift):
     # Patches near the equator, away from the right border where the stem's align-corners pull breaks symmetry.
     cx, cy = np.meshgrid(np.arange(8, 48, 4), np.arange(10, 23, 4))
     centres = np.stack([cx.ravel(), cy.ravel()], axis=1)
-    net = np.random.default_rng(1).standard_normal((len(centres), 384)).astype(np.float32)
     gmap = patchify(fmap1, centres, 1)
     net_out, delta, weight = run_update(update, gmap, fmap2, centres)
     expected = np.zeros(2)
@@ -142,7 +142,7 @@ def features(encoder, image):
     return encoder.run(["fmap"], {"image": normalise(image), "stem_index": flat_stem_index(HEIGHT, WIDTH)})[0][0]
 
 
-@pytest.mark.parametrize("dx,dy", [(0.5, 0), (-1.25, 0), (1.75, 0), (0, 0.75), (0, -1.5), (0.75, 0.5)])
+@pytest.mark.parametrize(("dx", "dy"), [(0.5, 0), (-1.25, 0), (1.75, 0), (0, 0.75), (0, -1.5), (0.75, 0.5)])
 def test_peak_matcher_recovers_sub_pixel_shifts(sessions, dx, dy):
     """Shifted by a fraction of a feature pixel (integer image pixels), then tracked from the unshifted position
     by three updates that re-centre the window as the runtime does: within 0.1 feature pixels (median over 40

@@ -1,9 +1,10 @@
 """`dvo360 eval` agrees with evo.
 
 Seeded smooth ground-truth trajectories, and ground truth rendered by `dvo360 synth`, with perturbed, scaled
-and rotated estimates (with dropped frames and timestamp jitter) are written as TUM files; `dvo360 eval --json` must match what evo's Python API computes
-for `evo_ape tum GT EST -as` and `evo_rpe tum GT EST -as --delta N --delta_unit f` (with `-r trans_part` and
-`-r angle_deg`), and their SE(3) (`-a`) and unaligned variants, to 1e-6 relative.
+and rotated estimates (with dropped frames and timestamp jitter) are written as TUM files; `dvo360 eval --json`
+must match what evo's Python API computes for `evo_ape tum GT EST -as` and `evo_rpe tum GT EST -as --delta N
+--delta_unit f` (with `-r trans_part` and `-r angle_deg`), and their SE(3) (`-a`) and unaligned variants, to 1e-6
+relative.
 """
 
 import copy
@@ -35,6 +36,7 @@ class Poses:
 def smooth_ground_truth(rng: np.random.Generator, n: int) -> Poses:
     """A few random low-frequency sinusoids per axis for the position and the rotation vector."""
     s = np.arange(n) * FRAME_DT
+
     def waves(amplitude: float) -> np.ndarray:
         out = np.zeros((n, 3))
         for _ in range(3):
@@ -43,6 +45,7 @@ def smooth_ground_truth(rng: np.random.Generator, n: int) -> Poses:
             phase = rng.uniform(0, 2 * np.pi, 3)
             out += a * np.sin(np.outer(s, w) + phase)
         return out
+
     positions = waves(4.0) + np.outer(s, rng.uniform(-0.5, 0.5, 3))
     rotations = Rotation.from_rotvec(waves(0.8))
     return Poses(1_305_031_102.0 + s, positions, rotations)

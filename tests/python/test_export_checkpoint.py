@@ -11,10 +11,10 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from export.to_onnx import contract
 from export.nets.checkpoint import CheckpointError, load_checkpoint, random_init
-from export.reference.graph import sliding_window_edges, update_inputs
 from export.nets.sphereconv import flat_stem_index
+from export.reference.graph import sliding_window_edges, update_inputs
+from export.to_onnx import contract
 
 
 def official_checkpoint(path: Path, seed: int = 11, edit=None) -> dict[str, torch.Tensor]:
@@ -78,7 +78,7 @@ def _add(key):
 
 
 @pytest.mark.parametrize(
-    "edit,expected",
+    ("edit", "expected"),
     [
         (_drop("update.gru.1.gate.0.weight"), ["missing keys (1):", "update.gru.1.gate.0.weight"]),
         (

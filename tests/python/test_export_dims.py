@@ -9,14 +9,14 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from export.to_onnx import contract
 from export.__main__ import main
+from export.fixtures.onnx_parity import NARROW_DIM, NARROW_FMAP_DIM, RANDOM_INIT_SEED, fixture_inputs, model_outputs
 from export.nets.checkpoint import VONet, random_init
 from export.nets.encoder import DasFeat
-from export.fixtures.onnx_parity import NARROW_DIM, NARROW_FMAP_DIM, RANDOM_INIT_SEED, fixture_inputs, model_outputs
-from export.reference.graph import sliding_window_edges, update_inputs
-from export.to_onnx.exporter import export_model, model_dims, random_init_source, random_model
 from export.nets.sphereconv import flat_stem_index, reference_stem
+from export.reference.graph import sliding_window_edges, update_inputs
+from export.to_onnx import contract
+from export.to_onnx.exporter import export_model, model_dims, random_init_source, random_model
 
 SEED = 3
 TOLERANCE = 1e-4
@@ -61,7 +61,7 @@ def test_model_json_states_the_model_widths(exported):
     assert meta["parameters"]["update"] < 3_004_804 / 10  # about (64/384)^2 of the reference's
 
 
-@pytest.mark.parametrize("height,width", [(32, 64), (48, 96)])
+@pytest.mark.parametrize(("height", "width"), [(32, 64), (48, 96)])
 def test_encoder_matches_pytorch(exported, height, width):
     model, out, _, dims = exported
     image = torch.rand(1, 3, height, width, generator=torch.Generator().manual_seed(width)) * 2 - 0.5
@@ -75,7 +75,7 @@ def test_encoder_matches_pytorch(exported, height, width):
     assert relative_error(imap, ref_i.numpy()) < TOLERANCE
 
 
-@pytest.mark.parametrize("frames,patches", [(1, 1), (3, 8), (8, 16)])
+@pytest.mark.parametrize(("frames", "patches"), [(1, 1), (3, 8), (8, 16)])
 def test_update_matches_pytorch(exported, frames, patches):
     model, out, _, dims = exported
     rng = np.random.default_rng(frames * 10 + patches)

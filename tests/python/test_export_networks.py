@@ -6,8 +6,8 @@ import torch
 import torch.nn.functional as F
 
 from export.nets.checkpoint import VONet, random_init
-from export.reference.graph import PAIR_HASH, group_members, neighbors, sliding_window_edges, update_inputs
 from export.nets.sphereconv import flat_stem_index, reference_stem, sphere_grid, stem_index, to_taps
+from export.reference.graph import PAIR_HASH, group_members, neighbors, sliding_window_edges, update_inputs
 
 ENCODER_LAYOUT = [
     ("conv1", [32, 3, 7, 7]),
@@ -160,7 +160,7 @@ def reference_update(update, net, inp, corr, ii, jj, kk):
     return net, update.d(net), update.w(net)
 
 
-@pytest.mark.parametrize("frames,patches", [(1, 1), (2, 3), (4, 5)])
+@pytest.mark.parametrize(("frames", "patches"), [(1, 1), (2, 3), (4, 5)])
 def test_update_contract_equals_the_reference_semantics(frames, patches):
     update = random_init(5).update
     ii, jj, kk = sliding_window_edges(frames, patches, 3)

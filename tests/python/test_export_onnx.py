@@ -9,12 +9,12 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from export.to_onnx import contract
-from export.nets.checkpoint import random_init
 from export.fixtures.onnx_parity import fixture_inputs, model_outputs
-from export.reference.graph import sliding_window_edges, update_inputs
-from export.to_onnx.exporter import export_model, random_init_source
+from export.nets.checkpoint import random_init
 from export.nets.sphereconv import flat_stem_index, reference_stem
+from export.reference.graph import sliding_window_edges, update_inputs
+from export.to_onnx import contract
+from export.to_onnx.exporter import export_model, random_init_source
 
 SEED = 7
 TOLERANCE = 1e-4
@@ -39,7 +39,7 @@ def exported(tmp_path_factory):
     return model, out, meta
 
 
-@pytest.mark.parametrize("batch,height,width", [(1, 32, 64), (2, 48, 96)])
+@pytest.mark.parametrize(("batch", "height", "width"), [(1, 32, 64), (2, 48, 96)])
 def test_encoder_matches_pytorch(exported, batch, height, width):
     model, out, _ = exported
     image = torch.rand(batch, 3, height, width, generator=torch.Generator().manual_seed(height)) * 2 - 0.5
@@ -59,7 +59,9 @@ def random_graph(rng: np.random.Generator, frames: int, patches: int, keep: floa
     return ii[chosen], jj[chosen], kk[chosen]
 
 
-@pytest.mark.parametrize("frames,patches,keep", [(1, 1, 1.0), (1, 4, 1.0), (3, 8, 0.5), (6, 16, 0.7), (14, 24, 1.0)])
+@pytest.mark.parametrize(
+    ("frames", "patches", "keep"), [(1, 1, 1.0), (1, 4, 1.0), (3, 8, 0.5), (6, 16, 0.7), (14, 24, 1.0)]
+)
 def test_update_matches_pytorch(exported, frames, patches, keep):
     model, out, _ = exported
     rng = np.random.default_rng(frames * 100 + patches)

@@ -60,7 +60,10 @@ def test_cli_finds_onnxruntime_without_any_environment(dvo360_bin: Path, tmp_pat
     report = json.loads(out.stdout)
     assert report["onnxruntime"]["loaded"] is True
     assert report["onnxruntime"]["found_by"] == ".venv/ort/libonnxruntime.so"
-    assert Path(report["onnxruntime"]["path"]).name == Path((dvo360_bin.parents[2] / ".venv/ort/libonnxruntime.so").resolve()).name
+    assert (
+        Path(report["onnxruntime"]["path"]).name
+        == Path((dvo360_bin.parents[2] / ".venv/ort/libonnxruntime.so").resolve()).name
+    )
 
 
 def test_torch_and_evo_import():

@@ -7,6 +7,7 @@ relative per row. Fixture reproduction: 1e-12 relative (same code, same inputs).
 different summation order): 1e-4 absolute on values of order 10.
 """
 
+import contextlib
 import json
 import math
 
@@ -14,9 +15,9 @@ import numpy as np
 import pytest
 import torch
 
-from export.reference import correlation as np_corr
-from export.nets.checkpoint import VONet
 from export.fixtures import ba_parity
+from export.nets.checkpoint import VONet
+from export.reference import correlation as np_corr
 from export.train import ba, corr, geometry, loop
 from export.train.data import make_clip
 from export.train.geometry import Intrinsics
@@ -29,10 +30,8 @@ def _numbers(text: str) -> list[float]:
         if line.startswith("#"):
             continue
         for field in line.split()[1:] if line.split() and line.split()[0].isalpha() else line.split():
-            try:
+            with contextlib.suppress(ValueError):
                 out.append(float(field))
-            except ValueError:
-                pass
     return out
 
 
@@ -97,7 +96,9 @@ def test_exponential_matches_the_closed_form_and_is_smooth_at_zero():
     omega = xi[0, 3:]
     theta = float(omega.norm())
     w = geometry.hat(omega)
-    expected = torch.eye(3, dtype=torch.float64) + math.sin(theta) / theta * w + (1 - math.cos(theta)) / theta**2 * w @ w
+    expected = (
+        torch.eye(3, dtype=torch.float64) + math.sin(theta) / theta * w + (1 - math.cos(theta)) / theta**2 * w @ w
+    )
     torch.testing.assert_close(r[0], expected, rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(r[0] @ r[0].T, torch.eye(3, dtype=torch.float64), rtol=0, atol=1e-12)
     torch.testing.assert_close(t[1], xi[1, :3], rtol=0, atol=1e-12)
@@ -117,13 +118,15 @@ def test_bundle_adjustment_recovers_poses_up_to_scale_from_exact_targets():
     true_tra[:, 0] = torch.arange(6) * 0.15
     true_d = torch.tensor(rng.uniform(0.3, 1.2, len(p["centres"])))
     centres = torch.tensor(p["centres"])
-    target = geometry.reproject(true_rot, true_tra, centres[edges[:, 2]][:, None], true_d[edges[:, 2]][:, None],
-                                edges[:, 0], edges[:, 1], k)[:, 0]
+    target = geometry.reproject(
+        true_rot, true_tra, centres[edges[:, 2]][:, None], true_d[edges[:, 2]][:, None], edges[:, 0], edges[:, 1], k
+    )[:, 0]
     weight = torch.ones_like(target)
     tra = true_tra + torch.cat([torch.zeros(1, 3), torch.tensor(rng.normal(scale=0.02, size=(5, 3)))])
     settings = ba.BaSettings(iterations=15)
-    rot, tra, d = ba.bundle_adjust(true_rot, tra, centres, true_d.clone(), edges[:, 0], edges[:, 1], edges[:, 2],
-                                   target, weight, 1, 6, k, settings)
+    rot, tra, d = ba.bundle_adjust(
+        true_rot, tra, centres, true_d.clone(), edges[:, 0], edges[:, 1], edges[:, 2], target, weight, 1, 6, k, settings
+    )
     # Monocular: the solution is exact up to the free scale (pose 0 fixes only the frame).
     scale = float((tra * true_tra).sum() / (true_tra * true_tra).sum())
     assert 0.5 < scale < 2
@@ -146,8 +149,9 @@ def test_bundle_adjustment_gradients_reach_targets_and_weights():
     settings = ba.BaSettings(iterations=1)
 
     def f(target, weight):
-        r, t, dd = ba.bundle_adjust(rot, tra, centres, d, edges[:, 0], edges[:, 1], edges[:, 2], target, weight,
-                                    1, 6, k, settings)
+        _, t, dd = ba.bundle_adjust(
+            rot, tra, centres, d, edges[:, 0], edges[:, 1], edges[:, 2], target, weight, 1, 6, k, settings
+        )
         return t[1:].sum() + dd.sum()
 
     assert torch.autograd.gradcheck(f, (target, weight), eps=1e-6, atol=1e-5, fast_mode=True)
@@ -188,7 +192,7 @@ def test_correlation_gradients_match_finite_differences():
     g = torch.tensor(gmap, dtype=torch.float64, requires_grad=True)
     f = torch.tensor(fmaps, dtype=torch.float64, requires_grad=True)
     c = torch.tensor(coords, dtype=torch.float64)
-    fn = lambda a, b: corr.correlation(a, b, c, torch.tensor(kk), torch.tensor(jj), wrap=True)  # noqa: E731
+    fn = lambda a, b: corr.correlation(a, b, c, torch.tensor(kk), torch.tensor(jj), wrap=True)
     assert torch.autograd.gradcheck(fn, (g, f), eps=1e-6, atol=1e-6, fast_mode=True)
 
 
@@ -217,10 +221,10 @@ def test_a_few_training_steps_lower_the_loss():
     settings = GraphSettings(patches=8, init_frames=4, steps=3)
     optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
     losses = []
-    for step in range(12):
+    for _ in range(12):
         generator = torch.Generator().manual_seed(7)  # the same patches every step: only the weights change
         loss, logs = unroll(model, clip, settings, generator, structure_only=False)
-        assert len(logs) == 3 and all(math.isfinite(l.flow) for l in logs)
+        assert len(logs) == 3 and all(math.isfinite(s.flow) for s in logs)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -241,8 +245,28 @@ def test_training_checkpoints_and_resumes(tmp_path, monkeypatch):
             return clip
 
     monkeypatch.setattr(loop, "ClipSource", FixedClips)
-    argv = ["--out", str(tmp_path), "--steps", "4", "--dim", "32", "--patches", "8", "--frames", "4",
-            "--init-frames", "3", "--update-steps", "3", "--size", "128x64", "--structure-only", "1", "--log-every", "1"]
+    argv = [
+        "--out",
+        str(tmp_path),
+        "--steps",
+        "4",
+        "--dim",
+        "32",
+        "--patches",
+        "8",
+        "--frames",
+        "4",
+        "--init-frames",
+        "3",
+        "--update-steps",
+        "3",
+        "--size",
+        "128x64",
+        "--structure-only",
+        "1",
+        "--log-every",
+        "1",
+    ]
     state = loop.train(loop.build_parser().parse_args(argv + ["--stop-at", "2"]))
     assert state["step"] == 2
     # A process stopped after logging step 3 but before its checkpoint: the resumed run logs step 3 once.
@@ -251,7 +275,7 @@ def test_training_checkpoints_and_resumes(tmp_path, monkeypatch):
     state = loop.train(loop.build_parser().parse_args(argv))
     assert state["step"] == 4
     lines = (tmp_path / loop.LOG).read_text().splitlines()
-    assert [json.loads(l)["step"] for l in lines] == [1, 2, 3, 4]
+    assert [json.loads(line)["step"] for line in lines] == [1, 2, 3, 4]
     with pytest.raises(SystemExit, match="other settings"):
         loop.train(loop.build_parser().parse_args([a if a != "32" else "64" for a in argv]))
     assert data.TRAIN_SEED_BASE >= 1000  # validation seeds stay below it
@@ -263,8 +287,28 @@ def test_a_run_exports_as_a_model_folder_with_its_card(tmp_path, monkeypatch):
     clip = _tiny_clip(frames=4)
     monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
     run = tmp_path / "run"
-    argv = ["--out", str(run), "--steps", "2", "--dim", "32", "--patches", "8", "--frames", "4", "--init-frames",
-            "3", "--update-steps", "3", "--size", "128x64", "--structure-only", "0", "--log-every", "1"]
+    argv = [
+        "--out",
+        str(run),
+        "--steps",
+        "2",
+        "--dim",
+        "32",
+        "--patches",
+        "8",
+        "--frames",
+        "4",
+        "--init-frames",
+        "3",
+        "--update-steps",
+        "3",
+        "--size",
+        "128x64",
+        "--structure-only",
+        "0",
+        "--log-every",
+        "1",
+    ]
     loop.train(loop.build_parser().parse_args(argv))
     out = tmp_path / "model"
     assert export.main([str(run), str(out)]) == 0
@@ -314,7 +358,7 @@ def test_a_few_matching_steps_lower_the_loss_and_learn_confidence():
     settings = MatchSettings(patches=16, steps=2)
     optimiser = torch.optim.Adam(model.parameters(), lr=2e-3)
     losses, logs = [], []
-    for step in range(20):
+    for _ in range(20):
         generator = torch.Generator().manual_seed(7)  # the same patches and offsets every step
         loss, log = match_step(model, clip, settings, generator)
         assert log.edges == 3 * 16 * 2 and math.isfinite(log.flow)
@@ -331,12 +375,28 @@ def test_a_few_matching_steps_lower_the_loss_and_learn_confidence():
 def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, monkeypatch):
     clip = _tiny_clip(frames=3)
     monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
-    common = ["--steps", "2", "--dim", "32", "--patches", "8", "--frames", "3", "--update-steps", "2", "--size",
-              "128x64", "--structure-only", "0", "--log-every", "1"]
+    common = [
+        "--steps",
+        "2",
+        "--dim",
+        "32",
+        "--patches",
+        "8",
+        "--frames",
+        "3",
+        "--update-steps",
+        "2",
+        "--size",
+        "128x64",
+        "--structure-only",
+        "0",
+        "--log-every",
+        "1",
+    ]
     matching = tmp_path / "matching"
     first = loop.train(loop.build_parser().parse_args(["--out", str(matching), "--stage", "matching"] + common))
     assert first["settings"]["stage"] == "matching" and first["graph"]["patches"] == 8
-    records = [__import__("json").loads(l) for l in (matching / loop.LOG).read_text().splitlines()]
+    records = [json.loads(line) for line in (matching / loop.LOG).read_text().splitlines()]
     assert {"flow_px", "start_px", "weight_near", "weight_far"} <= set(records[0])
 
     # Zero steps of a graph run started from it keep its weights exactly.
@@ -355,12 +415,19 @@ def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, mo
     assert f"`{matching}` (matching stage, step 2 of 2" in card
     assert f"--out {matching} --stage matching --steps 2" in card and "--stop-at 2" in card
     with pytest.raises(SystemExit, match="--init-from .*width 32, expected --dim 64"):
-        loop.train(loop.build_parser().parse_args(
-            ["--out", str(tmp_path / "wide"), "--init-from", str(matching / loop.CHECKPOINT)] + common
-            + ["--dim", "64"]))
+        loop.train(
+            loop.build_parser().parse_args(
+                ["--out", str(tmp_path / "wide"), "--init-from", str(matching / loop.CHECKPOINT)]
+                + common
+                + ["--dim", "64"]
+            )
+        )
     with pytest.raises(SystemExit, match="no such checkpoint"):
-        loop.train(loop.build_parser().parse_args(["--out", str(tmp_path / "none"), "--init-from",
-                                                   str(tmp_path / "missing.pt")] + common))
+        loop.train(
+            loop.build_parser().parse_args(
+                ["--out", str(tmp_path / "none"), "--init-from", str(tmp_path / "missing.pt")] + common
+            )
+        )
 
     # A run saved before --stage and --init-from existed resumes: the missing settings count as their defaults.
     old = tmp_path / "old"
@@ -383,13 +450,15 @@ def test_validation_reuses_a_track_only_while_binary_model_and_config_are_unchan
     np.savetxt(seq / "groundtruth.tum", gt)
     # A stand-in for the binary: writes the trajectory and the stats it was asked for, and counts its runs.
     binary = tmp_path / "dvo360"
-    binary.write_text("#!/usr/bin/env python3\n"
-                      "import json, sys\n"
-                      "a = sys.argv\n"
-                      "open(a[a.index('--out') + 1], 'w').write(open(a[a.index('--gt') + 1]).read())\n"
-                      "ev = {'ate_rmse_m': 0.02, 'rpe_translation_rmse_m': 0.01, 'rpe_rotation_rmse_deg': 0.1}\n"
-                      "json.dump({'evaluation': ev, 'wall_s': 1.0}, open(a[a.index('--stats') + 1], 'w'))\n"
-                      f"open({str(tmp_path / 'count')!r}, 'a').write('x')\n")
+    binary.write_text(
+        "#!/usr/bin/env python3\n"
+        "import json, sys\n"
+        "a = sys.argv\n"
+        "open(a[a.index('--out') + 1], 'w').write(open(a[a.index('--gt') + 1]).read())\n"
+        "ev = {'ate_rmse_m': 0.02, 'rpe_translation_rmse_m': 0.01, 'rpe_rotation_rmse_deg': 0.1}\n"
+        "json.dump({'evaluation': ev, 'wall_s': 1.0}, open(a[a.index('--stats') + 1], 'w'))\n"
+        f"open({str(tmp_path / 'count')!r}, 'a').write('x')\n"
+    )
     binary.chmod(0o755)
     model = tmp_path / "m"
     model.mkdir()
@@ -431,12 +500,33 @@ def test_a_chain_of_runs_is_trained_again_from_one_command(tmp_path, monkeypatch
 
     clip = _tiny_clip(frames=3)
     monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
-    common = ["--steps", "3", "--dim", "32", "--patches", "8", "--frames", "3", "--update-steps", "2", "--size",
-              "128x64", "--structure-only", "0", "--log-every", "1", "--init-frames", "2"]
+    common = [
+        "--steps",
+        "3",
+        "--dim",
+        "32",
+        "--patches",
+        "8",
+        "--frames",
+        "3",
+        "--update-steps",
+        "2",
+        "--size",
+        "128x64",
+        "--structure-only",
+        "0",
+        "--log-every",
+        "1",
+        "--init-frames",
+        "2",
+    ]
     first, second = tmp_path / "orig" / "first", tmp_path / "orig" / "second"
     loop.train(loop.build_parser().parse_args(["--out", str(first), "--stage", "matching", "--stop-at", "2"] + common))
-    original = loop.train(loop.build_parser().parse_args(
-        ["--out", str(second), "--init-from", str(first / loop.CHECKPOINT), "--seed", "5"] + common))
+    original = loop.train(
+        loop.build_parser().parse_args(
+            ["--out", str(second), "--init-from", str(first / loop.CHECKPOINT), "--seed", "5"] + common
+        )
+    )
 
     root = tmp_path / "again"
     argvs = reproduce.commands(second, root)
