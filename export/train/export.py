@@ -17,7 +17,7 @@ import torch
 from ..nets.checkpoint import VONet
 from ..to_onnx.exporter import export_model
 from .data import MOTIONS, SCENES, TRAIN_SEED_BASE
-from .loop import CHECKPOINT, LOG, read_log
+from .loop import CHECKPOINT, LOG, read_log, read_run
 
 VALIDATION_MARK = "## Validation"
 
@@ -90,17 +90,15 @@ def _structure_text(s: dict) -> str:
 
 
 def earlier_stages(s: dict) -> list[tuple[Path, dict]]:
-    """The runs whose weights this one started from, following ``--init-from`` back, oldest first:
-    ``(run folder, checkpoint state)``."""
+    """The runs whose weights this one started from, following ``--init-from`` back, oldest first: ``(run folder,
+    record)``, the record read by ``loop.read_run`` (so a run that kept only its ``settings.json`` counts too)."""
     chain = []
     start = s.get("init_from", "")
     while start:
-        path = Path(start)
-        if not path.is_file():
-            raise SystemExit(f"--init-from {path} of an exported run: the checkpoint is missing")
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        chain.append((path.parent, state))
-        start = state["settings"].get("init_from", "")
+        run = Path(start).parent
+        record = read_run(run)
+        chain.append((run, record))
+        start = record["settings"].get("init_from", "")
     return chain[::-1]
 
 

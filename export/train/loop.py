@@ -1,11 +1,13 @@
 """The training loop: optimiser, schedule, checkpoints, logging and the command line (``python -m export.train``).
 
 Checkpoints (``OUT/checkpoint.pt``, written atomically every ``--checkpoint-minutes`` and at the end) hold the
-model, optimiser and schedule state, the step, the settings and the wall time so far; a run started again with
-the same ``--out`` continues from it. Randomness is seeded: the patch choice and initial inverse ranges of step
-``s`` come from a generator seeded by ``(seed, s)``, and the clip stream from a generator seeded by ``(seed,
-first step of the run)``, so a run is reproducible for a given sequence of resumptions. Works on CPU and CUDA
-(``--device``) with the same code.
+model, optimiser and schedule state, the step, the settings and the wall time so far; a run started again with the
+same ``--out`` continues from it. Beside each checkpoint, ``OUT/settings.json`` holds the same record without the
+weights (settings, ``init_from`` among them, step, wall time, hardware): a run whose weights nothing needs any more
+can drop its checkpoint and still be reproduced and named in model cards (``read_run``). Randomness is seeded: the
+patch choice and initial inverse ranges of step ``s`` come from a generator seeded by ``(seed, s)``, and the clip
+stream from a generator seeded by ``(seed, first step of the run)``, so a run is reproducible for a given sequence
+of resumptions. Works on CPU and CUDA (``--device``) with the same code.
 
 ``--stage`` picks what a step trains: ``graph`` (the default) the unrolled graph with the bundle adjustment
 (``model.unroll``), ``matching`` the cheaper matching pre-training (``matching.match_step``; ``--patches``,
@@ -31,7 +33,9 @@ from .matching import MatchSettings, match_step
 from .model import GraphSettings, unroll
 
 CHECKPOINT = "checkpoint.pt"
+SETTINGS = "settings.json"
 LOG = "log.jsonl"
+WEIGHTS = ("model", "optimiser", "schedule")  # the parts of a checkpoint that settings.json leaves out
 STAGES = ("graph", "matching")
 
 
@@ -110,8 +114,32 @@ def _settings_changes(saved: dict, given: dict) -> dict:
     return {k: (saved.get(k, defaults[k]), v) for k, v in given.items() if saved.get(k, defaults[k]) != v}
 
 
+def run_record(state: dict) -> dict:
+    """A checkpoint state without its weights: what ``settings.json`` holds."""
+    return {k: v for k, v in state.items() if k not in WEIGHTS}
+
+
+def save_settings(run: Path, state: dict) -> None:
+    """Writes ``run/settings.json`` atomically from the checkpoint state ``state``."""
+    text = json.dumps(run_record(state), indent=2) + "\n"
+    _replace(run / SETTINGS, lambda tmp: tmp.write_text(text))
+
+
 def save_checkpoint(path: Path, state: dict) -> None:
+    """Writes the checkpoint ``path`` and the ``settings.json`` beside it, each atomically."""
     _replace(path, lambda tmp: torch.save(state, tmp))
+    save_settings(path.parent, state)
+
+
+def read_run(run: Path) -> dict:
+    """The record of ``run`` without its weights (settings, step, wall time, hardware): its ``settings.json``, or
+    the checkpoint's for a run saved before ``settings.json`` existed."""
+    settings, checkpoint = run / SETTINGS, run / CHECKPOINT
+    if settings.is_file():
+        return json.loads(settings.read_text())
+    if checkpoint.is_file():
+        return run_record(torch.load(checkpoint, map_location="cpu", weights_only=False))
+    raise SystemExit(f"{run}: no {SETTINGS} and no checkpoint (expected the output folder of python -m export.train)")
 
 
 def train(args) -> dict:

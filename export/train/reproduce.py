@@ -1,13 +1,14 @@
 """``python -m export.train.reproduce RUN ROOT``: trains a model's whole recipe again, from random weights.
 
-A shipped model comes from a chain of runs, each started from the weights of the one before (``--init-from``).
-The chain is read from the checkpoints themselves: ``RUN``'s and those its ``--init-from`` leads back to. Each
-stage is run again under ``ROOT/<run name>`` with the settings it was trained with, stopped at the step it had
-reached, and started from the stage before it under ``ROOT``; the last stage is then exported to ``ROOT/model``
-with its card. Every stage is a resumable ``python -m export.train`` run, so the same command continues where a
-previous one stopped (``--max-minutes`` bounds one invocation). The recipe is the same; the weights match the
-original bit for bit only where the original ran without interruptions, since a continued run draws its clip
-stream from the step it continued at (see ``export.train.loop``).
+A shipped model comes from a chain of runs, each started from the weights of the one before (``--init-from``). The
+chain is read from the runs themselves: ``RUN``'s and those its ``--init-from`` leads back to, each from its
+``settings.json`` (or its checkpoint, for a run saved before ``settings.json`` existed). Each stage is run again
+under ``ROOT/<run name>`` with the settings it was trained with, stopped at the step it had reached, and started
+from the stage before it under ``ROOT``; the last stage is then exported to ``ROOT/model`` with its card. Every
+stage is a resumable ``python -m export.train`` run, so the same command continues where a previous one stopped
+(``--max-minutes`` bounds one invocation). The recipe is the same; the weights match the original bit for bit only
+where the original ran without interruptions, since a continued run draws its clip stream from the step it continued
+at (see ``export.train.loop``).
 """
 
 import argparse
@@ -22,9 +23,10 @@ _NOT_ARGUMENTS = {"init_from"}
 
 
 def stages(run: Path) -> list[tuple[Path, dict]]:
-    """``(run folder, checkpoint state)`` of every stage behind ``run``'s checkpoint, oldest first, ``run`` last."""
-    state = export.load_state(run)
-    return export.earlier_stages(state["settings"]) + [(run, state)]
+    """``(run folder, record)`` of every stage behind ``run``, oldest first, ``run`` last; each record is read by
+    ``loop.read_run`` (``settings.json``, or the checkpoint of a run without one), so no stage needs its weights."""
+    record = loop.read_run(run)
+    return export.earlier_stages(record["settings"]) + [(run, record)]
 
 
 def _value(value) -> str:

@@ -500,33 +500,30 @@ def test_a_chain_of_runs_is_trained_again_from_one_command(tmp_path, monkeypatch
 
     clip = _tiny_clip(frames=3)
     monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
-    common = [
-        "--steps",
-        "3",
-        "--dim",
-        "32",
-        "--patches",
-        "8",
-        "--frames",
-        "3",
-        "--update-steps",
-        "2",
-        "--size",
-        "128x64",
-        "--structure-only",
-        "0",
-        "--log-every",
-        "1",
-        "--init-frames",
-        "2",
-    ]
+    common = (
+        "--steps 3 --dim 32 --patches 8 --frames 3 --update-steps 2 --size 128x64 --structure-only 0 --log-every 1 "
+        "--init-frames 2"
+    ).split()
     first, second = tmp_path / "orig" / "first", tmp_path / "orig" / "second"
-    loop.train(loop.build_parser().parse_args(["--out", str(first), "--stage", "matching", "--stop-at", "2"] + common))
+    start = loop.train(
+        loop.build_parser().parse_args(["--out", str(first), "--stage", "matching", "--stop-at", "2"] + common)
+    )
     original = loop.train(
         loop.build_parser().parse_args(
             ["--out", str(second), "--init-from", str(first / loop.CHECKPOINT), "--seed", "5"] + common
         )
     )
+    # Each run keeps its record without the weights in settings.json; once the second stage has started from the
+    # first one's weights, the first can drop its checkpoint: its settings.json is all that reproduce and the
+    # model card read of it.
+    for run, state in ((first, start), (second, original)):
+        assert json.loads((run / loop.SETTINGS).read_text()) == loop.run_record(state)
+        assert loop.read_run(run)["settings"]["init_from"] == state["settings"]["init_from"]
+    (first / loop.CHECKPOINT).unlink()
+    from export.train import export
+
+    assert export.main([str(second), str(tmp_path / "orig-model")]) == 0
+    assert f"`{first}` (matching stage, step 2 of 3" in (tmp_path / "orig-model" / "README.md").read_text()
 
     root = tmp_path / "again"
     argvs = reproduce.commands(second, root)
