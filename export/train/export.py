@@ -133,11 +133,15 @@ def _arguments(s: dict) -> str:
     return " ".join(f"--{k.replace('_', '-')} {s[k]}" for k in shown)
 
 
-def _reproduce_text(s: dict, chain: list[tuple[Path, dict]]) -> str:
-    lines = [
-        f"python -m export.train --out {run} {_arguments(b['settings'])} --stop-at {b['step']}" for run, b in chain
-    ]
-    lines.append(f"python -m export.train --out RUN {_arguments(s)}")
+def _reproduce_text(s: dict, chain: list[tuple[Path, dict]], run: Path) -> str:
+    """The commands that train ``run``'s stages again one by one, each under ``ROOT/<run name>`` and started from
+    the stage before it there (as ``reproduce`` does), so that none writes into the original runs."""
+    stages = [(stage.name, b["settings"], f" --stop-at {b['step']}") for stage, b in chain] + [(run.name, s, "")]
+    lines, before = [], ""
+    for name, settings, stop in stages:
+        start = f"ROOT/{before}/{CHECKPOINT}" if before else ""
+        lines.append(f"python -m export.train --out ROOT/{name} {_arguments(settings | {'init_from': start})}{stop}")
+        before = name
     return "\n".join(lines)
 
 
@@ -173,10 +177,10 @@ trained by `python -m export.train` on sequences from dvo360's own renderer only
 
 Reproduce from random weights with one command, `python -m export.train.reproduce {run} ROOT` (resumable:
 run it again to continue; it trains every stage again under `ROOT` and exports `ROOT/model`), or stage by stage
-(each command resumable with the same `--out`), then `python -m export.train.export RUN OUT`:
+(each command resumable with the same `--out`), then `python -m export.train.export ROOT/{run.name} OUT`:
 
 ```sh
-{_reproduce_text(s, chain)}
+{_reproduce_text(s, chain, run)}
 ```
 
 {VALIDATION_MARK}

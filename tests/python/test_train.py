@@ -413,7 +413,8 @@ def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, mo
     assert export.main([str(graph), str(tmp_path / "model")]) == 0
     card = (tmp_path / "model" / "README.md").read_text()
     assert f"`{matching}` (matching stage, step 2 of 2" in card
-    assert f"--out {matching} --stage matching --steps 2" in card and "--stop-at 2" in card
+    assert f"--out ROOT/{matching.name} --stage matching --steps 2" in card and "--stop-at 2" in card
+    assert f"--init-from ROOT/{matching.name}/{loop.CHECKPOINT}" in card
     with pytest.raises(SystemExit, match="--init-from .*width 32, expected --dim 64"):
         loop.train(
             loop.build_parser().parse_args(
