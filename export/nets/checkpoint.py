@@ -77,10 +77,15 @@ def random_init(seed: int) -> VONet:
     that they take part in parity checks.
     """
     torch.manual_seed(seed)
-    model = VONet()
+    return perturb_layer_norms(VONet()).eval()
+
+
+def perturb_layer_norms(model: nn.Module) -> nn.Module:
+    """Adds ``0.1 * randn`` to every LayerNorm scale and offset of ``model`` (in place, drawn from torch's global
+    generator in module order) and returns it."""
     with torch.no_grad():
         for module in model.modules():
             if isinstance(module, nn.LayerNorm):
                 module.weight.add_(0.1 * torch.randn_like(module.weight))
                 module.bias.add_(0.1 * torch.randn_like(module.bias))
-    return model.eval()
+    return model

@@ -59,10 +59,8 @@ CHANNEL_WIDTHS = {
 
 ENCODER_INPUTS = ("image", "stem_index")
 ENCODER_OUTPUTS = ("fmap", "imap")
-UPDATE_INPUTS = (
-    "net",
-    "inp",
-    "corr",
+# The update graph's integer and mask inputs, which ``reference.graph.update_inputs`` computes from the edges.
+UPDATE_GRAPH_INPUTS = (
     "ix",
     "jx",
     "ix_mask",
@@ -74,6 +72,7 @@ UPDATE_INPUTS = (
     "ij_members",
     "ij_member_mask",
 )
+UPDATE_INPUTS = ("net", "inp", "corr", *UPDATE_GRAPH_INPUTS)
 UPDATE_OUTPUTS = ("net_out", "delta", "weight")
 
 # Symbolic dimensions: image N x 3 x H x W, stem table 49 x h1 x w1 with h1 = ceil(H/2), w1 = ceil(W/2),

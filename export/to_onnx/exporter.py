@@ -11,9 +11,8 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
-from torch import nn
 
-from ..nets.checkpoint import VONet, random_init
+from ..nets.checkpoint import VONet, perturb_layer_norms, random_init
 from ..nets.encoder import DasFeat
 from ..nets.sphereconv import flat_stem_index
 from ..reference.graph import sliding_window_edges, update_inputs
@@ -125,12 +124,7 @@ def random_model(seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = cont
     model = VONet(dim)
     if fmap_dim != contract.FMAP_DIM:
         model.patchify = DasFeat(fmap_dim, dim)
-    with torch.no_grad():
-        for module in model.modules():
-            if isinstance(module, nn.LayerNorm):
-                module.weight.add_(0.1 * torch.randn_like(module.weight))
-                module.bias.add_(0.1 * torch.randn_like(module.bias))
-    return model.eval()
+    return perturb_layer_norms(model).eval()
 
 
 DESCRIPTION = (

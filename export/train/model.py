@@ -23,6 +23,7 @@ import torch
 from ..nets.checkpoint import VONet
 from ..nets.sphereconv import flat_stem_index
 from ..reference import graph as edge_graph
+from ..to_onnx.contract import UPDATE_GRAPH_INPUTS
 from . import corr, geometry
 from .ba import BaSettings, bundle_adjust
 from .data import Clip
@@ -77,20 +78,6 @@ def sample_inverse_range(inverse_range: torch.Tensor, centres: torch.Tensor) -> 
 def _graph_tensors(ii, jj, kk) -> dict[str, torch.Tensor]:
     inputs = edge_graph.update_inputs(ii.numpy(), jj.numpy(), kk.numpy())
     return {name: torch.from_numpy(value) for name, value in inputs.items()}
-
-
-UPDATE_GRAPH_INPUTS = (
-    "ix",
-    "jx",
-    "ix_mask",
-    "jx_mask",
-    "kk_group",
-    "kk_members",
-    "kk_member_mask",
-    "ij_group",
-    "ij_members",
-    "ij_member_mask",
-)
 
 
 def _lower_median(values: torch.Tensor) -> torch.Tensor:
