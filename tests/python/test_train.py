@@ -196,6 +196,10 @@ def test_correlation_gradients_match_finite_differences():
     assert torch.autograd.gradcheck(fn, (g, f), eps=1e-6, atol=1e-6, fast_mode=True)
 
 
+# The tiny model and clips of the training-loop tests (with --steps, --frames, ... of each test).
+TINY = "--dim 32 --patches 8 --size 128x64 --log-every 1"
+
+
 def _tiny_clip(frames=5):
     import dvo360_rs.synth
 
@@ -248,25 +252,7 @@ def test_training_checkpoints_and_resumes(tmp_path, monkeypatch):
     argv = [
         "--out",
         str(tmp_path),
-        "--steps",
-        "4",
-        "--dim",
-        "32",
-        "--patches",
-        "8",
-        "--frames",
-        "4",
-        "--init-frames",
-        "3",
-        "--update-steps",
-        "3",
-        "--size",
-        "128x64",
-        "--structure-only",
-        "1",
-        "--log-every",
-        "1",
-    ]
+    ] + f"{TINY} --steps 4 --frames 4 --init-frames 3 --update-steps 3 --structure-only 1".split()
     state = loop.train(loop.build_parser().parse_args(argv + ["--stop-at", "2"]))
     assert state["step"] == 2
     # A process stopped after logging step 3 but before its checkpoint: the resumed run logs step 3 once.
@@ -290,25 +276,7 @@ def test_a_run_exports_as_a_model_folder_with_its_card(tmp_path, monkeypatch):
     argv = [
         "--out",
         str(run),
-        "--steps",
-        "2",
-        "--dim",
-        "32",
-        "--patches",
-        "8",
-        "--frames",
-        "4",
-        "--init-frames",
-        "3",
-        "--update-steps",
-        "3",
-        "--size",
-        "128x64",
-        "--structure-only",
-        "0",
-        "--log-every",
-        "1",
-    ]
+    ] + f"{TINY} --steps 2 --frames 4 --init-frames 3 --update-steps 3 --structure-only 0".split()
     loop.train(loop.build_parser().parse_args(argv))
     out = tmp_path / "model"
     assert export.main([str(run), str(out)]) == 0
@@ -375,24 +343,7 @@ def test_a_few_matching_steps_lower_the_loss_and_learn_confidence():
 def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, monkeypatch):
     clip = _tiny_clip(frames=3)
     monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
-    common = [
-        "--steps",
-        "2",
-        "--dim",
-        "32",
-        "--patches",
-        "8",
-        "--frames",
-        "3",
-        "--update-steps",
-        "2",
-        "--size",
-        "128x64",
-        "--structure-only",
-        "0",
-        "--log-every",
-        "1",
-    ]
+    common = f"{TINY} --steps 2 --frames 3 --update-steps 2 --structure-only 0".split()
     matching = tmp_path / "matching"
     first = loop.train(loop.build_parser().parse_args(["--out", str(matching), "--stage", "matching"] + common))
     assert first["settings"]["stage"] == "matching" and first["graph"]["patches"] == 8
@@ -501,10 +452,7 @@ def test_a_chain_of_runs_is_trained_again_from_one_command(tmp_path, monkeypatch
 
     clip = _tiny_clip(frames=3)
     monkeypatch.setattr(loop, "ClipSource", lambda **_: type("C", (), {"next": lambda self: clip})())
-    common = (
-        "--steps 3 --dim 32 --patches 8 --frames 3 --update-steps 2 --size 128x64 --structure-only 0 --log-every 1 "
-        "--init-frames 2"
-    ).split()
+    common = f"{TINY} --steps 3 --frames 3 --update-steps 2 --structure-only 0 --init-frames 2".split()
     first, second = tmp_path / "orig" / "first", tmp_path / "orig" / "second"
     start = loop.train(
         loop.build_parser().parse_args(["--out", str(first), "--stage", "matching", "--stop-at", "2"] + common)
