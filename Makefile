@@ -12,7 +12,8 @@ export ORT_DYLIB_PATH ?= $(CURDIR)/$(VENV)/ort/libonnxruntime.so
 CORE_DENIED := wgpu|naga|pyo3|clap|anyhow|ort|ffmpeg|image|criterion
 LAYERED_CRATES := dvo360-core dvo360-synth
 
-.PHONY: help setup setup-system setup-python build demo test lint test-rust test-python check-layers bench train train-again clean
+.PHONY: help setup setup-system setup-python build demo test lint lint-python test-rust test-python check-layers bench train \
+	train-again clean
 
 help:
 	@echo "make demo   - set up, then run the main job on the built-in example"
@@ -75,6 +76,14 @@ lint: setup
 	cargo fmt --all -- --check
 	cargo clippy --workspace --all-targets --locked -- -D warnings
 
+# ruff with the settings of export/pyproject.toml: lint and format check of the Python code.
+RUFF := $(VENV)/bin/ruff --config export/pyproject.toml
+PY_SOURCES := export tests/python
+
+lint-python: setup-python
+	$(RUFF) check $(PY_SOURCES)
+	$(RUFF) format --check $(PY_SOURCES)
+
 check-layers:
 	@for crate in $(LAYERED_CRATES); do \
 		deps=$$(cargo tree -p $$crate -e normal --prefix none) || exit 1; \
@@ -91,7 +100,7 @@ test-rust: setup
 test-python: setup build
 	$(PY) -m pytest -q tests/python
 
-test: lint check-layers test-rust test-python
+test: lint lint-python check-layers test-rust test-python
 
 bench: setup
 	cargo bench -p dvo360-benches

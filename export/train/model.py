@@ -18,12 +18,12 @@ The pose term counts from step 2 on and not in the structure-only phase.
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
-from .. import graph as edge_graph
-from ..checkpoint import VONet
-from ..sphereconv import flat_stem_index
+from ..nets.checkpoint import VONet
+from ..nets.sphereconv import flat_stem_index
+from ..reference import graph as edge_graph
+from ..to_onnx.contract import UPDATE_GRAPH_INPUTS
 from . import corr, geometry
 from .ba import BaSettings, bundle_adjust
 from .data import Clip
@@ -80,12 +80,6 @@ def _graph_tensors(ii, jj, kk) -> dict[str, torch.Tensor]:
     return {name: torch.from_numpy(value) for name, value in inputs.items()}
 
 
-UPDATE_GRAPH_INPUTS = (
-    "ix", "jx", "ix_mask", "jx_mask", "kk_group", "kk_members", "kk_member_mask", "ij_group", "ij_members",
-    "ij_member_mask",
-)
-
-
 def _lower_median(values: torch.Tensor) -> torch.Tensor:
     return values.reshape(-1).sort().values[(values.numel() - 1) // 2]
 
@@ -140,8 +134,14 @@ class StepLog:
     edges: int
 
 
-def unroll(net: VONet, clip: Clip, settings: GraphSettings, generator: torch.Generator, structure_only: bool,
-           ba_settings: BaSettings = BaSettings()):
+def unroll(
+    net: VONet,
+    clip: Clip,
+    settings: GraphSettings,
+    generator: torch.Generator,
+    structure_only: bool,
+    ba_settings: BaSettings = BaSettings(),
+):
     """Runs the unrolled graph on ``clip``; returns the total loss (a scalar tensor) and one ``StepLog`` per step."""
     n = clip.images.shape[0]
     m = settings.patches

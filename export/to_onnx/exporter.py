@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
-from torch import nn
 
+from ..nets.checkpoint import VONet, perturb_layer_norms, random_init
+from ..nets.encoder import DasFeat
+from ..nets.sphereconv import flat_stem_index
+from ..reference.graph import sliding_window_edges, update_inputs
 from . import contract
-from .checkpoint import VONet, random_init
-from .encoder import DasFeat
-from .graph import sliding_window_edges, update_inputs
-from .sphereconv import flat_stem_index
 
 # Shapes used only to trace the graphs; every size is dynamic in the exported files.
 TRACE_IMAGE = (1, 3, 32, 64)
@@ -111,9 +110,7 @@ def random_init_source(seed: int, dims: contract.ModelDims = contract.REFERENCE_
     return source
 
 
-def random_model(
-    seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = contract.FMAP_DIM
-) -> VONet:
+def random_model(seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = contract.FMAP_DIM) -> VONet:
     """A random ``VONet`` of context/update width ``dim`` and matching width ``fmap_dim``, in eval mode.
 
     At the reference widths this is ``checkpoint.random_init(seed)``; at others the same recipe: the modules drawn
@@ -127,12 +124,7 @@ def random_model(
     model = VONet(dim)
     if fmap_dim != contract.FMAP_DIM:
         model.patchify = DasFeat(fmap_dim, dim)
-    with torch.no_grad():
-        for module in model.modules():
-            if isinstance(module, nn.LayerNorm):
-                module.weight.add_(0.1 * torch.randn_like(module.weight))
-                module.bias.add_(0.1 * torch.randn_like(module.bias))
-    return model.eval()
+    return perturb_layer_norms(model).eval()
 
 
 DESCRIPTION = (
