@@ -33,8 +33,9 @@ try:
     s = json.load(open(f"{seq}/stats-{config}.json"))
     est = np.loadtxt(f"{seq}/est-{config}.tum", ndmin=2)
     e = s["evaluation"]
-    print(f"| {scene} | {motion} | {seed} | {len(est)}/{len(gt)} | {length:.2f} | {e['ate_rmse_m']:.3f} "
-          f"| {100 * e['ate_rmse_m'] / length:.2f} | {e['rpe_translation_rmse_m']:.4f} | {e['rpe_rotation_rmse_deg']:.3f} |")
+    print(f"| {scene} | {motion} | {seed} | {len(est)}/{len(gt)} | {length:.2f} | {e['ate']['rmse']:.3f} "
+          f"| {100 * e['ate']['rmse'] / length:.2f} | {e['rpe']['translation']['rmse']:.4f} "
+          f"| {e['rpe']['rotation_deg']['rmse']:.3f} |")
 except (OSError, KeyError, TypeError):
     print(f"| {scene} | {motion} | {seed} | failed | {length:.2f} | | | | |")
 PY

@@ -44,5 +44,5 @@ for run in runs:
     length = np.linalg.norm(np.diff(gt, axis=0), axis=1).sum()
     cells = " | ".join(f"{t[c]:.1f}" for c in cols)
     print(f"| {size} | {config} | {s['frames']} | {cells} | {total:.1f} | {s['frames_per_s']:.2f} | {s['max_edges']} "
-          f"| {100 * e['ate_rmse_m'] / length:.2f} |")
+          f"| {100 * e['ate']['rmse'] / length:.2f} |")
 PY

@@ -55,7 +55,8 @@ def read_result(seq: Path, est: Path, stats: Path) -> dict:
     s = json.loads(stats.read_text())
     e = s["evaluation"]
     return {"frames": len(gt), "path": path_length(gt), "ok": True, "posed": len(np.loadtxt(est, ndmin=2)),
-            "ate": e["ate_rmse_m"], "rpe_t": e["rpe_translation_rmse_m"], "rpe_r": e["rpe_rotation_rmse_deg"],
+            "ate": e["ate"]["rmse"], "rpe_t": e["rpe"]["translation"]["rmse"],
+            "rpe_r": e["rpe"]["rotation_deg"]["rmse"],
             "seconds": s.get("wall_s")}
 
 

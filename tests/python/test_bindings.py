@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,8 @@ def rendered() -> synth.SynthSequence:
 def cli_trajectory(dvo360_bin: Path, sequence: Path) -> Path:
     out = sequence.parent / "cli.tum"
     subprocess.run(
-        [dvo360_bin, "track", sequence / "frames", "--config", "fast", "--ba", "cpu", "--quiet", "--out", out],
+        [dvo360_bin, "track", sequence / "frames", "--config", "fast", "--ba", "cpu", "--quiet", "--out", out,
+         "--stats", sequence.parent / "cli-stats.json"],
         check=True,
         capture_output=True,
     )
@@ -94,7 +96,39 @@ def test_track_agrees_with_dvo360_track(result: dvo360_rs.TrackResult, cli_traje
     stats = result.stats
     assert stats["frames"] == FRAMES and stats["ba"] == "cpu" and stats["initialized"]
     assert stats["config"]["patches_per_frame"] == "48" and stats["model"].endswith("das128")
-    assert set(stats["timing_ms"]) == {"encoder", "patchify", "correlation", "update", "ba", "bookkeeping"}
+    modules = {"read", "encoder", "patchify", "correlation", "update", "ba", "bookkeeping"}
+    assert set(stats["timing_ms"]) == modules and set(stats["timing_ms_per_frame"]) == modules
+    # One schema: the keys of `dvo360 track --stats`, at every level.
+    cli_stats = json.loads((cli_trajectory.parent / "cli-stats.json").read_text())
+    assert set(stats) == set(cli_stats) and stats["evaluation"] is None and stats["evaluation_error"] is None
+    for key in ("config", "timing_ms", "timing_ms_per_frame"):
+        assert set(stats[key]) == set(cli_stats[key]), key
+    assert stats["config"] == cli_stats["config"] and stats["ba"] == cli_stats["ba"] == "cpu"
+
+
+def test_the_default_configuration_is_the_preset_named_default(rendered: synth.SynthSequence) -> None:
+    with Odometry(ba="cpu") as odometry:
+        for frame, t in zip(rendered.frames[:3], rendered.timestamps[:3]):
+            odometry.push(frame, t)
+        stats = odometry.finish().stats
+    assert stats["config"]["patches_per_frame"] == "96" and stats["config"]["patch_lifetime"] == "13"
+    # Pushed frames: no input and no reading time.
+    assert "input" not in stats and "read" not in stats["timing_ms"] and stats["frames"] == 3
+
+
+def test_the_cpu_fall_back_warns_as_the_cli_prints_it(dvo360_bin: Path, sequence: Path, tmp_path: Path) -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        Odometry(config="fast").close()
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    if not messages:
+        pytest.skip("a hardware GPU adapter exists here: no fall-back to warn about")
+    assert len(messages) == 1 and messages[0].startswith("bundle adjustment on the CPU (no hardware GPU adapter: ")
+    cli = subprocess.run(
+        [dvo360_bin, "track", sequence / "frames", "--config", "fast", "--quiet", "--out", tmp_path / "t.tum"],
+        check=True, capture_output=True, text=True,
+    )
+    assert f"dvo360: {messages[0]}" in cli.stderr.splitlines()
 
 
 def test_save_tum_writes_what_the_cli_writes(

@@ -386,7 +386,7 @@ def test_validation_reuses_a_track_only_while_binary_model_and_config_are_unchan
                       "import json, sys\n"
                       "a = sys.argv\n"
                       "open(a[a.index('--out') + 1], 'w').write(open(a[a.index('--gt') + 1]).read())\n"
-                      "ev = {'ate_rmse_m': 0.02, 'rpe_translation_rmse_m': 0.01, 'rpe_rotation_rmse_deg': 0.1}\n"
+                      "ev = {'ate': {'rmse': 0.02}, 'rpe': {'translation': {'rmse': 0.01}, 'rotation_deg': {'rmse': 0.1}}}\n"
                       "json.dump({'evaluation': ev, 'wall_s': 1.0}, open(a[a.index('--stats') + 1], 'w'))\n"
                       f"open({str(tmp_path / 'count')!r}, 'a').write('x')\n")
     binary.chmod(0o755)

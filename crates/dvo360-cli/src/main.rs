@@ -1,7 +1,6 @@
 //! `dvo360`: monocular 360° visual odometry from the command line.
 
 mod commands;
-mod models;
 mod plot;
 mod ply;
 mod runtime;

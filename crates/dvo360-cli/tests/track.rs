@@ -140,7 +140,15 @@ fn tracks_an_image_folder_and_writes_every_output() {
         assert!(stats["timing_ms"][module].as_f64().unwrap() >= 0.0, "{module}");
     }
     assert!(stats["peak_memory_bytes"].as_u64().unwrap() > 0);
-    assert!(stats["evaluation"]["ate_rmse_m"].as_f64().unwrap() > 0.0);
+    assert!(stats["evaluation"]["ate"]["rmse"].as_f64().unwrap() > 0.0);
+    assert!(
+        stats["evaluation"]["rpe"]["translation"]["rmse"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    assert_eq!(stats["evaluation"]["alignment"], "sim3");
+    assert_eq!(stats["ba"], "cpu");
 
     // The same run with the GPU assembly. Single-precision normal equations agree with the CPU's to ~1e-6
     // relative, but keyframe decisions branch on thresholds, so trajectories drift apart slowly (0.27 % here

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use dvo360_core::eval::{Alignment, DEFAULT_MAX_DT, EvalOptions, evaluate as core_evaluate};
 use dvo360_core::trajectory::{Trajectory, euroc, tum};
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyTypeError};
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -83,8 +83,10 @@ pub fn evaluate<'py>(
         delta,
         max_dt,
     };
-    let report = py
-        .detach(|| core_evaluate(&reference, &estimate, &options).map(|e| e.to_json()))
+    let evaluation = py
+        .detach(|| core_evaluate(&reference, &estimate, &options))
         .map_err(error::core)?;
+    let report = serde_json::to_string(&evaluation)
+        .map_err(|e| PyRuntimeError::new_err(format!("formatting the evaluation: {e}")))?;
     py.import("json")?.call_method1("loads", (report,))
 }

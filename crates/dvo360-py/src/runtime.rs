@@ -1,16 +1,12 @@
 //! What a tracker is built from: the configuration, the model (with its onnxruntime library) and the
-//! bundle-adjustment backend, each chosen the way `dvo360 track` chooses it.
+//! bundle-adjustment backend, each chosen through dvo360-app the way `dvo360 track` chooses it.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
-use dvo360_core::ba::{CpuAssembly, HessianAssembly};
-use dvo360_core::net::{FrameRgb, Networks};
-use dvo360_core::track::{FrameOutcome, TrackConfig, TrackResult, TrackStats, Tracker};
-use dvo360_core::trajectory::Trajectory;
-use dvo360_gpu::{AdapterChoice, GpuAssembly, GpuContext};
-use dvo360_onnx::{ExecutionProvider, OnnxConfig, OnnxNetworks, locate};
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError};
+use dvo360_app::{AnyTracker, BaChoice, Backend, ConfigError};
+use dvo360_core::track::TrackConfig;
+use dvo360_onnx::{ExecutionProvider, OnnxNetworks, locate};
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeWarning};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyString};
 
@@ -31,18 +27,12 @@ pub fn search_roots(py: Python<'_>) -> Vec<PathBuf> {
 
 /// A configuration from a preset name or a TOML file, then `overrides` (field → value) applied in order.
 pub fn load_config(config: &Path, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<TrackConfig> {
-    let name = config.display().to_string();
-    let mut out = if config.is_file() {
-        let text = std::fs::read_to_string(config)
-            .map_err(|e| PyOSError::new_err(format!("reading the configuration {name}: {e}")))?;
-        TrackConfig::from_toml(&text, &name).map_err(|e| error::value(format!("{name}: {e}")))?
-    } else if config.extension().is_some_and(|e| e == "toml") {
-        return Err(PyFileNotFoundError::new_err(format!(
-            "configuration file {name} does not exist"
-        )));
-    } else {
-        TrackConfig::preset(&name).map_err(error::core)?
-    };
+    let mut out = dvo360_app::load_config(config).map_err(|e| match e {
+        ConfigError::Missing(_) => PyFileNotFoundError::new_err(e.to_string()),
+        ConfigError::Read { .. } => PyOSError::new_err(e.to_string()),
+        ConfigError::File { .. } => error::value(e.to_string()),
+        ConfigError::Preset(inner) => error::core(inner),
+    })?;
     if let Some(overrides) = overrides {
         for (key, value) in overrides.iter() {
             let key: String = key
@@ -67,29 +57,10 @@ pub fn load_config(config: &Path, overrides: Option<&Bound<'_, PyDict>>) -> PyRe
     Ok(out)
 }
 
-/// Where the bundle adjustment's normal equations are assembled.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Ba {
-    /// A hardware GPU if one exists, else the CPU.
-    Auto,
-    /// The CPU.
-    Cpu,
-    /// The GPU through wgpu, any adapter.
-    Gpu,
-}
-
-impl Ba {
-    /// From `"auto" | "cpu" | "gpu"`.
-    pub fn parse(name: &str) -> PyResult<Self> {
-        match name {
-            "auto" => Ok(Self::Auto),
-            "cpu" => Ok(Self::Cpu),
-            "gpu" => Ok(Self::Gpu),
-            _ => Err(error::value(format!(
-                "ba = {name:?}: expected \"auto\", \"cpu\" or \"gpu\""
-            ))),
-        }
-    }
+/// `ba` from `"auto" | "cpu" | "gpu"`.
+pub fn parse_ba(name: &str) -> PyResult<BaChoice> {
+    name.parse()
+        .map_err(|e: dvo360_app::backend::UnknownBa| error::value(e.to_string()))
 }
 
 /// How to build the networks.
@@ -118,104 +89,35 @@ impl ModelChoice {
 
     /// Loads the networks (without the GIL) and says which folder they came from.
     pub fn load(&self) -> PyResult<(OnnxNetworks, PathBuf)> {
-        let dir = match &self.dir {
-            Some(dir) => dir.clone(),
-            None => locate::default_model(&self.roots)
-                .map_err(|e| PyFileNotFoundError::new_err(format!("{e}; pass model=DIR")))?,
-        };
-        let config = OnnxConfig {
-            intra_op_threads: self.threads,
-            execution_provider: self.provider,
-            library: locate::locate_library(&self.roots).ok().map(|l| l.path),
-        };
-        let networks = OnnxNetworks::load(&dir, &config).map_err(error::onnx)?;
+        let dir = dvo360_app::models::model_dir(self.dir.as_deref(), &self.roots)
+            .map_err(|e| PyFileNotFoundError::new_err(format!("{e}; pass model=DIR")))?;
+        let networks = dvo360_app::models::load_networks(&dir, self.provider, self.threads, &self.roots)
+            .map_err(error::onnx)?;
         Ok((networks, dir))
     }
 }
 
-/// A tracker on either bundle-adjustment backend.
-pub enum AnyTracker {
-    /// CPU assembly.
-    Cpu(Box<Tracker<OnnxNetworks, CpuAssembly>>),
-    /// GPU assembly.
-    Gpu(Box<Tracker<OnnxNetworks, GpuAssembly>>),
-}
-
-macro_rules! each {
-    ($self:expr, $t:ident => $body:expr) => {
-        match $self {
-            AnyTracker::Cpu($t) => $body,
-            AnyTracker::Gpu($t) => $body,
-        }
-    };
-}
-
-impl AnyTracker {
-    /// A tracker with `networks` and the chosen backend (`auto` falls back to the CPU without a hardware GPU).
-    pub fn new(config: TrackConfig, networks: OnnxNetworks, ba: Ba) -> PyResult<Self> {
-        let gpu = match ba {
-            Ba::Cpu => None,
-            Ba::Gpu => Some(GpuContext::new(AdapterChoice::Any).map_err(|e| error::gpu(&e))?),
-            Ba::Auto => GpuContext::new(AdapterChoice::Hardware).ok(),
-        };
-        Ok(match gpu {
-            None => Self::Cpu(Box::new(build(config, networks, CpuAssembly::default())?)),
-            Some(context) => Self::Gpu(Box::new(build(
-                config,
-                networks,
-                GpuAssembly::new(Arc::new(context)),
-            )?)),
-        })
-    }
-
-    /// `"cpu"` or `"gpu"`: the backend in use.
-    pub fn backend(&self) -> &'static str {
-        match self {
-            Self::Cpu(_) => "cpu",
-            Self::Gpu(_) => "gpu",
-        }
-    }
-
-    /// [`Tracker::push`].
-    pub fn push(&mut self, image: FrameRgb<'_>, timestamp: f64) -> dvo360_core::Result<FrameOutcome> {
-        each!(self, t => t.push(image, timestamp))
-    }
-
-    /// [`Tracker::trajectory`].
-    pub fn trajectory(&self) -> dvo360_core::Result<Trajectory> {
-        each!(self, t => t.trajectory())
-    }
-
-    /// [`Tracker::points`].
-    pub fn points(&self) -> Vec<([f64; 3], [u8; 3])> {
-        each!(self, t => t.points())
-    }
-
-    /// [`Tracker::stats`].
-    pub fn stats(&self) -> TrackStats {
-        each!(self, t => t.stats())
-    }
-
-    /// [`Tracker::config`].
-    pub fn config(&self) -> &TrackConfig {
-        each!(self, t => t.config())
-    }
-
-    /// [`Tracker::frames`].
-    pub fn frames(&self) -> usize {
-        each!(self, t => t.frames())
-    }
-
-    /// [`Tracker::finish`].
-    pub fn finish(self) -> dvo360_core::Result<TrackResult> {
-        each!(self, t => t.finish())
-    }
-}
-
-fn build<N: Networks, A: HessianAssembly>(
+/// A tracker on the backend `ba` asks for (call without the GIL). The message of a fall-back to the CPU is
+/// returned for [`warn_fallback`], which needs the GIL.
+pub fn build_tracker(
     config: TrackConfig,
-    networks: N,
-    assembly: A,
-) -> PyResult<Tracker<N, A>> {
-    Tracker::with_assembly(config, networks, assembly).map_err(error::core)
+    networks: OnnxNetworks,
+    ba: BaChoice,
+) -> PyResult<(AnyTracker, Option<String>)> {
+    let mut fallback = None;
+    let backend =
+        Backend::select(ba, |message| fallback = Some(message.to_owned())).map_err(|e| error::gpu(&e))?;
+    let tracker = AnyTracker::new(config, networks, &backend).map_err(error::core)?;
+    Ok((tracker, fallback))
+}
+
+/// Reports a fall-back to the CPU as a `RuntimeWarning` (the message `dvo360 track` prints).
+pub fn warn_fallback(py: Python<'_>, fallback: Option<String>) -> PyResult<()> {
+    match fallback {
+        Some(message) => {
+            let message = std::ffi::CString::new(message).map_err(|e| error::value(e.to_string()))?;
+            PyErr::warn(py, py.get_type::<PyRuntimeWarning>().as_any(), &message, 1)
+        }
+        None => Ok(()),
+    }
 }

@@ -1,10 +1,11 @@
 //! `track()` over a video, image folder or image list, the streaming `Odometry`, and their result.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+use dvo360_app::{AnyTracker, DEFAULT_CONFIG, Run, RunStats};
 use dvo360_core::net::FrameRgb;
 use dvo360_core::track::{FrameOutcome, TrackConfig, TrackStats};
 use dvo360_core::trajectory::{Trajectory, tum};
@@ -14,7 +15,7 @@ use pyo3::exceptions::{PyOSError, PyRuntimeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use crate::runtime::{AnyTracker, Ba, ModelChoice, load_config};
+use crate::runtime::{ModelChoice, build_tracker, load_config, parse_ba, warn_fallback};
 use crate::{arrays, error};
 
 /// The result of a run: a pose for every frame, the patch points and the run's statistics.
@@ -32,7 +33,7 @@ pub struct TrackResult {
     /// Their colours `[P, 3]`, `uint8` RGB.
     #[pyo3(get)]
     colors: Py<PyArray2<u8>>,
-    /// Configuration, backend, counters and timings.
+    /// Configuration, backend, counters and timings: the keys of `dvo360 track --stats`.
     #[pyo3(get)]
     stats: Py<PyDict>,
     trajectory: Trajectory,
@@ -71,11 +72,13 @@ struct Outcome {
     backend: &'static str,
     model: PathBuf,
     wall: Duration,
+    /// Reading and decoding, when `track()` read the frames.
+    read: Option<Duration>,
 }
 
 impl Outcome {
     /// Runs the tracker's final iterations and keeps what the result object reports.
-    fn finish(tracker: AnyTracker, model: PathBuf, wall: Duration) -> PyResult<Self> {
+    fn finish(tracker: AnyTracker, model: PathBuf, wall: Duration, read: Option<Duration>) -> PyResult<Self> {
         let config = tracker.config().clone();
         let backend = tracker.backend();
         let result = tracker.finish().map_err(error::core)?;
@@ -87,13 +90,27 @@ impl Outcome {
             backend,
             model,
             wall,
+            read,
         })
     }
 
-    fn into_result(self, py: Python<'_>, input: Option<&str>) -> PyResult<TrackResult> {
+    fn into_result(self, py: Python<'_>, input: Option<&Path>) -> PyResult<TrackResult> {
         let (timestamps, poses) = arrays::trajectory(py, &self.trajectory)?;
         let (points, colors) = arrays::points(py, &self.points)?;
-        let stats = stats_dict(py, &self, input)?;
+        let run = Run {
+            input,
+            model: &self.model,
+            backend: self.backend,
+            wall: self.wall,
+            read: self.read,
+        };
+        let json = RunStats::new(&run, &self.config, &self.stats)
+            .to_json()
+            .map_err(|e| PyRuntimeError::new_err(format!("formatting the statistics: {e}")))?;
+        let stats = py
+            .import("json")?
+            .call_method1("loads", (json,))?
+            .cast_into::<PyDict>()?;
         Ok(TrackResult {
             timestamps: timestamps.unbind(),
             poses: poses.unbind(),
@@ -103,55 +120,6 @@ impl Outcome {
             trajectory: self.trajectory,
         })
     }
-}
-
-fn millis(d: Duration) -> f64 {
-    d.as_secs_f64() * 1e3
-}
-
-/// The statistics under the names `dvo360 track --stats` uses.
-fn stats_dict<'py>(py: Python<'py>, o: &Outcome, input: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
-    let s = &o.stats;
-    let d = PyDict::new(py);
-    if let Some(input) = input {
-        d.set_item("input", input)?;
-    }
-    d.set_item("model", o.model.display().to_string())?;
-    let config = PyDict::new(py);
-    for (key, value) in o.config.fields() {
-        config.set_item(key, value)?;
-    }
-    d.set_item("config", config)?;
-    d.set_item("ba", o.backend)?;
-    d.set_item("frames", s.frames)?;
-    d.set_item("keyframes", s.keyframes)?;
-    d.set_item("keyframes_accepted", s.keyframes_accepted)?;
-    d.set_item("keyframes_culled", s.keyframes_culled)?;
-    d.set_item("frames_rejected_by_probe", s.frames_rejected)?;
-    d.set_item("low_confidence_frames", s.low_confidence_frames)?;
-    d.set_item("initialized", s.initialized)?;
-    d.set_item("edges", s.edges)?;
-    d.set_item("max_edges", s.max_edges)?;
-    d.set_item("updates", s.updates)?;
-    d.set_item("ba_cholesky_failures", s.ba_cholesky_failures)?;
-    d.set_item("ba_rollbacks", s.ba_rollbacks)?;
-    d.set_item("feature_buffer_bytes", s.feature_bytes)?;
-    d.set_item("wall_s", o.wall.as_secs_f64())?;
-    d.set_item("frames_per_s", s.frames as f64 / o.wall.as_secs_f64().max(1e-9))?;
-    let t = &s.timings;
-    let timing = PyDict::new(py);
-    for (key, value) in [
-        ("encoder", t.encoder),
-        ("patchify", t.patchify),
-        ("correlation", t.correlation),
-        ("update", t.update),
-        ("ba", t.bundle_adjustment),
-        ("bookkeeping", t.bookkeeping),
-    ] {
-        timing.set_item(key, millis(value))?;
-    }
-    d.set_item("timing_ms", timing)?;
-    Ok(d)
 }
 
 /// `size` as `"WxH"` or `(width, height)`.
@@ -166,11 +134,19 @@ fn parse_size(size: &Bound<'_, PyAny>) -> PyResult<Size> {
 }
 
 /// Tracks a video file, a folder of images or a `.txt` list of images and returns a pose for every frame.
+///
+/// `config` is a preset name (`"default"`, `"fast"`) or a TOML file; the default is the preset `"default"`,
+/// as for `dvo360 track`. `overrides` then sets single fields. With `ba="auto"` and no hardware GPU the
+/// bundle adjustment runs on the CPU and a `RuntimeWarning` says so.
 #[pyfunction]
 #[pyo3(signature = (
-    path, *, model=None, config=PathBuf::from("fast"), overrides=None, size=None, ba="auto",
+    path, *, model=None, config=PathBuf::from(DEFAULT_CONFIG), overrides=None, size=None, ba="auto",
     provider="auto", threads=0, fps=30.0, allow_aspect=false
 ))]
+#[pyo3(
+    text_signature = "(path, *, model=None, config='default', overrides=None, size=None, ba='auto', \
+                         provider='auto', threads=0, fps=30.0, allow_aspect=False)"
+)]
 #[allow(clippy::too_many_arguments)]
 pub fn track(
     py: Python<'_>,
@@ -186,7 +162,7 @@ pub fn track(
     allow_aspect: bool,
 ) -> PyResult<TrackResult> {
     let config = load_config(&config, overrides)?;
-    let ba = Ba::parse(ba)?;
+    let ba = parse_ba(ba)?;
     let choice = ModelChoice::new(py, model, provider, threads)?;
     let options = SourceOptions {
         size: size
@@ -198,26 +174,31 @@ pub fn track(
         ..SourceOptions::default()
     };
     let input = path.display().to_string();
+    let (tracker, model, fallback) = py.detach(|| -> PyResult<_> {
+        let (networks, model) = choice.load()?;
+        let (tracker, fallback) = build_tracker(config, networks, ba)?;
+        Ok((tracker, model, fallback))
+    })?;
+    warn_fallback(py, fallback)?;
     let outcome = py.detach(|| -> PyResult<Outcome> {
         let started = Instant::now();
-        let (networks, model) = choice.load()?;
+        let mut tracker = tracker;
+        let mut read = Duration::ZERO;
         let mut source = dvo360_io::open(&path, &options).map_err(error::io)?;
-        let mut tracker = AnyTracker::new(config, networks, ba)?;
-        while let Some(frame) = source.next_frame().map_err(error::io)? {
-            Python::attach(|py| py.check_signals())?;
-            let image = FrameRgb {
-                width: frame.width,
-                height: frame.height,
-                data: &frame.rgb,
+        loop {
+            let t = Instant::now();
+            let Some(frame) = source.next_frame().map_err(error::io)? else {
+                break;
             };
-            tracker.push(image, frame.timestamp_secs).map_err(|e| {
-                let context = format!("{input}: frame {} (t = {} s)", frame.index, frame.timestamp_secs);
-                error::core_in(&context, e)
-            })?;
+            read += t.elapsed();
+            Python::attach(|py| py.check_signals())?;
+            tracker
+                .push(dvo360_app::frame_rgb(&frame), frame.timestamp_secs)
+                .map_err(|e| error::core_in(&dvo360_app::frame_context(&input, &frame), e))?;
         }
-        Outcome::finish(tracker, model, started.elapsed())
+        Outcome::finish(tracker, model, started.elapsed(), Some(read))
     })?;
-    outcome.into_result(py, Some(&input))
+    outcome.into_result(py, Some(&path))
 }
 
 /// Streaming odometry: push frames from any source, read the trajectory at any time.
@@ -254,9 +235,15 @@ impl Odometry {
 
 #[pymethods]
 impl Odometry {
-    /// Loads the model and prepares a tracker; see `track` for the options.
+    /// Loads the model and prepares a tracker; see `track` for the options (the default `config` is the
+    /// preset `"default"`).
     #[new]
-    #[pyo3(signature = (*, model=None, config=PathBuf::from("fast"), overrides=None, ba="auto", provider="auto", threads=0))]
+    #[pyo3(signature = (
+        *, model=None, config=PathBuf::from(DEFAULT_CONFIG), overrides=None, ba="auto", provider="auto", threads=0
+    ))]
+    #[pyo3(
+        text_signature = "(*, model=None, config='default', overrides=None, ba='auto', provider='auto', threads=0)"
+    )]
     fn new(
         py: Python<'_>,
         model: Option<PathBuf>,
@@ -267,12 +254,14 @@ impl Odometry {
         threads: usize,
     ) -> PyResult<Self> {
         let config = load_config(&config, overrides)?;
-        let ba = Ba::parse(ba)?;
+        let ba = parse_ba(ba)?;
         let choice = ModelChoice::new(py, model, provider, threads)?;
-        let (tracker, model) = py.detach(|| -> PyResult<_> {
+        let (tracker, model, fallback) = py.detach(|| -> PyResult<_> {
             let (networks, model) = choice.load()?;
-            Ok((AnyTracker::new(config, networks, ba)?, model))
+            let (tracker, fallback) = build_tracker(config, networks, ba)?;
+            Ok((tracker, model, fallback))
         })?;
+        warn_fallback(py, fallback)?;
         Ok(Self {
             tracker: Mutex::new(Some(tracker)),
             model,
@@ -321,7 +310,7 @@ impl Odometry {
             let tracker = self.lock()?.take().ok_or_else(|| {
                 PyRuntimeError::new_err("Odometry is closed (finish() or close() was called)")
             })?;
-            Outcome::finish(tracker, self.model.clone(), wall)
+            Outcome::finish(tracker, self.model.clone(), wall, None)
         })?;
         outcome.into_result(py, None)
     }

@@ -70,10 +70,11 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
             args.gt.display()
         )
     })?;
+    let json = || serde_json::to_string_pretty(&evaluation).map(|text| text + "\n");
     match &args.json {
-        Some(out) if out.as_os_str() == "-" => print!("{}", evaluation.to_json()),
+        Some(out) if out.as_os_str() == "-" => print!("{}", json().context("formatting the evaluation")?),
         Some(out) => {
-            std::fs::write(out, evaluation.to_json())
+            std::fs::write(out, json().context("formatting the evaluation")?)
                 .with_context(|| format!("cannot write {}", out.display()))?;
             print_table(args, &evaluation);
         }

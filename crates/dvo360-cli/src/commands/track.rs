@@ -1,6 +1,6 @@
 //! `dvo360 track`: equirectangular frames in, a camera pose for every frame out.
 
-use std::fs::{self, File};
+use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,17 +10,14 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use dvo360_core::ba::{CpuAssembly, HessianAssembly};
+use dvo360_app::{AnyTracker, BaChoice, Backend, Run as RunInfo, RunStats};
 use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
-use dvo360_core::net::{FrameRgb, Networks};
-use dvo360_core::track::{TrackConfig, TrackResult, TrackStats, Tracker};
+use dvo360_core::track::{TrackConfig, TrackResult};
 use dvo360_core::trajectory::{Trajectory, kitti, tum};
-use dvo360_gpu::{AdapterChoice, GpuAssembly, GpuContext};
 use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
-use dvo360_onnx::{ExecutionProvider, OnnxConfig, OnnxNetworks};
-use serde_json::json;
+use dvo360_onnx::ExecutionProvider;
 
-use crate::{models, plot, ply};
+use crate::{plot, ply};
 
 /// Exit code when the run was interrupted (Ctrl-C); the trajectory so far is written.
 pub const EXIT_INTERRUPTED: u8 = 130;
@@ -37,7 +34,7 @@ pub struct TrackArgs {
     model: Option<PathBuf>,
     /// Configuration: a preset (default, fast) or a TOML file of `field = value` lines, which may start from
     /// a preset with `preset = "fast"`.
-    #[arg(long, default_value = "default", value_name = "PRESET|FILE")]
+    #[arg(long, default_value = dvo360_app::DEFAULT_CONFIG, value_name = "PRESET|FILE")]
     config: String,
     /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
     #[arg(long = "set", value_name = "FIELD=VALUE")]
@@ -98,28 +95,30 @@ pub enum BaBackend {
     Gpu,
 }
 
+impl From<BaBackend> for BaChoice {
+    fn from(choice: BaBackend) -> Self {
+        match choice {
+            BaBackend::Auto => Self::Auto,
+            BaBackend::Cpu => Self::Cpu,
+            BaBackend::Gpu => Self::Gpu,
+        }
+    }
+}
+
 /// Tracks the input and writes the outputs.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let config = load_config(&args.config, &args.overrides)?;
-    let model_dir = match &args.model {
-        Some(dir) => dir.clone(),
-        None => models::default_model()?,
-    };
+    let roots = dvo360_onnx::locate::search_roots();
+    let model_dir = dvo360_app::models::model_dir(args.model.as_deref(), &roots)
+        .context("finding the default model (pass --model DIR)")?;
     if args.threads > 0 {
         // The global pool may already exist only if something else built it; then its size stands.
         let _ = rayon::ThreadPoolBuilder::new()
             .num_threads(args.threads)
             .build_global();
     }
-    let networks = OnnxNetworks::load(
-        &model_dir,
-        &OnnxConfig {
-            intra_op_threads: args.threads,
-            execution_provider: args.provider,
-            library: crate::runtime::locate_onnxruntime().ok().map(|l| l.path),
-        },
-    )
-    .with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let networks = dvo360_app::models::load_networks(&model_dir, args.provider, args.threads, &roots)
+        .with_context(|| format!("loading the model in {}", model_dir.display()))?;
     let reference = args.gt.as_deref().map(crate::commands::eval::load).transpose()?;
     let options = SourceOptions {
         size: args.size.map_or(WorkingSize::Reference, WorkingSize::Exact),
@@ -135,52 +134,19 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         model_dir: &model_dir,
         reference: reference.as_ref(),
     };
-    match backend(args.ba)? {
-        Backend::Cpu => run.track(
-            Tracker::with_assembly(config, networks, CpuAssembly::default())?,
-            source,
-        ),
-        Backend::Gpu(context) => run.track(
-            Tracker::with_assembly(config, networks, GpuAssembly::new(context))?,
-            source,
-        ),
-    }
-}
-
-enum Backend {
-    Cpu,
-    Gpu(Arc<GpuContext>),
-}
-
-fn backend(choice: BaBackend) -> Result<Backend> {
-    match choice {
-        BaBackend::Cpu => Ok(Backend::Cpu),
-        BaBackend::Gpu => {
-            let context =
-                GpuContext::new(AdapterChoice::Any).context("--ba gpu: no GPU adapter could be created")?;
-            Ok(Backend::Gpu(Arc::new(context)))
-        }
-        BaBackend::Auto => match GpuContext::new(AdapterChoice::Hardware) {
-            Ok(context) => Ok(Backend::Gpu(Arc::new(context))),
-            Err(error) => {
-                eprintln!("dvo360: bundle adjustment on the CPU (no hardware GPU adapter: {error})");
-                Ok(Backend::Cpu)
-            }
-        },
-    }
+    let backend =
+        Backend::select(args.ba.into(), |message| eprintln!("dvo360: {message}")).with_context(|| {
+            format!(
+                "--ba {}: no GPU adapter could be created",
+                BaChoice::from(args.ba)
+            )
+        })?;
+    run.track(AnyTracker::new(config, networks, &backend)?, source)
 }
 
 /// Reads `--config` (a preset name or a TOML file) and applies the `--set` overrides.
 pub fn load_config(config: &str, overrides: &[String]) -> Result<TrackConfig> {
-    let mut out = if Path::new(config).is_file() {
-        let text =
-            fs::read_to_string(config).with_context(|| format!("reading the configuration {config}"))?;
-        TrackConfig::from_toml(&text, config).with_context(|| config.to_owned())?
-    } else if config.ends_with(".toml") {
-        bail!("configuration file {config} does not exist");
-    } else {
-        TrackConfig::preset(config)?
-    };
+    let mut out = dvo360_app::load_config(Path::new(config))?;
     for item in overrides {
         let (key, value) = item
             .split_once('=')
@@ -205,11 +171,7 @@ enum Ending {
 }
 
 impl Run<'_> {
-    fn track<N: Networks, A: HessianAssembly>(
-        &self,
-        mut tracker: Tracker<N, A>,
-        mut source: dvo360_io::Source,
-    ) -> Result<ExitCode> {
+    fn track(&self, mut tracker: AnyTracker, mut source: dvo360_io::Source) -> Result<ExitCode> {
         let interrupted = Arc::new(AtomicBool::new(false));
         {
             let flag = Arc::clone(&interrupted);
@@ -233,18 +195,11 @@ impl Run<'_> {
                 Err(error) => break Ending::Failed(error.into()),
             };
             read_time += t.elapsed();
-            let image = FrameRgb {
-                width: frame.width,
-                height: frame.height,
-                data: &frame.rgb,
-            };
-            if let Err(error) = tracker.push(image, frame.timestamp_secs) {
-                break Ending::Failed(anyhow::Error::new(error).context(format!(
-                    "{}: frame {} (t = {} s)",
-                    self.args.input.display(),
-                    frame.index,
-                    frame.timestamp_secs
-                )));
+            if let Err(error) = tracker.push(dvo360_app::frame_rgb(&frame), frame.timestamp_secs) {
+                let input = self.args.input.display().to_string();
+                break Ending::Failed(
+                    anyhow::Error::new(error).context(dvo360_app::frame_context(&input, &frame)),
+                );
             }
             progress.tick(tracker.frames());
         };
@@ -257,6 +212,7 @@ impl Run<'_> {
             };
         }
         let config = tracker.config().clone();
+        let backend = tracker.backend();
         let result = match &ending {
             Ending::Complete => tracker.finish()?,
             // Partial: the poses so far without the final iterations.
@@ -267,7 +223,14 @@ impl Run<'_> {
             },
         };
         let wall = started.elapsed();
-        let evaluation = self.write_outputs(&config, &result, wall, read_time)?;
+        let info = RunInfo {
+            input: Some(&self.args.input),
+            model: self.model_dir,
+            backend,
+            wall,
+            read: Some(read_time),
+        };
+        let evaluation = self.write_outputs(&RunStats::new(&info, &config, &result.stats), &result)?;
         self.report(&result, wall, evaluation.as_ref());
         Ok(match ending {
             Ending::Complete => ExitCode::SUCCESS,
@@ -288,13 +251,7 @@ impl Run<'_> {
         })
     }
 
-    fn write_outputs(
-        &self,
-        config: &TrackConfig,
-        result: &TrackResult,
-        wall: Duration,
-        read_time: Duration,
-    ) -> Result<Option<Evaluation>> {
+    fn write_outputs(&self, stats: &RunStats, result: &TrackResult) -> Result<Option<Evaluation>> {
         let args = self.args;
         write_text(&args.out, &tum::format(&result.trajectory))?;
         if let Some(path) = &args.kitti {
@@ -346,17 +303,13 @@ impl Run<'_> {
             plot::write_plot(path, &result.trajectory, aligned.as_ref(), &lines)?;
         }
         if let Some(path) = &args.stats {
-            let value = stats_json(
-                config,
-                &result.stats,
-                self.model_dir,
-                args,
-                wall,
-                read_time,
-                evaluation.as_ref(),
-                evaluation_error.as_ref().map(|e| format!("{e:#}")),
-            );
-            let text = serde_json::to_string_pretty(&value).context("formatting the statistics")?;
+            let mut stats = stats.clone();
+            match (&evaluation, &evaluation_error) {
+                (Some(e), _) => stats.set_evaluation(Ok(e)),
+                (None, Some(error)) => stats.set_evaluation(Err(format!("{error:#}"))),
+                (None, None) => {}
+            }
+            let text = stats.to_json().context("formatting the statistics")?;
             write_text(path, &(text + "\n"))?;
         }
         match evaluation_error {
@@ -406,89 +359,6 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
     out.write_all(text.as_bytes())
         .and_then(|()| out.flush())
         .with_context(|| format!("writing {}", path.display()))
-}
-
-fn millis(d: Duration) -> f64 {
-    d.as_secs_f64() * 1e3
-}
-
-/// Peak resident memory of this process in bytes (Linux), if known.
-fn peak_memory() -> Option<u64> {
-    let status = fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn stats_json(
-    config: &TrackConfig,
-    stats: &TrackStats,
-    model: &Path,
-    args: &TrackArgs,
-    wall: Duration,
-    read_time: Duration,
-    evaluation: Option<&Evaluation>,
-    evaluation_error: Option<String>,
-) -> serde_json::Value {
-    let t = &stats.timings;
-    let config_map: serde_json::Map<String, serde_json::Value> = config
-        .fields()
-        .into_iter()
-        .map(|(k, v)| (k.to_owned(), json!(v)))
-        .collect();
-    let frames = stats.frames.max(1) as f64;
-    json!({
-        "input": args.input.display().to_string(),
-        "model": model.display().to_string(),
-        "config": config_map,
-        "ba": format!("{:?}", args.ba).to_lowercase(),
-        "frames": stats.frames,
-        "keyframes": stats.keyframes,
-        "keyframes_accepted": stats.keyframes_accepted,
-        "keyframes_culled": stats.keyframes_culled,
-        "frames_rejected_by_probe": stats.frames_rejected,
-        "low_confidence_frames": stats.low_confidence_frames,
-        "initialized": stats.initialized,
-        "edges": stats.edges,
-        "max_edges": stats.max_edges,
-        "updates": stats.updates,
-        "ba_cholesky_failures": stats.ba_cholesky_failures,
-        "ba_rollbacks": stats.ba_rollbacks,
-        "feature_buffer_bytes": stats.feature_bytes,
-        "peak_memory_bytes": peak_memory(),
-        "wall_s": wall.as_secs_f64(),
-        "frames_per_s": stats.frames as f64 / wall.as_secs_f64().max(1e-9),
-        "timing_ms": {
-            "read": millis(read_time),
-            "encoder": millis(t.encoder),
-            "patchify": millis(t.patchify),
-            "correlation": millis(t.correlation),
-            "update": millis(t.update),
-            "ba": millis(t.bundle_adjustment),
-            "bookkeeping": millis(t.bookkeeping),
-        },
-        "timing_ms_per_frame": {
-            "read": millis(read_time) / frames,
-            "encoder": millis(t.encoder) / frames,
-            "patchify": millis(t.patchify) / frames,
-            "correlation": millis(t.correlation) / frames,
-            "update": millis(t.update) / frames,
-            "ba": millis(t.bundle_adjustment) / frames,
-            "bookkeeping": millis(t.bookkeeping) / frames,
-        },
-        "evaluation": evaluation.map(|e| json!({
-            "ate_rmse_m": e.ate.rmse,
-            "ate_mean_m": e.ate.mean,
-            "ate_median_m": e.ate.median,
-            "ate_max_m": e.ate.max,
-            "rpe_translation_rmse_m": e.rpe_translation.rmse,
-            "rpe_rotation_rmse_deg": e.rpe_rotation_deg.rmse,
-            "coverage": e.coverage,
-            "scale": e.transform.scale,
-        })),
-        "evaluation_error": evaluation_error,
-    })
 }
 
 /// A one-line progress display on a terminal.

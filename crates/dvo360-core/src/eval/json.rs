@@ -1,73 +1,70 @@
-//! The JSON form of an [`Evaluation`].
+//! The JSON form of an [`Evaluation`] (serde): options, pose counts, coverage, the alignment transform
+//! (`rotation_xyzw`), `ate` statistics and `rpe` statistics of `translation` and `rotation_deg`. Non-finite
+//! numbers, which JSON lacks, are written as `null` by serde_json.
 
-use std::fmt::Write;
+use serde::{Serialize, Serializer};
 
 use super::{Evaluation, Statistics};
 
-impl Evaluation {
-    /// The evaluation as a JSON object: options, pose counts, coverage, the alignment transform
-    /// (`rotation_xyzw`), `ate` statistics and `rpe` statistics of `translation` and `rotation_deg`.
-    #[must_use]
-    pub fn to_json(&self) -> String {
+/// The document's layout, borrowing from the evaluation.
+#[derive(Serialize)]
+struct Document<'a> {
+    alignment: &'static str,
+    max_dt: f64,
+    delta: usize,
+    reference_poses: usize,
+    estimate_poses: usize,
+    matched: usize,
+    coverage: f64,
+    transform: Transform,
+    ate: &'a Statistics,
+    rpe: Rpe<'a>,
+}
+
+#[derive(Serialize)]
+struct Transform {
+    scale: f64,
+    rotation_xyzw: [f64; 4],
+    translation: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct Rpe<'a> {
+    delta: usize,
+    translation: &'a Statistics,
+    rotation_deg: &'a Statistics,
+}
+
+impl Serialize for Evaluation {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         let t = &self.transform;
         let q = t.rotation.quaternion();
-        let mut out = String::new();
-        // Writing to a String cannot fail.
-        let _ = write!(
-            out,
-            "{{\n  \"alignment\": \"{}\",\n  \"max_dt\": {},\n  \"delta\": {},\n  \
-             \"reference_poses\": {},\n  \"estimate_poses\": {},\n  \"matched\": {},\n  \"coverage\": {},\n  \
-             \"transform\": {{\"scale\": {}, \"rotation_xyzw\": [{}, {}, {}, {}], \"translation\": [{}, {}, {}]}},\n  \
-             \"ate\": {},\n  \"rpe\": {{\n    \"delta\": {},\n    \"translation\": {},\n    \"rotation_deg\": {}\n  }}\n}}\n",
-            self.options.alignment.name(),
-            number(self.options.max_dt),
-            self.options.delta,
-            self.reference_poses,
-            self.estimate_poses,
-            self.matched,
-            number(self.coverage),
-            number(t.scale),
-            number(q.i),
-            number(q.j),
-            number(q.k),
-            number(q.w),
-            number(t.translation.x),
-            number(t.translation.y),
-            number(t.translation.z),
-            statistics(&self.ate),
-            self.options.delta,
-            statistics(&self.rpe_translation),
-            statistics(&self.rpe_rotation_deg),
-        );
-        out
-    }
-}
-
-fn statistics(s: &Statistics) -> String {
-    format!(
-        "{{\"count\": {}, \"rmse\": {}, \"mean\": {}, \"median\": {}, \"std\": {}, \"min\": {}, \"max\": {}}}",
-        s.count,
-        number(s.rmse),
-        number(s.mean),
-        number(s.median),
-        number(s.std),
-        number(s.min),
-        number(s.max)
-    )
-}
-
-/// Shortest round-trip form (`1e-7`, `0.25`, `3.0`), all valid JSON; JSON has no NaN or infinity.
-fn number(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x:?}")
-    } else {
-        "null".to_owned()
+        Document {
+            alignment: self.options.alignment.name(),
+            max_dt: self.options.max_dt,
+            delta: self.options.delta,
+            reference_poses: self.reference_poses,
+            estimate_poses: self.estimate_poses,
+            matched: self.matched,
+            coverage: self.coverage,
+            transform: Transform {
+                scale: t.scale,
+                rotation_xyzw: [q.i, q.j, q.k, q.w],
+                translation: [t.translation.x, t.translation.y, t.translation.z],
+            },
+            ate: &self.ate,
+            rpe: Rpe {
+                delta: self.options.delta,
+                translation: &self.rpe_translation,
+                rotation_deg: &self.rpe_rotation_deg,
+            },
+        }
+        .serialize(serializer)
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::eval::{EvalOptions, evaluate};
     use crate::lie::Se3;
     use crate::trajectory::Trajectory;
@@ -75,11 +72,12 @@ mod tests {
 
     #[test]
     fn numbers_are_valid_json() {
-        assert_eq!(number(3.0), "3.0");
-        assert_eq!(number(1e-7), "1e-7");
-        assert_eq!(number(0.25), "0.25");
-        assert_eq!(number(f64::NAN), "null");
-        assert_eq!(number(f64::INFINITY), "null");
+        let text = |x: f64| serde_json::to_string(&x).unwrap();
+        assert_eq!(text(3.0), "3.0");
+        assert_eq!(text(1e-7), "1e-7");
+        assert_eq!(text(0.25), "0.25");
+        assert_eq!(text(f64::NAN), "null");
+        assert_eq!(text(f64::INFINITY), "null");
     }
 
     #[test]
@@ -94,23 +92,25 @@ mod tests {
             })
             .collect();
         let gt = Trajectory::new((0..10).map(f64::from).collect(), poses).unwrap();
-        let json = evaluate(&gt, &gt, &EvalOptions::default()).unwrap().to_json();
-        for key in [
-            "\"alignment\": \"sim3\"",
-            "\"max_dt\": 0.01",
-            "\"delta\": 1",
-            "\"reference_poses\": 10",
-            "\"estimate_poses\": 10",
-            "\"matched\": 10",
-            "\"coverage\": 1.0",
-            "\"transform\": {\"scale\": ",
-            "\"rotation_xyzw\": [",
-            "\"ate\": {\"count\": 10, \"rmse\": ",
-            "\"translation\": {\"count\": 9, ",
-            "\"rotation_deg\": {\"count\": 9, ",
-        ] {
-            assert!(json.contains(key), "{key} missing from\n{json}");
+        let evaluation = evaluate(&gt, &gt, &EvalOptions::default()).unwrap();
+        let json = serde_json::to_value(&evaluation).unwrap();
+        assert_eq!(json["alignment"], "sim3");
+        assert_eq!(json["max_dt"], 0.01);
+        assert_eq!(json["delta"], 1);
+        assert_eq!(json["reference_poses"], 10);
+        assert_eq!(json["estimate_poses"], 10);
+        assert_eq!(json["matched"], 10);
+        assert_eq!(json["coverage"], 1.0);
+        assert!(json["transform"]["scale"].is_f64());
+        assert_eq!(json["transform"]["rotation_xyzw"].as_array().unwrap().len(), 4);
+        assert_eq!(json["transform"]["translation"].as_array().unwrap().len(), 3);
+        assert_eq!(json["ate"]["count"], 10);
+        assert_eq!(json["rpe"]["delta"], 1);
+        for key in ["translation", "rotation_deg"] {
+            let statistics = json["rpe"][key].as_object().unwrap();
+            let keys: Vec<&str> = statistics.keys().map(String::as_str).collect();
+            assert_eq!(keys.len(), 7, "{keys:?}");
+            assert_eq!(statistics["count"], 9);
         }
-        assert_eq!(json.matches('{').count(), json.matches('}').count());
     }
 }

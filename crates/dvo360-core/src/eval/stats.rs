@@ -1,7 +1,7 @@
 //! Summary statistics of a list of errors, with evo's definitions.
 
 /// RMSE, mean, median, standard deviation, minimum and maximum of a list of errors.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Statistics {
     /// Number of errors summarised.
     pub count: usize,

@@ -1,0 +1,131 @@
+//! Where the bundle adjustment runs, chosen the same way (with the same fall-back message) by every front end.
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::Arc;
+
+use dvo360_gpu::{AdapterChoice, GpuContext, GpuError};
+
+/// The requested bundle-adjustment backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum BaChoice {
+    /// A hardware GPU if one exists, else the CPU (with [`fallback_message`]).
+    #[default]
+    Auto,
+    /// The CPU (faer).
+    Cpu,
+    /// The GPU through wgpu; any adapter, CPU adapters such as lavapipe included.
+    Gpu,
+}
+
+impl BaChoice {
+    /// `"auto"`, `"cpu"` or `"gpu"`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Cpu => "cpu",
+            Self::Gpu => "gpu",
+        }
+    }
+}
+
+/// A name that is no [`BaChoice`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("ba = {0:?}: expected \"auto\", \"cpu\" or \"gpu\"")]
+pub struct UnknownBa(pub String);
+
+impl FromStr for BaChoice {
+    type Err = UnknownBa;
+
+    fn from_str(name: &str) -> Result<Self, UnknownBa> {
+        match name {
+            "auto" => Ok(Self::Auto),
+            "cpu" => Ok(Self::Cpu),
+            "gpu" => Ok(Self::Gpu),
+            _ => Err(UnknownBa(name.to_owned())),
+        }
+    }
+}
+
+impl fmt::Display for BaChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The backend in use.
+#[derive(Clone, Debug)]
+pub enum Backend {
+    /// The CPU.
+    Cpu,
+    /// A GPU device.
+    Gpu(Arc<GpuContext>),
+}
+
+/// What is reported when [`BaChoice::Auto`] finds no hardware GPU and runs on the CPU.
+#[must_use]
+pub fn fallback_message(error: &GpuError) -> String {
+    format!("bundle adjustment on the CPU (no hardware GPU adapter: {error})")
+}
+
+impl Backend {
+    /// The backend for `choice`. [`BaChoice::Auto`] without a hardware adapter gives the CPU and hands
+    /// [`fallback_message`] to `fallback`; [`BaChoice::Gpu`] without any adapter is an error.
+    pub fn select(choice: BaChoice, fallback: impl FnOnce(&str)) -> Result<Self, GpuError> {
+        match choice {
+            BaChoice::Cpu => Ok(Self::Cpu),
+            BaChoice::Gpu => Ok(Self::Gpu(Arc::new(GpuContext::new(AdapterChoice::Any)?))),
+            BaChoice::Auto => match GpuContext::new(AdapterChoice::Hardware) {
+                Ok(context) => Ok(Self::Gpu(Arc::new(context))),
+                Err(error) => {
+                    fallback(&fallback_message(&error));
+                    Ok(Self::Cpu)
+                }
+            },
+        }
+    }
+
+    /// `"cpu"` or `"gpu"`, as the statistics name it.
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Cpu => "cpu",
+            Self::Gpu(_) => "gpu",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_read_back() {
+        for choice in [BaChoice::Auto, BaChoice::Cpu, BaChoice::Gpu] {
+            assert_eq!(choice.name().parse::<BaChoice>().unwrap(), choice);
+        }
+        let e = "tpu".parse::<BaChoice>().unwrap_err().to_string();
+        assert!(e.contains("tpu") && e.contains("\"gpu\""), "{e}");
+    }
+
+    #[test]
+    fn auto_reports_its_fall_back() {
+        let mut message = None;
+        let backend = Backend::select(BaChoice::Auto, |m| message = Some(m.to_owned())).unwrap();
+        match backend {
+            Backend::Cpu => assert!(
+                message
+                    .unwrap()
+                    .starts_with("bundle adjustment on the CPU (no hardware GPU adapter: ")
+            ),
+            Backend::Gpu(_) => assert!(message.is_none()),
+        }
+        let mut called = false;
+        assert!(matches!(
+            Backend::select(BaChoice::Cpu, |_| called = true).unwrap(),
+            Backend::Cpu
+        ));
+        assert!(!called);
+    }
+}

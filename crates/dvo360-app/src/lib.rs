@@ -1,0 +1,39 @@
+//! What the dvo360 front ends (the `dvo360` command line and the `dvo360_rs` Python module) share, so that
+//! both choose, load and report the same way:
+//!
+//! - [`config`]: a configuration from a preset name or a TOML file; [`DEFAULT_CONFIG`] when none is named.
+//! - [`backend`]: where the bundle adjustment runs ([`BaChoice`] → [`Backend`]) with the one fall-back
+//!   message, and where the networks come from ([`models`]).
+//! - [`AnyTracker`]: the tracker on either bundle-adjustment backend.
+//! - [`RunStats`]: the run statistics, one serde schema for `dvo360 track --stats` and `TrackResult.stats`.
+//! - [`frame_rgb`]: a decoded [`dvo360_io::Frame`] as the tracker's input.
+
+pub mod backend;
+pub mod config;
+pub mod models;
+pub mod stats;
+mod tracker;
+
+pub use backend::{BaChoice, Backend};
+pub use config::{ConfigError, DEFAULT_CONFIG, load_config};
+pub use stats::{Run, RunStats};
+pub use tracker::AnyTracker;
+
+use dvo360_core::net::FrameRgb;
+use dvo360_io::Frame;
+
+/// The pixels of `frame` as the tracker takes them.
+#[must_use]
+pub fn frame_rgb(frame: &Frame) -> FrameRgb<'_> {
+    FrameRgb {
+        width: frame.width,
+        height: frame.height,
+        data: &frame.rgb,
+    }
+}
+
+/// How a failure on `frame` of `input` is introduced: `input: frame 12 (t = 0.4 s)`.
+#[must_use]
+pub fn frame_context(input: &str, frame: &Frame) -> String {
+    format!("{input}: frame {} (t = {} s)", frame.index, frame.timestamp_secs)
+}

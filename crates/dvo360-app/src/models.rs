@@ -1,0 +1,31 @@
+//! Where the networks come from: the model folder (given or the default one) and the onnxruntime library,
+//! searched from the same roots.
+
+use std::path::{Path, PathBuf};
+
+use dvo360_onnx::{ExecutionProvider, OnnxConfig, OnnxNetworks, locate};
+
+/// `dir` if given, else the default model found from `roots` (see [`locate::default_model`]).
+pub fn model_dir(dir: Option<&Path>, roots: &[PathBuf]) -> dvo360_onnx::Result<PathBuf> {
+    match dir {
+        Some(dir) => Ok(dir.to_path_buf()),
+        None => locate::default_model(roots),
+    }
+}
+
+/// Loads the networks in `dir` on `provider` (which falls back from CUDA to the CPU as
+/// [`OnnxNetworks::load`] describes) with `threads` intra-op threads (0: one per core), with the onnxruntime
+/// library found from `roots` if any.
+pub fn load_networks(
+    dir: &Path,
+    provider: ExecutionProvider,
+    threads: usize,
+    roots: &[PathBuf],
+) -> dvo360_onnx::Result<OnnxNetworks> {
+    let config = OnnxConfig {
+        intra_op_threads: threads,
+        execution_provider: provider,
+        library: locate::locate_library(roots).ok().map(|l| l.path),
+    };
+    OnnxNetworks::load(dir, &config)
+}

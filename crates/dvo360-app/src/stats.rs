@@ -1,0 +1,243 @@
+//! The statistics of a run: one schema, written by `dvo360 track --stats` and returned as `TrackResult.stats`.
+
+use std::path::Path;
+use std::time::Duration;
+
+use dvo360_core::eval::Evaluation;
+use dvo360_core::track::{Timings, TrackConfig, TrackStats};
+use serde::{Serialize, Serializer};
+
+/// What the front end knows about a run besides the tracker's own counters.
+#[derive(Clone, Copy, Debug)]
+pub struct Run<'a> {
+    /// The input tracked, when the front end read it (`None` for frames pushed one at a time).
+    pub input: Option<&'a Path>,
+    /// The model folder.
+    pub model: &'a Path,
+    /// `"cpu"` or `"gpu"`: the bundle-adjustment backend in use.
+    pub backend: &'static str,
+    /// Wall time of the run.
+    pub wall: Duration,
+    /// Time spent reading and decoding frames, when the front end read them.
+    pub read: Option<Duration>,
+}
+
+/// The run statistics. Field names are the keys of the JSON object and of the Python dict.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunStats {
+    /// The input tracked; absent for pushed frames.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input: Option<String>,
+    /// The model folder.
+    pub model: String,
+    /// Every configuration field with its value as text, as `TrackConfig::set` reads it.
+    #[serde(serialize_with = "fields_as_map")]
+    pub config: Vec<(&'static str, String)>,
+    /// `"cpu"` or `"gpu"`.
+    pub ba: &'static str,
+    /// Frames pushed.
+    pub frames: usize,
+    /// Keyframes alive at the end.
+    pub keyframes: usize,
+    /// Keyframes ever accepted.
+    pub keyframes_accepted: usize,
+    /// Keyframes removed by culling.
+    pub keyframes_culled: usize,
+    /// Frames rejected by the motion probe before initialisation.
+    pub frames_rejected_by_probe: usize,
+    /// Frames whose newest keyframe's edges had a low mean confidence.
+    pub low_confidence_frames: usize,
+    /// Whether the initial optimisation ran.
+    pub initialized: bool,
+    /// Edges alive at the end.
+    pub edges: usize,
+    /// The most edges any update saw.
+    pub max_edges: usize,
+    /// Update + bundle-adjustment iterations.
+    pub updates: usize,
+    /// Bundle adjustments whose reduced system was not positive definite.
+    pub ba_cholesky_failures: usize,
+    /// Bundle adjustments rolled back.
+    pub ba_rollbacks: usize,
+    /// Bytes of the feature buffer.
+    pub feature_buffer_bytes: usize,
+    /// Peak resident memory of the process in bytes (Linux), if known.
+    pub peak_memory_bytes: Option<u64>,
+    /// Wall time, seconds.
+    pub wall_s: f64,
+    /// Frames per second of wall time.
+    pub frames_per_s: f64,
+    /// Milliseconds per module over the run.
+    pub timing_ms: Timing,
+    /// The same per frame.
+    pub timing_ms_per_frame: Timing,
+    /// The evaluation against ground truth, if there was one and it succeeded: the document of
+    /// `dvo360 eval --json` (`ate`, `rpe.translation`, `rpe.rotation_deg` statistics, alignment, coverage).
+    pub evaluation: Option<Evaluation>,
+    /// Why the evaluation failed, if it did.
+    pub evaluation_error: Option<String>,
+}
+
+/// Milliseconds spent in each module.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Timing {
+    /// Reading and decoding frames; absent for pushed frames.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub read: Option<f64>,
+    /// The encoder.
+    pub encoder: f64,
+    /// Patch selection and feature storage.
+    pub patchify: f64,
+    /// Reprojection and correlation.
+    pub correlation: f64,
+    /// The update operator.
+    pub update: f64,
+    /// Bundle adjustment.
+    pub ba: f64,
+    /// Everything else.
+    pub bookkeeping: f64,
+}
+
+impl Timing {
+    fn new(t: &Timings, read: Option<Duration>, per: f64) -> Self {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / per;
+        Self {
+            read: read.map(ms),
+            encoder: ms(t.encoder),
+            patchify: ms(t.patchify),
+            correlation: ms(t.correlation),
+            update: ms(t.update),
+            ba: ms(t.bundle_adjustment),
+            bookkeeping: ms(t.bookkeeping),
+        }
+    }
+}
+
+fn fields_as_map<S: Serializer>(fields: &[(&'static str, String)], serializer: S) -> Result<S::Ok, S::Error> {
+    serializer.collect_map(fields.iter().map(|(k, v)| (k, v)))
+}
+
+/// Peak resident memory of this process in bytes (Linux), if known.
+fn peak_memory() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+impl RunStats {
+    /// The statistics of `run` with `config`, from the tracker's `stats`; no evaluation yet.
+    #[must_use]
+    pub fn new(run: &Run<'_>, config: &TrackConfig, stats: &TrackStats) -> Self {
+        let wall = run.wall.as_secs_f64();
+        Self {
+            input: run.input.map(|p| p.display().to_string()),
+            model: run.model.display().to_string(),
+            config: config.fields(),
+            ba: run.backend,
+            frames: stats.frames,
+            keyframes: stats.keyframes,
+            keyframes_accepted: stats.keyframes_accepted,
+            keyframes_culled: stats.keyframes_culled,
+            frames_rejected_by_probe: stats.frames_rejected,
+            low_confidence_frames: stats.low_confidence_frames,
+            initialized: stats.initialized,
+            edges: stats.edges,
+            max_edges: stats.max_edges,
+            updates: stats.updates,
+            ba_cholesky_failures: stats.ba_cholesky_failures,
+            ba_rollbacks: stats.ba_rollbacks,
+            feature_buffer_bytes: stats.feature_bytes,
+            peak_memory_bytes: peak_memory(),
+            wall_s: wall,
+            frames_per_s: stats.frames as f64 / wall.max(1e-9),
+            timing_ms: Timing::new(&stats.timings, run.read, 1.0),
+            timing_ms_per_frame: Timing::new(&stats.timings, run.read, stats.frames.max(1) as f64),
+            evaluation: None,
+            evaluation_error: None,
+        }
+    }
+
+    /// Records the evaluation, or why it failed.
+    pub fn set_evaluation(&mut self, evaluation: Result<&Evaluation, String>) {
+        match evaluation {
+            Ok(e) => self.evaluation = Some(e.clone()),
+            Err(reason) => self.evaluation_error = Some(reason),
+        }
+    }
+
+    /// The statistics as pretty-printed JSON.
+    pub fn to_json(&self) -> serde_json::Result<String> {
+        serde_json::to_string_pretty(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_schema_has_every_key() {
+        let run = Run {
+            input: Some(Path::new("in.mp4")),
+            model: Path::new("models/m"),
+            backend: "cpu",
+            wall: Duration::from_secs(2),
+            read: Some(Duration::from_millis(40)),
+        };
+        let stats = TrackStats {
+            frames: 4,
+            ..TrackStats::default()
+        };
+        let value: serde_json::Value = serde_json::from_str(
+            &RunStats::new(&run, &TrackConfig::default(), &stats)
+                .to_json()
+                .unwrap(),
+        )
+        .unwrap();
+        let keys: Vec<&str> = value.as_object().unwrap().keys().map(String::as_str).collect();
+        let mut expected = vec![
+            "input",
+            "model",
+            "config",
+            "ba",
+            "frames",
+            "keyframes",
+            "keyframes_accepted",
+            "keyframes_culled",
+            "frames_rejected_by_probe",
+            "low_confidence_frames",
+            "initialized",
+            "edges",
+            "max_edges",
+            "updates",
+            "ba_cholesky_failures",
+            "ba_rollbacks",
+            "feature_buffer_bytes",
+            "peak_memory_bytes",
+            "wall_s",
+            "frames_per_s",
+            "timing_ms",
+            "timing_ms_per_frame",
+            "evaluation",
+            "evaluation_error",
+        ];
+        let mut keys = keys.clone();
+        keys.sort_unstable();
+        expected.sort_unstable();
+        assert_eq!(keys, expected);
+        assert_eq!(value["config"]["patches_per_frame"], "96");
+        assert_eq!(value["frames_per_s"], 2.0);
+        assert_eq!(value["timing_ms"]["read"], 40.0);
+        assert_eq!(value["timing_ms_per_frame"]["read"], 10.0);
+        assert!(value["evaluation"].is_null());
+
+        let pushed = Run {
+            input: None,
+            read: None,
+            ..run
+        };
+        let value = serde_json::to_value(RunStats::new(&pushed, &TrackConfig::default(), &stats)).unwrap();
+        assert!(value.get("input").is_none() && value["timing_ms"].get("read").is_none());
+    }
+}

@@ -1,0 +1,93 @@
+//! The tracker on either bundle-adjustment backend, behind one type.
+
+use dvo360_core::ba::CpuAssembly;
+use dvo360_core::net::FrameRgb;
+use dvo360_core::track::{FrameOutcome, TrackConfig, TrackResult, TrackStats, Tracker};
+use dvo360_core::trajectory::Trajectory;
+use dvo360_gpu::GpuAssembly;
+use dvo360_onnx::OnnxNetworks;
+
+use crate::Backend;
+
+/// A [`Tracker`] with CPU or GPU assembly of the normal equations.
+pub enum AnyTracker {
+    /// CPU assembly.
+    Cpu(Box<Tracker<OnnxNetworks, CpuAssembly>>),
+    /// GPU assembly.
+    Gpu(Box<Tracker<OnnxNetworks, GpuAssembly>>),
+}
+
+macro_rules! each {
+    ($self:expr, $t:ident => $body:expr) => {
+        match $self {
+            AnyTracker::Cpu($t) => $body,
+            AnyTracker::Gpu($t) => $body,
+        }
+    };
+}
+
+impl AnyTracker {
+    /// A tracker with `networks` on `backend`.
+    pub fn new(config: TrackConfig, networks: OnnxNetworks, backend: &Backend) -> dvo360_core::Result<Self> {
+        Ok(match backend {
+            Backend::Cpu => Self::Cpu(Box::new(Tracker::with_assembly(
+                config,
+                networks,
+                CpuAssembly::default(),
+            )?)),
+            Backend::Gpu(context) => Self::Gpu(Box::new(Tracker::with_assembly(
+                config,
+                networks,
+                GpuAssembly::new(context.clone()),
+            )?)),
+        })
+    }
+
+    /// `"cpu"` or `"gpu"`: the backend in use.
+    #[must_use]
+    pub fn backend(&self) -> &'static str {
+        match self {
+            Self::Cpu(_) => "cpu",
+            Self::Gpu(_) => "gpu",
+        }
+    }
+
+    /// [`Tracker::push`].
+    pub fn push(&mut self, image: FrameRgb<'_>, timestamp: f64) -> dvo360_core::Result<FrameOutcome> {
+        each!(self, t => t.push(image, timestamp))
+    }
+
+    /// [`Tracker::trajectory`].
+    pub fn trajectory(&self) -> dvo360_core::Result<Trajectory> {
+        each!(self, t => t.trajectory())
+    }
+
+    /// [`Tracker::points`].
+    #[must_use]
+    pub fn points(&self) -> Vec<([f64; 3], [u8; 3])> {
+        each!(self, t => t.points())
+    }
+
+    /// [`Tracker::stats`].
+    #[must_use]
+    pub fn stats(&self) -> TrackStats {
+        each!(self, t => t.stats())
+    }
+
+    /// [`Tracker::config`].
+    #[must_use]
+    pub fn config(&self) -> &TrackConfig {
+        each!(self, t => t.config())
+    }
+
+    /// [`Tracker::frames`].
+    #[must_use]
+    pub fn frames(&self) -> usize {
+        each!(self, t => t.frames())
+    }
+
+    /// [`Tracker::finish`].
+    pub fn finish(self) -> dvo360_core::Result<TrackResult> {
+        each!(self, t => t.finish())
+    }
+}
