@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::Args;
+use serde::Serialize;
 
 use crate::runtime;
 
@@ -36,13 +37,16 @@ pub fn run(args: &InfoArgs) -> Result<ExitCode> {
             Ok(build) => (true, build.clone()),
             Err(e) => (false, e.clone()),
         };
-        println!(
-            "{{\"dvo360\": {}, \"onnxruntime\": {{\"path\": {}, \"found_by\": {}, \"loaded\": {ok}, \"detail\": {}}}}}",
-            json_string(version),
-            json_string(&path_text),
-            json_string(&source_text),
-            json_string(&detail)
-        );
+        let report = Report {
+            dvo360: version,
+            onnxruntime: Runtime {
+                path: &path_text,
+                found_by: &source_text,
+                loaded: ok,
+                detail: &detail,
+            },
+        };
+        println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("dvo360 {version}");
         match &loaded {
@@ -60,7 +64,18 @@ pub fn run(args: &InfoArgs) -> Result<ExitCode> {
     })
 }
 
-/// `s` as a JSON string literal.
-fn json_string(s: &str) -> String {
-    serde_json::Value::from(s).to_string()
+/// The report of `dvo360 info --json`.
+#[derive(Serialize)]
+struct Report<'a> {
+    dvo360: &'a str,
+    onnxruntime: Runtime<'a>,
+}
+
+/// The ONNX Runtime library: where it is, how it was found, whether it loads (and its build, or why not).
+#[derive(Serialize)]
+struct Runtime<'a> {
+    path: &'a str,
+    found_by: &'a str,
+    loaded: bool,
+    detail: &'a str,
 }
