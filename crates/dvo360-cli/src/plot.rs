@@ -3,6 +3,15 @@
 //! The world y axis points down and the ground plane is y = const, so the top view looks along y: x to the
 //! right, z up on the image, both at the same scale. Everything is drawn on a plain RGB canvas without
 //! anti-aliasing; text uses the 5×7 bitmap font at the end of this file, so no font file is needed.
+//!
+//! Why not `plotters` (0.3.7, `default-features = false` with `bitmap_backend`, `line_series` and `ab_glyph`):
+//! its tree is lean (8 crates: plotters, plotters-backend, plotters-bitmap, ab_glyph, ab_glyph_rasterizer,
+//! owned_ttf_parser, ttf-parser, plus num-traits and once_cell that the workspace already has), but it cannot
+//! keep this look: `ab_glyph` draws anti-aliased outline text from a TTF file that would have to be embedded
+//! (the repository ships none; a small sans font adds 100–300 kB to the binary), its chart layout (label
+//! areas, tick placement, legend box) differs from the panels here, and the PNG would still be written by
+//! `image` (its own encoder needs plotters' `image` feature). Adopting it would change how every plot looks,
+//! which is what this renderer is kept for.
 
 use std::path::Path;
 

@@ -4,6 +4,11 @@
 //! pixels under its footprint), which is what OpenCV's `INTER_AREA` computes when it downscales — the
 //! reference halves its videos that way. Enlarging interpolates linearly between pixel centres. Each axis
 //! chooses on its own, so an exact `WxH` that shrinks one side and stretches the other does both.
+//!
+//! Kept by hand because no resizing crate computes the same numbers: `image`'s and `fast_image_resize`'s
+//! filters (box, triangle, Lanczos) are convolutions with a fixed support, not exact-area coverage weights, so
+//! at a non-integer ratio they average different pixels than `INTER_AREA`, and their rounding differs too.
+//! The frames must match the reference's to the byte, since the trajectories are compared bit for bit.
 
 use crate::Size;
 

@@ -306,6 +306,11 @@ const OPSET_DOMAIN: u64 = 1;
 const OPSET_VERSION: u64 = 2;
 
 /// Walks the top level of a serialized `ModelProto` (and its `opset_import` messages).
+///
+/// Hand-written on purpose: the crates that read ONNX (`onnx-protobuf`, `tract-onnx`, `prost` with the
+/// generated `onnx.proto` types) decode the whole message, graph and weight initialisers included, and pull in
+/// a protobuf code generator or runtime; this needs three scalar fields of the top level, read in place
+/// without copying the weights, and skips the rest by wire type.
 fn parse_header(bytes: &[u8]) -> std::result::Result<Header, &'static str> {
     let mut header = Header::default();
     let mut graph = false;
