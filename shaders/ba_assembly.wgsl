@@ -1,4 +1,4 @@
-// ODBA Hessian assembly (spec §2.4, §8.2, §8.3) in three passes, all in f32:
+// ODBA Hessian assembly (docs/pipeline.md §2.4, §8.2, §8.3) in three passes, all in f32:
 //
 // 1. `linearize_edges`: one invocation per edge computes the residual, the mask and the Jacobians of the
 //    projection by the source pose, the target pose and the inverse range, and writes them to `jac`.

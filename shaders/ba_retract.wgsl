@@ -1,4 +1,4 @@
-// Back-substitution and retractions of ODBA (spec §8.4–§8.5), in f32, after the host has solved the damped
+// Back-substitution and retractions of ODBA (docs/pipeline.md §8.4–§8.5), in f32, after the host has solved the damped
 // reduced system S Δξ = y for the pose step Δξ:
 //
 // 1. `retract_inverse_ranges`: one invocation per patch column k computes Δd_k = Q_k (u_k − E_kᵀ Δξ) from the

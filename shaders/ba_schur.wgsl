@@ -1,4 +1,4 @@
-// Schur complement of the ODBA normal equations on the inverse ranges (spec §8.4), in f32:
+// Schur complement of the ODBA normal equations on the inverse ranges (docs/pipeline.md §8.4), in f32:
 //
 //   S = B − E diag(Q) Eᵀ,   y = v − E Q u,   Q_k = 1/(C_k + λ_d),
 //

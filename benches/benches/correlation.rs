@@ -1,4 +1,4 @@
-//! The two-level correlation of the tracking loop (spec §5.2) at the bundle-adjustment benchmark's edge counts:
+//! The two-level correlation of the tracking loop (docs/pipeline.md §5.2) at the bundle-adjustment benchmark's edge counts:
 //! random 128-d features on a 128×64 feature grid (a 512×256 frame), reprojections spread over the grid and
 //! straddling the seam, seam-aware mode.
 

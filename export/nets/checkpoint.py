@@ -1,4 +1,4 @@
-"""The reference's network tree (``VONet``) and loading of official checkpoints into it (spec §12)."""
+"""The reference's network tree (``VONet``) and loading of official checkpoints into it (docs/pipeline.md §12)."""
 
 from collections.abc import Mapping
 from pathlib import Path

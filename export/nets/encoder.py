@@ -1,4 +1,7 @@
-"""DAS-Feat: the two SphereResNet encoders (spec §3.2-§3.4), with the reference's module and parameter names."""
+"""DAS-Feat: the two SphereResNet encoders (docs/pipeline.md §3.2-§3.4).
+
+Module and parameter names are the reference's.
+"""
 
 import torch
 from torch import nn

@@ -1,4 +1,4 @@
-"""SphereConv2d: the spherical 7x7 stride-2 stem of both DAS-Feat encoders (spec §3.1).
+"""SphereConv2d: the spherical 7x7 stride-2 stem of both DAS-Feat encoders (docs/pipeline.md §3.1).
 
 The reference samples the image on a per-resolution grid with ``F.grid_sample(mode='nearest',
 align_corners=True)`` and convolves the sampled tensor with stride 7. Nearest sampling is a gather, so the grid

@@ -1,4 +1,4 @@
-"""The update operator (spec §6), with the reference's module and parameter names.
+"""The update operator (docs/pipeline.md §6), with the reference's module and parameter names.
 
 ``Update.forward`` is the ONNX graph's signature: neighbour indices arrive already valid (the reference's -1,
 which reads the last row before being masked, is mapped by the caller) together with float masks, and each SoftAgg

@@ -1,4 +1,4 @@
-"""Patch extraction and the two-level correlation feature in numpy (spec §4.1, §5.1-§5.3), float32.
+"""Patch extraction and the two-level correlation feature in numpy (docs/pipeline.md §4.1, §5.1-§5.3), float32.
 
 This is the input the update graph expects in ``corr``; tests and fixtures build it here the way the runtime
 does.

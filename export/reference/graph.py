@@ -1,4 +1,4 @@
-"""Edge-graph bookkeeping that the runtime does before calling the update graph (spec §6.2, §6.3, §7.3).
+"""Edge-graph bookkeeping that the runtime does before calling the update graph (docs/pipeline.md §6.2, §6.3, §7.3).
 
 Everything here works on integer ``numpy`` arrays of edges ``(ii, jj, kk)``: source frame, target frame, patch.
 """
@@ -73,7 +73,7 @@ def sliding_window_edges(frames: int, patches: int, lifetime: int) -> tuple[np.n
     """The edges ``(ii, jj, kk)`` the reference holds after adding ``frames`` keyframes, with nothing removed.
 
     Each new keyframe adds its forward edges (older patches seen in it) then its backward edges (its patches seen
-    in the last ``lifetime`` keyframes, itself included), in k-major order (spec §7.3 step 8).
+    in the last ``lifetime`` keyframes, itself included), in k-major order (docs/pipeline.md §7.3 step 8).
     """
     ii, jj, kk = [], [], []
     for n in range(1, frames + 1):

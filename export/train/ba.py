@@ -1,4 +1,4 @@
-"""A differentiable ODBA step (spec §8) in PyTorch with the runtime's semantics (``dvo360_core::ba``).
+"""A differentiable ODBA step (docs/pipeline.md §8) in PyTorch with the runtime's semantics (``dvo360_core::ba``).
 
 Gauss-Newton on the centre pixel of each patch: residual ``target - pi(T_j T_i^-1 X(p_k, d_k))`` with the
 bundle-adjustment range guard, the validity mask (residual norm, range, bounds), per-axis weights, the Schur

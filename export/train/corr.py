@@ -1,4 +1,4 @@
-"""Patchify and the update operator's 882-d correlation input in PyTorch (spec §4.1, §5.2-§5.3).
+"""Patchify and the update operator's 882-d correlation input in PyTorch (docs/pipeline.md §4.1, §5.2-§5.3).
 
 The same numbers as the runtime (``dvo360_core::track::correlation``) and as ``export/reference/correlation.py``:
 for every edge and each of the nine patch pixels, the 7x7 window of bilinearly interpolated dot products between the

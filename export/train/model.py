@@ -1,4 +1,4 @@
-"""The unrolled training graph (spec §10): patches, a growing patch graph, update steps, ODBA and the losses.
+"""The unrolled training graph (docs/pipeline.md §10): patches, a growing graph, update steps, ODBA, losses.
 
 A clip of ``n`` frames is encoded once. Its first ``init_frames`` frames start fully connected (every patch of
 those frames to every one of them, self-edges included) from identity poses and random inverse ranges, as the

@@ -41,8 +41,20 @@ def rendered() -> synth.SynthSequence:
 def cli_trajectory(dvo360_bin: Path, sequence: Path) -> Path:
     out = sequence.parent / "cli.tum"
     subprocess.run(
-        [dvo360_bin, "track", sequence / "frames", "--config", "fast", "--ba", "cpu", "--quiet", "--out", out,
-         "--stats", sequence.parent / "cli-stats.json"],
+        [
+            dvo360_bin,
+            "track",
+            sequence / "frames",
+            "--config",
+            "fast",
+            "--ba",
+            "cpu",
+            "--quiet",
+            "--out",
+            out,
+            "--stats",
+            sequence.parent / "cli-stats.json",
+        ],
         check=True,
         capture_output=True,
     )
@@ -124,7 +136,9 @@ def test_the_cpu_fall_back_warns_as_the_cli_prints_it(dvo360_bin: Path, sequence
     assert len(messages) == 1 and messages[0].startswith("bundle adjustment on the CPU (no hardware GPU adapter: ")
     cli = subprocess.run(
         [dvo360_bin, "track", sequence / "frames", "--config", "fast", "--quiet", "--out", tmp_path / "t.tum"],
-        check=True, capture_output=True, text=True,
+        check=True,
+        capture_output=True,
+        text=True,
     )
     assert f"dvo360: {messages[0]}" in cli.stderr.splitlines()
 

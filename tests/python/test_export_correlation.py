@@ -1,4 +1,4 @@
-"""The numpy correlation feature (used for fixtures and the classic model's tests) follows spec §5.2-§5.3."""
+"""The numpy correlation feature (fixtures, the classic model's tests) follows docs/pipeline.md §5.2-§5.3."""
 
 import numpy as np
 

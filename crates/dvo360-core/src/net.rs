@@ -1,4 +1,4 @@
-//! The learned networks' interface: what the tracking loop gives them and gets back (spec §1.3, §3, §6).
+//! The learned networks' interface: what the tracking loop gives them and gets back (docs/pipeline.md §1.3, §3, §6).
 //!
 //! [`Networks`] is implemented by runtimes (the onnxruntime one lives in `dvo360-onnx`); this module holds the
 //! plain-data inputs and outputs and the pure functions the runtime or the tracking loop computes before calling
@@ -6,7 +6,7 @@
 //!
 //! - [`ModelDims`]: the channel widths of a model (the reference's 128/384/384, or those of a model trained at
 //!   another width), which [`Networks::dims`] reports and the tracking loop sizes its buffers by;
-//! - [`stem_index`]: the sphere-conv stem's sampling table, a pure function of the frame size (spec §3.1);
+//! - [`stem_index`]: the sphere-conv stem's sampling table, a pure function of the frame size (docs/pipeline.md §3.1);
 //! - [`normalise_bgr`]: the reference's input normalisation $I_n = 2I/255 - 1/2$ in BGR channel order (§1.3);
 //! - [`EdgeGraph`]: the update's neighbour indices and masks (§6.2) and the two SoftAgg groupings (§6.3), as
 //!   dense group ids plus padded member tables.
@@ -131,7 +131,7 @@ impl FrameRgb<'_> {
     }
 }
 
-/// The encoder's output for one frame, row-major CHW, both maps already divided by 4 (spec §3.4).
+/// The encoder's output for one frame, row-major CHW, both maps already divided by 4 (docs/pipeline.md §3.4).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FeatureMaps {
     /// Feature-map height `H / 4`.
@@ -151,7 +151,7 @@ pub struct UpdateInput<'a> {
     pub net: &'a [f32],
     /// Context `imap` of each edge's patch, `[E, dims.imap]`.
     pub inp: &'a [f32],
-    /// Correlation features, `[E, CORR_DIM]`, flat index `(((α*7+β)*3+p)*3+q)*2+level` (spec §5.3).
+    /// Correlation features, `[E, CORR_DIM]`, flat index `(((α*7+β)*3+p)*3+q)*2+level` (docs/pipeline.md §5.3).
     pub corr: &'a [f32],
     /// Neighbours and groupings of the same `E` edges ([`EdgeGraph::from_edges`]).
     pub graph: &'a EdgeGraph,
@@ -212,7 +212,7 @@ pub trait Networks {
     fn update(&mut self, input: &UpdateInput<'_>, out: &mut UpdateOutput) -> Result<(), Self::Error>;
 }
 
-/// Writes the encoder input of `frame` into `out`: CHW `f32` in BGR order, `2 * I / 255 - 0.5` (spec §1.3).
+/// Writes the encoder input of `frame` into `out`: CHW `f32` in BGR order, `2 * I / 255 - 0.5` (docs/pipeline.md §1.3).
 pub fn normalise_bgr(frame: &FrameRgb<'_>, out: &mut Vec<f32>) -> Result<()> {
     frame.validate()?;
     let plane = frame.width * frame.height;
@@ -242,7 +242,7 @@ pub fn stem_size(height: usize, width: usize) -> (usize, usize) {
 ///
 /// Entry `[(r+3)*7 + (c+3), a, b]` is `row * W + col` of the pixel that the reference's
 /// `grid_sample(mode='nearest', align_corners=True)` reads for kernel tap `(r, c)` of stem output `(a, b)`
-/// (spec §3.1, quirks included): the grid in `f64` exactly as `GridGenerator` orders its operations, cast to
+/// (docs/pipeline.md §3.1, quirks included): the grid in `f64` exactly as `GridGenerator` orders its operations, cast to
 /// `f32`, then un-normalised by `size - 1` and rounded half to even in `f32`. It is a port of
 /// `export.nets.sphereconv.flat_stem_index` and reproduces it bit for bit.
 pub fn stem_index(height: usize, width: usize) -> Result<Vec<i32>> {
@@ -320,7 +320,7 @@ fn float_mod(value: f64, divisor: f64) -> f64 {
     if m != 0.0 && m < 0.0 { m + divisor } else { m }
 }
 
-/// `fastba.neighbors(kk, jj)` (spec §6.2): for each edge, the edge of the same patch whose target frame comes
+/// `fastba.neighbors(kk, jj)` (docs/pipeline.md §6.2): for each edge, the edge of the same patch whose target frame comes
 /// just before (`ix`) and just after (`jx`) its own, or `-1`.
 pub fn neighbors(kk: &[i64], jj: &[i64]) -> Result<(Vec<i64>, Vec<i64>)> {
     if kk.len() != jj.len() {
@@ -445,7 +445,7 @@ pub struct EdgeGraph {
 }
 
 impl EdgeGraph {
-    /// Neighbours (spec §6.2) and groupings by patch and by `ii * 12345 + jj` (§6.3) of at least one edge.
+    /// Neighbours (docs/pipeline.md §6.2) and groupings by patch and by `ii * 12345 + jj` (§6.3) of at least one edge.
     ///
     /// A missing neighbour is mapped to the last edge (the row the reference reads before masking it out) with
     /// mask 0.

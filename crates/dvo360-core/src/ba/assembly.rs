@@ -1,4 +1,4 @@
-//! Hessian assembly: linearise every edge and accumulate the normal equations of spec §8.3.
+//! Hessian assembly: linearise every edge and accumulate the normal equations of docs/pipeline.md §8.3.
 //!
 //! The assembly is a trait so that other backends (a GPU one) can be swapped in and cross-tested against
 //! [`CpuAssembly`] through [`NormalEquations::to_dense`].
@@ -188,7 +188,7 @@ pub trait HessianAssembly {
     fn cost(&mut self, input: &AssemblyInput<'_>) -> Result<CostSummary>;
 
     /// Linearises like [`HessianAssembly::linearize`] and eliminates the inverse ranges on the backend's own
-    /// device (spec §8.4) with depth damping `depth_damping`, writing the undamped reduced pose system, the
+    /// device (docs/pipeline.md §8.4) with depth damping `depth_damping`, writing the undamped reduced pose system, the
     /// cost and the valid-edge count into `out` and keeping `E`, `C`, `u` for
     /// [`HessianAssembly::back_substitute`]. Returns `Ok(false)` without touching `out` when the backend does
     /// not reduce itself: then the adjuster linearises with [`HessianAssembly::linearize`] and reduces on the
@@ -206,7 +206,7 @@ pub trait HessianAssembly {
     /// Called only after [`HessianAssembly::reduce`] returned `Ok(true)`: back-substitutes the pose step
     /// `step_poses` (`6N_p`, the solution of the damped reduced system) for the inverse-range step
     /// `Δd = Q (u − Eᵀ Δξ)` and retracts, in place, the free poses (`T ← exp(Δξ) T`) and the inverse ranges of
-    /// the patch columns with the clamps of `params` (spec §8.5, as [`super::retract`] does). Returns
+    /// the patch columns with the clamps of `params` (docs/pipeline.md §8.5, as [`super::retract`] does). Returns
     /// `Ok(false)`, changing nothing, when an inverse-range step is not finite. The default, for backends that
     /// do not reduce, reports the misuse as an error.
     fn back_substitute(

@@ -1,4 +1,4 @@
-//! ODBA, the omnidirectional bundle adjustment of 360DVO (spec §8), on the CPU.
+//! ODBA, the omnidirectional bundle adjustment of 360DVO (docs/pipeline.md §8), on the CPU.
 //!
 //! Given keyframe poses (`cam_from_world`), patches (centre pixel and inverse range on the feature grid),
 //! edges `(i, j, k)` with a target pixel and a per-axis confidence each, it runs Gauss–Newton on

@@ -1,4 +1,4 @@
-//! The per-edge residual of ODBA and its Jacobians (spec §2.4, §8.2).
+//! The per-edge residual of ODBA and its Jacobians (docs/pipeline.md §2.4, §8.2).
 //!
 //! An edge reprojects the centre of patch `k` (pixel `p`, inverse range `d`, living in source frame `i`) into
 //! target frame `j`: `X_j = G_ij X_i` with `G_ij = T_j T_i⁻¹` and `X_i = b(p)/d`. The residual is

@@ -1,4 +1,4 @@
-//! The reduced pose system of spec §8.4: the inverse ranges eliminated from the normal equations by the
+//! The reduced pose system of docs/pipeline.md §8.4: the inverse ranges eliminated from the normal equations by the
 //! Schur complement,
 //!
 //! `S = B − E diag(Q) Eᵀ`, `y = v − E Q u`, `Q_k = 1/(C_k + λ_d)`,

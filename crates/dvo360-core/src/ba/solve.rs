@@ -1,4 +1,4 @@
-//! The Gauss–Newton step of ODBA (spec §8.4–§8.5): Schur complement on the inverse ranges, the reference's
+//! The Gauss–Newton step of ODBA (docs/pipeline.md §8.4–§8.5): Schur complement on the inverse ranges, the reference's
 //! fixed damping, a dense Cholesky solve and the retractions.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -295,7 +295,7 @@ fn assembly_input<'a>(
     }
 }
 
-/// The retractions of spec §8.5 on the CPU: `T ← exp(Δξ) T` for the free poses, and for each patch column
+/// The retractions of docs/pipeline.md §8.5 on the CPU: `T ← exp(Δξ) T` for the free poses, and for each patch column
 /// `d ← d + Δd`, reset to [`BaParams::reset_inverse_range`] above [`BaParams::max_inverse_range`], floored at
 /// [`BaParams::min_inverse_range`].
 pub fn retract(

@@ -3,7 +3,7 @@
 use crate::ba::ResidualMode;
 use crate::{Error, Result};
 
-/// How the patch centres of a new frame are chosen (spec §4.2).
+/// How the patch centres of a new frame are chosen (docs/pipeline.md §4.2).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum PatchSelection {
     /// `3M` random candidates, keep the `M` with the largest mean matching-feature gradient (360DVO's default).
@@ -42,7 +42,7 @@ pub enum FeatureBuffer {
     /// `removal_window + patch_lifetime` slots.
     #[default]
     Exact,
-    /// The reference's 32-slot ring, under which a few old edges read another frame's features (spec §7.5).
+    /// The reference's 32-slot ring, under which a few old edges read another frame's features (docs/pipeline.md §7.5).
     Reference,
 }
 

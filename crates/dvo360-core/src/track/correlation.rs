@@ -1,4 +1,4 @@
-//! Correlation of patch features against a frame's feature pyramid (spec §5.2–§5.3): for every edge and
+//! Correlation of patch features against a frame's feature pyramid (docs/pipeline.md §5.2–§5.3): for every edge and
 //! patch pixel, the 7×7 window of bilinearly interpolated dot products around the reprojection, at two
 //! levels, in the flat layout the update operator reads.
 

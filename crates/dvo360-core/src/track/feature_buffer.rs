@@ -1,5 +1,5 @@
 //! The feature buffer: a ring of slots, one keyframe's features each, addressed by keyframe number modulo the
-//! slot count (spec §7.2, §7.5).
+//! slot count (docs/pipeline.md §7.2, §7.5).
 //!
 //! With [`crate::track::FeatureBuffer::Exact`] there are exactly enough slots that every live edge reads its
 //! own frames; with [`crate::track::FeatureBuffer::Reference`] the reference's 32 slots, under which a few old

@@ -1,4 +1,4 @@
-//! The patch graph: edges `(i, j, k)` with their hidden states, the neighbour links of spec §6.2 and the
+//! The patch graph: edges `(i, j, k)` with their hidden states, the neighbour links of docs/pipeline.md §6.2 and the
 //! SoftAgg groups.
 //!
 //! One edge type, [`Edge`], runs from here through the update operator ([`EdgeGraph::from_edges`]) to the

@@ -1,5 +1,5 @@
 //! The keyframes: their poses, the frame each was taken from, their patches and colours; culling and the
-//! retirement of old patches to world points (spec §7.2, §7.6).
+//! retirement of old patches to world points (docs/pipeline.md §7.2, §7.6).
 //!
 //! Keyframes are numbered `0..n` as they live now (a culled keyframe's successors move down by one). During a
 //! push, number `n` is the candidate: its pose and frame are present, it counts as a keyframe only once
@@ -132,7 +132,7 @@ impl Keyframes {
         (kf - self.patch_base) * m..(kf - self.patch_base + 1) * m
     }
 
-    /// Initial inverse ranges of keyframe `kf`'s patches (spec §4.4): before initialisation uniform in
+    /// Initial inverse ranges of keyframe `kf`'s patches (docs/pipeline.md §4.4): before initialisation uniform in
     /// `[0, 1)` from `rng`, after it the median of the last three keyframes' patches.
     pub(super) fn init_depths(&mut self, kf: usize, initialized: bool, rng: &mut StdRng) {
         let range = self.patch_range(kf);

@@ -1,4 +1,4 @@
-//! The odometry loop of spec §7 and the pieces it is made of.
+//! The odometry loop of docs/pipeline.md §7 and the pieces it is made of.
 //!
 //! - [`TrackConfig`]: the presets (`default`, `fast`) and every setting by name.
 //! - [`features`], [`patchify`], [`correlation`], [`graph`]: feature pyramids, patch selection, the

@@ -1,4 +1,4 @@
-//! How far the camera moved: the pose prediction of a new frame (spec §7.8), the flow magnitude that culls
+//! How far the camera moved: the pose prediction of a new frame (docs/pipeline.md §7.8), the flow magnitude that culls
 //! keyframes (§7.7) and the motion probe that rejects frames before initialisation (§7.3 step 6).
 
 use nalgebra::{UnitQuaternion, Vector3};

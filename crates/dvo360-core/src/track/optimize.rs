@@ -1,4 +1,4 @@
-//! The optimisation step of an update (spec §7.4, §8): choose the window of free poses, run ODBA over the
+//! The optimisation step of an update (docs/pipeline.md §7.4, §8): choose the window of free poses, run ODBA over the
 //! graph's edges and roll the state back when the result cannot be used.
 
 use super::config::TrackConfig;

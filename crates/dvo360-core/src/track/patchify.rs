@@ -1,4 +1,4 @@
-//! Choosing patch centres on a new frame and cutting the patches out of its feature maps (spec §4).
+//! Choosing patch centres on a new frame and cutting the patches out of its feature maps (docs/pipeline.md §4).
 
 use rand::RngExt;
 use rand::rngs::StdRng;

@@ -1,4 +1,4 @@
-//! A pose for every frame (spec §7.9): keyframes carry their own, a culled keyframe hangs off the keyframe
+//! A pose for every frame (docs/pipeline.md §7.9): keyframes carry their own, a culled keyframe hangs off the keyframe
 //! before it, a frame rejected by the motion probe is chained to the frame before it or placed on the geodesic
 //! between its neighbours ([`RejectedFrames`]).
 

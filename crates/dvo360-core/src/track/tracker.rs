@@ -1,4 +1,4 @@
-//! The run-time loop of spec §7: frames in, keyframe poses optimised by ODBA, a pose for every frame out.
+//! The run-time loop of docs/pipeline.md §7: frames in, keyframe poses optimised by ODBA, a pose for every frame out.
 //!
 //! [`Tracker`] owns one value of each stage and calls them in the pipeline's order; each stage owns its
 //! state:
@@ -269,7 +269,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         Ok(())
     }
 
-    /// The encoder (spec §3): the frame's matching and context maps on the 1/4 grid.
+    /// The encoder (docs/pipeline.md §3): the frame's matching and context maps on the 1/4 grid.
     fn encode(&mut self, image: &FrameRgb<'_>) -> Result<()> {
         self.networks
             .encode(image, &mut self.encoded)
@@ -306,7 +306,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         Ok(())
     }
 
-    /// Patchification (spec §4): the frame's pyramid into keyframe slot `n`, its patch centres chosen, their
+    /// Patchification (docs/pipeline.md §4): the frame's pyramid into keyframe slot `n`, its patch centres chosen, their
     /// features, contexts, colours and unit inverse ranges stored.
     fn patchify(&mut self, image: FrameRgb<'_>, n: usize) -> Result<()> {
         let (h, w) = (self.encoded.height, self.encoded.width);

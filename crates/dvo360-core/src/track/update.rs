@@ -1,4 +1,4 @@
-//! The update of spec §7.4 up to the bundle adjustment: reproject every edge's patch, correlate it with its
+//! The update of docs/pipeline.md §7.4 up to the bundle adjustment: reproject every edge's patch, correlate it with its
 //! target frame's features (§5), run the update operator (§6) and turn its corrections and confidences into
 //! the targets and weights the optimisation fits.
 
