@@ -161,7 +161,7 @@ pub enum Error {
         /// The value given.
         value: String,
         /// What is accepted.
-        expected: &'static str,
+        expected: std::borrow::Cow<'static, str>,
     },
     /// A configuration file is not valid TOML.
     #[error("{input}: not a valid TOML file: {message}")]

@@ -19,7 +19,8 @@ use crate::lie::hat;
 pub type PoseJacobian = SMatrix<f64, 2, 6>;
 
 /// How the longitude component of a residual treats the ±π seam.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ResidualMode {
     /// The reference behaviour: `r_x = target_x − x`, no wrap. A reprojection across the seam gets a
     /// residual of about the image width and is usually masked out by the residual-norm test.

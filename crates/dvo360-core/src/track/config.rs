@@ -1,10 +1,13 @@
 //! Settings of the run-time loop: the reference's presets and every knob by name.
 
 use crate::ba::ResidualMode;
+use serde::{Deserialize, Serialize};
+
 use crate::{Error, Result};
 
 /// How the patch centres of a new frame are chosen (spec §4.2).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum PatchSelection {
     /// `3M` random candidates, keep the `M` with the largest mean matching-feature gradient (360DVO's default).
     #[default]
@@ -16,7 +19,8 @@ pub enum PatchSelection {
 }
 
 /// What the correlation does at the ±π seam.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum CorrelationMode {
     /// The reference: taps outside the map read zero, also across the seam.
     Reference,
@@ -26,7 +30,8 @@ pub enum CorrelationMode {
 }
 
 /// How the pose of a new frame is predicted.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum MotionModel {
     /// `T_n = exp(damping · log(T_{n−1} T_{n−2}⁻¹)) T_{n−1}`.
     #[default]
@@ -36,7 +41,8 @@ pub enum MotionModel {
 }
 
 /// How many frames' features are kept, and so which frames an edge may read.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum FeatureBuffer {
     /// Exactly enough slots that every live edge reads its own target frame:
     /// `removal_window + patch_lifetime` slots.
@@ -47,7 +53,8 @@ pub enum FeatureBuffer {
 }
 
 /// How frames rejected by the motion probe (before initialisation) are posed in the output.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum RejectedFrames {
     /// On the geodesic between the accepted frames around them, by timestamp.
     #[default]
@@ -57,7 +64,8 @@ pub enum RejectedFrames {
 }
 
 /// What the two flow thresholds (`keyframe_threshold`, `motion_probe_threshold`) are measured in.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum FlowThresholds {
     /// Feature pixels at the reference's training size, 1024×512 ([`REFERENCE_FEATURE_WIDTH`] feature columns),
     /// scaled down to a narrower input's feature width, so the thresholds span the same angles as at 1024×512.
@@ -74,7 +82,8 @@ pub const REFERENCE_FEATURE_WIDTH: usize = 256;
 
 /// Every setting of the tracker. [`TrackConfig::preset`] gives the named presets; [`TrackConfig::set`] overrides
 /// one field by name from text, which is how flags and configuration files reach it.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrackConfig {
     /// Patches per frame `M`.
     pub patches_per_frame: usize,
@@ -123,30 +132,6 @@ pub struct TrackConfig {
 /// The preset names [`TrackConfig::preset`] accepts.
 pub const PRESETS: &str = "default, fast";
 
-/// The field names [`TrackConfig::set`] accepts.
-pub const FIELDS: &[&str] = &[
-    "patches_per_frame",
-    "patch_lifetime",
-    "optimization_window",
-    "removal_window",
-    "keyframe_index",
-    "keyframe_threshold",
-    "motion_model",
-    "motion_damping",
-    "patch_selection",
-    "motion_probe_threshold",
-    "init_keyframes",
-    "init_iterations",
-    "final_iterations",
-    "ba_iterations",
-    "residual_mode",
-    "correlation_mode",
-    "feature_buffer",
-    "rejected_frames",
-    "flow_thresholds",
-    "seed",
-];
-
 impl Default for TrackConfig {
     fn default() -> Self {
         Self {
@@ -174,86 +159,6 @@ impl Default for TrackConfig {
     }
 }
 
-fn parse_number<T: std::str::FromStr>(field: &'static str, value: &str, expected: &'static str) -> Result<T> {
-    value.trim().parse().map_err(|_| Error::InvalidConfig {
-        field: field.to_owned(),
-        value: value.to_owned(),
-        expected,
-    })
-}
-
-/// An enumeration setting and its names in snake case, the only place they are spelled: [`TrackConfig::set`]
-/// reads them and [`TrackConfig::fields`] writes them.
-trait Choice: Copy + PartialEq + 'static {
-    /// Every value with its name.
-    const CHOICES: &'static [(&'static str, Self)];
-    /// The names as an error message lists them.
-    const EXPECTED: &'static str;
-    /// The name of this value.
-    fn name(self) -> &'static str;
-}
-
-/// Implements [`Choice`]; the generated `name` is an exhaustive match, so a new variant without a name does
-/// not compile.
-macro_rules! choices {
-    ($($kind:ty, $expected:literal { $($variant:ident => $name:literal),+ $(,)? })+) => {
-        $(impl Choice for $kind {
-            const CHOICES: &'static [(&'static str, Self)] = &[$(($name, <$kind>::$variant)),+];
-            const EXPECTED: &'static str = $expected;
-            fn name(self) -> &'static str {
-                match self {
-                    $(<$kind>::$variant => $name),+
-                }
-            }
-        })+
-    };
-}
-
-choices! {
-    MotionModel, "damped_linear or constant" {
-        DampedLinear => "damped_linear",
-        Constant => "constant",
-    }
-    PatchSelection, "feature_gradient, image_gradient or random" {
-        FeatureGradient => "feature_gradient",
-        ImageGradient => "image_gradient",
-        Random => "random",
-    }
-    ResidualMode, "reference or seam_aware" {
-        Reference => "reference",
-        SeamAware => "seam_aware",
-    }
-    CorrelationMode, "reference or seam_aware" {
-        Reference => "reference",
-        SeamAware => "seam_aware",
-    }
-    FeatureBuffer, "exact or reference" {
-        Exact => "exact",
-        Reference => "reference",
-    }
-    RejectedFrames, "interpolate or chain" {
-        Interpolate => "interpolate",
-        Chain => "chain",
-    }
-    FlowThresholds, "scaled or reference" {
-        Scaled => "scaled",
-        Reference => "reference",
-    }
-}
-
-fn parse_choice<T: Choice>(field: &'static str, value: &str) -> Result<T> {
-    let value = value.trim();
-    T::CHOICES
-        .iter()
-        .find(|(name, _)| name.eq_ignore_ascii_case(value))
-        .map(|&(_, v)| v)
-        .ok_or_else(|| Error::InvalidConfig {
-            field: field.to_owned(),
-            value: value.to_owned(),
-            expected: T::EXPECTED,
-        })
-}
-
 impl TrackConfig {
     /// A named preset: `default` (360DVO's `360.yaml`: M 96, r 13, windows 10/22) or `fast` (DPVO's `fast.yaml`
     /// sizes with 360DVO's feature-gradient patch selection: M 48, r 11, windows 7/16).
@@ -275,60 +180,13 @@ impl TrackConfig {
         }
     }
 
-    /// Sets the field `field` (one of [`FIELDS`]) from its text form; enumerations take their names in
-    /// snake case (`feature_gradient`, `seam_aware`, …). The result is checked with [`TrackConfig::validate`].
-    pub fn set(&mut self, field: &str, value: &str) -> Result<()> {
-        const COUNT: &str = "a non-negative integer";
-        const REAL: &str = "a number";
-        match field {
-            "patches_per_frame" => self.patches_per_frame = parse_number("patches_per_frame", value, COUNT)?,
-            "patch_lifetime" => self.patch_lifetime = parse_number("patch_lifetime", value, COUNT)?,
-            "optimization_window" => {
-                self.optimization_window = parse_number("optimization_window", value, COUNT)?
-            }
-            "removal_window" => self.removal_window = parse_number("removal_window", value, COUNT)?,
-            "keyframe_index" => self.keyframe_index = parse_number("keyframe_index", value, COUNT)?,
-            "keyframe_threshold" => {
-                self.keyframe_threshold = parse_number("keyframe_threshold", value, REAL)?
-            }
-            "motion_damping" => self.motion_damping = parse_number("motion_damping", value, REAL)?,
-            "motion_probe_threshold" => {
-                self.motion_probe_threshold = parse_number("motion_probe_threshold", value, REAL)?;
-            }
-            "init_keyframes" => self.init_keyframes = parse_number("init_keyframes", value, COUNT)?,
-            "init_iterations" => self.init_iterations = parse_number("init_iterations", value, COUNT)?,
-            "final_iterations" => self.final_iterations = parse_number("final_iterations", value, COUNT)?,
-            "ba_iterations" => self.ba_iterations = parse_number("ba_iterations", value, COUNT)?,
-            "seed" => self.seed = parse_number("seed", value, COUNT)?,
-            "motion_model" => self.motion_model = parse_choice("motion_model", value)?,
-            "patch_selection" => self.patch_selection = parse_choice("patch_selection", value)?,
-            "residual_mode" => self.residual_mode = parse_choice("residual_mode", value)?,
-            "correlation_mode" => self.correlation_mode = parse_choice("correlation_mode", value)?,
-            "feature_buffer" => self.feature_buffer = parse_choice("feature_buffer", value)?,
-            "rejected_frames" => self.rejected_frames = parse_choice("rejected_frames", value)?,
-            "flow_thresholds" => self.flow_thresholds = parse_choice("flow_thresholds", value)?,
-            _ => {
-                return Err(Error::UnknownName {
-                    what: "configuration field",
-                    name: field.to_owned(),
-                    expected: "patches_per_frame, patch_lifetime, optimization_window, removal_window, \
-                               keyframe_index, keyframe_threshold, motion_model, motion_damping, \
-                               patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
-                               final_iterations, ba_iterations, residual_mode, correlation_mode, \
-                               feature_buffer, rejected_frames, flow_thresholds, seed",
-                });
-            }
-        }
-        self.validate()
-    }
-
     /// Checks the ranges the loop relies on.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, value: String, expected: &'static str| {
             Err(Error::InvalidConfig {
                 field: field.to_owned(),
                 value,
-                expected,
+                expected: expected.into(),
             })
         };
         if self.patches_per_frame == 0 || self.patches_per_frame > 4096 {
@@ -406,33 +264,6 @@ impl TrackConfig {
             FeatureBuffer::Reference => 32,
         }
     }
-
-    /// Every field as `(name, value)` text pairs, in [`FIELDS`] order; [`TrackConfig::set`] reads them back.
-    #[must_use]
-    pub fn fields(&self) -> Vec<(&'static str, String)> {
-        vec![
-            ("patches_per_frame", self.patches_per_frame.to_string()),
-            ("patch_lifetime", self.patch_lifetime.to_string()),
-            ("optimization_window", self.optimization_window.to_string()),
-            ("removal_window", self.removal_window.to_string()),
-            ("keyframe_index", self.keyframe_index.to_string()),
-            ("keyframe_threshold", self.keyframe_threshold.to_string()),
-            ("motion_model", self.motion_model.name().to_owned()),
-            ("motion_damping", self.motion_damping.to_string()),
-            ("patch_selection", self.patch_selection.name().to_owned()),
-            ("motion_probe_threshold", self.motion_probe_threshold.to_string()),
-            ("init_keyframes", self.init_keyframes.to_string()),
-            ("init_iterations", self.init_iterations.to_string()),
-            ("final_iterations", self.final_iterations.to_string()),
-            ("ba_iterations", self.ba_iterations.to_string()),
-            ("residual_mode", self.residual_mode.name().to_owned()),
-            ("correlation_mode", self.correlation_mode.name().to_owned()),
-            ("feature_buffer", self.feature_buffer.name().to_owned()),
-            ("rejected_frames", self.rejected_frames.name().to_owned()),
-            ("flow_thresholds", self.flow_thresholds.name().to_owned()),
-            ("seed", self.seed.to_string()),
-        ]
-    }
 }
 
 #[cfg(test)]
@@ -479,38 +310,81 @@ mod tests {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
-        assert_eq!(c.fields().len(), FIELDS.len());
-        for ((k, _), f) in c.fields().iter().zip(FIELDS) {
-            assert_eq!(k, f);
-        }
-    }
-
-    fn check_choices<T: Choice + std::fmt::Debug>() {
-        for (i, &(name, value)) in T::CHOICES.iter().enumerate() {
-            assert_eq!(value.name(), name);
-            assert_eq!(parse_choice::<T>("field", name).unwrap(), value);
-            assert_eq!(
-                parse_choice::<T>("field", &format!(" {} ", name.to_uppercase())).unwrap(),
-                value
-            );
-            assert!(T::EXPECTED.contains(name), "{name} missing from {}", T::EXPECTED);
-            assert!(T::CHOICES[i + 1..].iter().all(|&(n, v)| n != name && v != value));
-        }
-        let e = parse_choice::<T>("field", "none_of_them")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("field") && e.contains(T::EXPECTED), "{e}");
+        let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
+        assert_eq!(names.len(), 20);
+        assert_eq!(
+            names[..3],
+            ["patches_per_frame", "patch_lifetime", "optimization_window"]
+        );
+        assert_eq!(names.last(), Some(&"seed"));
     }
 
     #[test]
-    fn every_choice_reads_back_its_own_name() {
-        check_choices::<MotionModel>();
-        check_choices::<PatchSelection>();
-        check_choices::<ResidualMode>();
-        check_choices::<CorrelationMode>();
-        check_choices::<FeatureBuffer>();
-        check_choices::<RejectedFrames>();
-        check_choices::<FlowThresholds>();
+    fn fields_write_the_text_of_before() {
+        let c = TrackConfig {
+            seed: u64::MAX,
+            ..TrackConfig::default()
+        };
+        let text = c.fields();
+        let value = |name: &str| text.iter().find(|(k, _)| *k == name).map(|(_, v)| v.as_str());
+        assert_eq!(value("patches_per_frame"), Some("96"));
+        assert_eq!(value("keyframe_threshold"), Some("15"));
+        assert_eq!(value("motion_damping"), Some("0.5"));
+        assert_eq!(value("motion_model"), Some("damped_linear"));
+        assert_eq!(value("residual_mode"), Some("seam_aware"));
+        assert_eq!(value("seed"), Some("18446744073709551615"));
+    }
+
+    #[test]
+    fn every_choice_reads_back_its_own_name_in_any_case() {
+        let choices: [(&str, &[&str], &str); 7] = [
+            (
+                "motion_model",
+                &["damped_linear", "constant"],
+                "damped_linear or constant",
+            ),
+            (
+                "patch_selection",
+                &["feature_gradient", "image_gradient", "random"],
+                "feature_gradient, image_gradient or random",
+            ),
+            (
+                "residual_mode",
+                &["reference", "seam_aware"],
+                "reference or seam_aware",
+            ),
+            (
+                "correlation_mode",
+                &["reference", "seam_aware"],
+                "reference or seam_aware",
+            ),
+            ("feature_buffer", &["exact", "reference"], "exact or reference"),
+            (
+                "rejected_frames",
+                &["interpolate", "chain"],
+                "interpolate or chain",
+            ),
+            ("flow_thresholds", &["scaled", "reference"], "scaled or reference"),
+        ];
+        for (field, names, expected) in choices {
+            let mut seen = Vec::new();
+            for name in names {
+                let mut c = TrackConfig::default();
+                c.set(field, &format!(" {} ", name.to_uppercase())).unwrap();
+                let written = c.fields().into_iter().find(|(k, _)| *k == field).unwrap().1;
+                assert_eq!(&written, name);
+                assert!(!seen.contains(&c), "{field} = {name} is not a value of its own");
+                seen.push(c);
+            }
+            let e = TrackConfig::default()
+                .set(field, "none_of_them")
+                .unwrap_err()
+                .to_string();
+            assert_eq!(
+                e,
+                format!("configuration field {field} = \"none_of_them\": expected {expected}")
+            );
+        }
     }
 
     #[test]
@@ -539,7 +413,38 @@ mod tests {
         assert!(e.contains("patches_per_frame") && e.contains("many"), "{e}");
         let e = c.set("patch_selection", "best").unwrap_err().to_string();
         assert!(e.contains("feature_gradient"), "{e}");
-        assert!(c.set("colour", "red").is_err());
+        let e = c.set("colour", "red").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "unknown configuration field \"colour\": expected one of patches_per_frame, patch_lifetime, \
+             optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
+             motion_damping, patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
+             final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
+             rejected_frames, flow_thresholds, seed"
+        );
         assert!(c.set("patches_per_frame", "0").is_err());
+        let e = c.set("seed", "-1").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "configuration field seed = \"-1\": expected a non-negative integer"
+        );
+        let e = c.set("motion_damping", "half").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "configuration field motion_damping = \"half\": expected a number"
+        );
+        let e = c.set("motion_damping", "2").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "configuration field motion_damping = \"2\": expected a number in [0, 1]"
+        );
+        assert_eq!(
+            c,
+            TrackConfig::default(),
+            "a failed set leaves the configuration as it was"
+        );
+        c.set("keyframe_threshold", " 1e1 ").unwrap();
+        c.set("seed", "+5").unwrap();
+        assert_eq!((c.keyframe_threshold, c.seed), (10.0, 5));
     }
 }

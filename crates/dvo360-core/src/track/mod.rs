@@ -18,6 +18,7 @@
 //! [`FlowThresholds::Reference`] reads the keyframe and probe thresholds in feature pixels at any input size.
 
 mod config;
+mod config_serde;
 mod config_toml;
 pub mod correlation;
 mod feature_buffer;
@@ -33,7 +34,7 @@ mod tracker;
 mod update;
 
 pub use config::{
-    CorrelationMode, FIELDS, FeatureBuffer, FlowThresholds, MotionModel, PRESETS, PatchSelection,
+    CorrelationMode, FeatureBuffer, FlowThresholds, MotionModel, PRESETS, PatchSelection,
     REFERENCE_FEATURE_WIDTH, RejectedFrames, TrackConfig,
 };
 pub use keyframes::ColouredPoint;

@@ -123,9 +123,11 @@ mod tests {
 
     #[test]
     fn prediction_extrapolates_damped_and_falls_back_to_the_last_pose() {
-        let mut config = TrackConfig::default();
-        config.motion_model = MotionModel::DampedLinear;
-        config.motion_damping = 0.5;
+        let mut config = TrackConfig {
+            motion_model: MotionModel::DampedLinear,
+            motion_damping: 0.5,
+            ..TrackConfig::default()
+        };
         assert_eq!(predict(&[], &config), Se3::identity());
         let step = Se3::exp(&nalgebra::Vector6::new(0.2, 0.0, 0.0, 0.0, 0.0, 0.0));
         let poses = [Se3::identity(), step];
