@@ -99,7 +99,7 @@ impl ModelChoice {
 
 /// A tracker on the backend `ba` asks for (call without the GIL). The message of a fall-back to the CPU is
 /// returned for [`warn_fallback`], which needs the GIL.
-pub fn build_tracker(
+fn build_tracker(
     config: TrackConfig,
     networks: OnnxNetworks,
     ba: BaChoice,
@@ -111,8 +111,25 @@ pub fn build_tracker(
     Ok((tracker, fallback))
 }
 
+/// Loads the networks of `choice` and builds the tracker on the `ba` backend with the GIL released, then warns
+/// if the bundle adjustment fell back to the CPU. Returns the tracker and the model folder it loaded.
+pub fn start_tracker(
+    py: Python<'_>,
+    choice: &ModelChoice,
+    config: TrackConfig,
+    ba: BaChoice,
+) -> PyResult<(AnyTracker, PathBuf)> {
+    let (tracker, model, fallback) = py.detach(|| -> PyResult<_> {
+        let (networks, model) = choice.load()?;
+        let (tracker, fallback) = build_tracker(config, networks, ba)?;
+        Ok((tracker, model, fallback))
+    })?;
+    warn_fallback(py, fallback)?;
+    Ok((tracker, model))
+}
+
 /// Reports a fall-back to the CPU as a `RuntimeWarning` (the message `dvo360 track` prints).
-pub fn warn_fallback(py: Python<'_>, fallback: Option<String>) -> PyResult<()> {
+fn warn_fallback(py: Python<'_>, fallback: Option<String>) -> PyResult<()> {
     match fallback {
         Some(message) => {
             let message = std::ffi::CString::new(message).map_err(|e| error::value(e.to_string()))?;

@@ -15,7 +15,7 @@ use pyo3::exceptions::{PyOSError, PyRuntimeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use crate::runtime::{ModelChoice, build_tracker, load_config, parse_ba, warn_fallback};
+use crate::runtime::{ModelChoice, load_config, parse_ba, start_tracker};
 use crate::{arrays, error};
 
 /// The result of a run: a pose for every frame, the patch points and the run's statistics.
@@ -174,12 +174,7 @@ pub fn track(
         ..SourceOptions::default()
     };
     let input = path.display().to_string();
-    let (tracker, model, fallback) = py.detach(|| -> PyResult<_> {
-        let (networks, model) = choice.load()?;
-        let (tracker, fallback) = build_tracker(config, networks, ba)?;
-        Ok((tracker, model, fallback))
-    })?;
-    warn_fallback(py, fallback)?;
+    let (tracker, model) = start_tracker(py, &choice, config, ba)?;
     let outcome = py.detach(|| -> PyResult<Outcome> {
         let started = Instant::now();
         let mut tracker = tracker;
@@ -256,12 +251,7 @@ impl Odometry {
         let config = load_config(&config, overrides)?;
         let ba = parse_ba(ba)?;
         let choice = ModelChoice::new(py, model, provider, threads)?;
-        let (tracker, model, fallback) = py.detach(|| -> PyResult<_> {
-            let (networks, model) = choice.load()?;
-            let (tracker, fallback) = build_tracker(config, networks, ba)?;
-            Ok((tracker, model, fallback))
-        })?;
-        warn_fallback(py, fallback)?;
+        let (tracker, model) = start_tracker(py, &choice, config, ba)?;
         Ok(Self {
             tracker: Mutex::new(Some(tracker)),
             model,
