@@ -121,8 +121,8 @@ fn ground_truth(dir: &Path) -> Trajectory {
     tum::parse(&std::fs::read_to_string(&path).unwrap(), "groundtruth.tum").unwrap()
 }
 
-fn settings(dir: &Path) -> String {
-    std::fs::read_to_string(dir.join("settings.json")).unwrap()
+fn settings(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("settings.json")).unwrap()).unwrap()
 }
 
 fn mean_abs_diff(a: &[u8], b: &[u8]) -> f64 {
@@ -198,27 +198,28 @@ fn synth_writes_frames_inverse_ranges_ground_truth_and_settings() {
     assert!((0.005..0.2).contains(&step), "{step} m per frame");
 
     let json = settings(&out);
-    for field in [
-        "\"scene\": \"room\"",
-        "\"motion\": {\"kind\": \"easy\"}",
-        "\"seed\": 3",
-        "\"frames\": 12",
-        "\"fps\": 30",
-        "\"width\": 256",
-        "\"height\": 128",
-        "\"cx\": 128, \"cy\": 64",
-        "\"exposure\": null",
-        "\"motion_blur\": null",
-        "\"video\": null",
-    ] {
-        assert!(json.contains(field), "settings.json lacks `{field}`:\n{json}");
+    assert_eq!(json["scene"], "room", "{json}");
+    assert_eq!(json["motion"], serde_json::json!({"kind": "easy"}), "{json}");
+    assert_eq!(json["seed"], 3, "{json}");
+    assert_eq!(json["frames"], 12, "{json}");
+    assert_eq!(json["fps"], 30.0, "{json}");
+    assert_eq!(
+        (json["width"].clone(), json["height"].clone()),
+        (256.into(), 128.into())
+    );
+    assert_eq!(json["intrinsics"]["cx"], 128.0, "{json}");
+    assert_eq!(json["intrinsics"]["cy"], 64.0, "{json}");
+    for field in ["exposure", "motion_blur", "video"] {
+        assert!(
+            json[field].is_null(),
+            "settings.json: `{field}` should be null:\n{json}"
+        );
     }
     let fx = W as f64 / std::f64::consts::TAU;
-    assert!(
-        json.contains(&format!(
-            "\"fx\": {fx}, \"fy\": {}",
-            -(H as f64) / std::f64::consts::PI
-        )),
+    assert_eq!(json["intrinsics"]["fx"], fx, "{json}");
+    assert_eq!(
+        json["intrinsics"]["fy"],
+        -(H as f64) / std::f64::consts::PI,
         "{json}"
     );
 }
@@ -269,11 +270,8 @@ fn every_scene_and_motion_renders_its_own_sequence() {
             ));
             assert!(report.contains(&format!("({scene}, {motion})")), "{report}");
             let json = settings(&out);
-            assert!(
-                json.contains(&format!("\"scene\": \"{scene}\""))
-                    && json.contains(&format!("\"motion\": {{\"kind\": \"{motion}\"}}")),
-                "{json}"
-            );
+            assert_eq!(json["scene"], scene, "{json}");
+            assert_eq!(json["motion"]["kind"], motion, "{json}");
             let (_, _, inverse) = npy(&out, 0);
             let sky = inverse.iter().filter(|&&d| d == 0.0).count() as f64 / inverse.len() as f64;
             // Outdoor scenes show sky above the horizon; a room shows none.
@@ -350,11 +348,8 @@ fn a_motion_file_is_followed_from_its_first_timestamp_and_bounds_the_frame_count
         let d = mean_abs_diff(png(&original, index).as_raw(), png(&replay, index).as_raw());
         assert!(d < 0.01, "frame {index}: mean abs difference {d}");
     }
-    assert!(
-        settings(&replay).contains("\"motion\": {\"file\": "),
-        "{}",
-        settings(&replay)
-    );
+    let json = settings(&replay);
+    assert!(json["motion"]["file"].is_string(), "{json}");
 
     let short = synth(&scratch.join("short"), &["--motion", motion_arg, "--frames", "4"]);
     assert!(text(&short).contains("wrote 4 frames"), "{}", text(&short));
@@ -378,14 +373,15 @@ fn exposure_and_blur_change_the_pictures_but_not_the_geometry() {
     synth(&plain, &args);
     let mut variants = Vec::new();
     for (flag, field) in [
-        ("--exposure", "\"exposure\": {\"max_log_gain\""),
-        ("--blur", "\"motion_blur\": {\"samples\""),
+        ("--exposure", ("exposure", "max_log_gain")),
+        ("--blur", ("motion_blur", "samples")),
     ] {
         let out = scratch.join(flag.trim_start_matches('-'));
         let mut with = args.to_vec();
         with.push(flag);
         synth(&out, &with);
-        assert!(settings(&out).contains(field), "{}", settings(&out));
+        let json = settings(&out);
+        assert!(json[field.0][field.1].is_number(), "{json}");
         assert_eq!(
             tree(&out.join("inverse_range")),
             tree(&plain.join("inverse_range")),
@@ -442,8 +438,9 @@ fn size_and_fps_set_the_image_and_the_timestamps() {
     let gt = ground_truth(&out);
     assert!((gt.timestamps[2] - 0.2).abs() < 1e-12, "{:?}", gt.timestamps);
     let json = settings(&out);
-    assert!(
-        json.contains("\"width\": 128") && json.contains("\"height\": 64") && json.contains("\"fps\": 10"),
+    assert_eq!(
+        (json["width"].clone(), json["height"].clone(), json["fps"].clone()),
+        (128.into(), 64.into(), 10.0.into()),
         "{json}"
     );
 }
@@ -517,7 +514,7 @@ fn the_video_holds_the_same_frames_as_the_pngs() {
         report.contains(&format!("wrote the video {}", video.display())),
         "{report}"
     );
-    assert!(settings(&out).contains(&format!("\"video\": \"{}\"", video.display())));
+    assert_eq!(settings(&out)["video"], video.display().to_string());
 
     let native = SourceOptions {
         size: WorkingSize::Native,

@@ -16,6 +16,7 @@ use dvo360_synth::render::{
     Exposure, Frame, Motion, MotionBlur, MotionKind, ProceduralMotion, RenderSettings, Renderer,
     SampledMotion, Scene, SceneKind,
 };
+use serde::Serialize;
 
 /// Frames rendered when neither `--frames` nor a motion file says how many.
 const DEFAULT_FRAMES: usize = 150;
@@ -158,7 +159,7 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
     let settings_path = args.out.join("settings.json");
     fs::write(
         &settings_path,
-        settings_json(&renderer, kind, &source, frames, args.seed, args.video.as_deref()),
+        settings_json(&renderer, kind, &source, frames, args.seed, args.video.as_deref())?,
     )
     .with_context(|| format!("cannot write {}", settings_path.display()))?;
     let seconds = started.elapsed().as_secs_f64();
@@ -265,6 +266,57 @@ fn npy_f32(values: &[f32], rows: usize, columns: usize) -> Vec<u8> {
     out
 }
 
+/// `settings.json`: how the sequence was made and what its files mean.
+#[derive(Serialize)]
+struct Settings {
+    dvo360: &'static str,
+    scene: String,
+    motion: MotionSource,
+    seed: u64,
+    frames: usize,
+    fps: f64,
+    width: usize,
+    height: usize,
+    intrinsics: IntrinsicsJson,
+    supersampling: String,
+    exposure: Option<ExposureJson>,
+    motion_blur: Option<BlurJson>,
+    video: Option<String>,
+    pixel_centres: &'static str,
+    world_frame: &'static str,
+    poses: &'static str,
+    inverse_range: &'static str,
+}
+
+/// `{"kind": name}` for a procedural motion, `{"file": path}` for a trajectory file.
+#[derive(Serialize)]
+#[serde(rename_all = "lowercase")]
+enum MotionSource {
+    Kind(&'static str),
+    File(String),
+}
+
+#[derive(Serialize)]
+struct IntrinsicsJson {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+}
+
+#[derive(Serialize)]
+struct ExposureJson {
+    max_log_gain: f64,
+    min_period: f64,
+    max_period: f64,
+}
+
+#[derive(Serialize)]
+struct BlurJson {
+    samples: usize,
+    shutter: f64,
+}
+
 fn settings_json(
     renderer: &Renderer,
     scene: SceneKind,
@@ -272,48 +324,44 @@ fn settings_json(
     frames: usize,
     seed: u64,
     video: Option<&Path>,
-) -> String {
+) -> Result<String> {
     let s = renderer.settings();
     let k = renderer.intrinsics();
-    let motion = match source {
-        Source::Procedural(m) => format!("{{\"kind\": \"{}\"}}", m.kind().name()),
-        Source::File { path, .. } => format!("{{\"file\": {}}}", json_string(&path.display().to_string())),
+    let settings = Settings {
+        dvo360: env!("CARGO_PKG_VERSION"),
+        scene: scene.to_string(),
+        motion: match source {
+            Source::Procedural(m) => MotionSource::Kind(m.kind().name()),
+            Source::File { path, .. } => MotionSource::File(path.display().to_string()),
+        },
+        seed,
+        frames,
+        fps: s.fps,
+        width: s.width,
+        height: s.height,
+        intrinsics: IntrinsicsJson {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        },
+        supersampling: format!("{:?}", s.supersampling),
+        exposure: s.exposure.map(|e| ExposureJson {
+            max_log_gain: e.max_log_gain,
+            min_period: e.min_period,
+            max_period: e.max_period,
+        }),
+        motion_blur: s.motion_blur.map(|b| BlurJson {
+            samples: b.samples,
+            shutter: b.shutter,
+        }),
+        video: video.map(|p| p.display().to_string()),
+        pixel_centres: "pixel (x, y) samples the bearing of image coordinate (x + 0.5, y + 0.5)",
+        world_frame: "x right, y down, z forward; ground plane y = 0",
+        poses: "groundtruth.tum: world_from_cam, timestamp tx ty tz qx qy qz qw, timestamp = index / fps",
+        inverse_range: "inverse_range/NNNNNN.npy: float32 (height, width), 1/range in 1/m, 0 for sky",
     };
-    let exposure = match s.exposure {
-        Some(e) => format!(
-            "{{\"max_log_gain\": {}, \"min_period\": {}, \"max_period\": {}}}",
-            e.max_log_gain, e.min_period, e.max_period
-        ),
-        None => "null".to_owned(),
-    };
-    let blur = match s.motion_blur {
-        Some(b) => format!("{{\"samples\": {}, \"shutter\": {}}}", b.samples, b.shutter),
-        None => "null".to_owned(),
-    };
-    let supersampling = format!("{:?}", s.supersampling);
-    let video = video.map_or_else(|| "null".to_owned(), |p| json_string(&p.display().to_string()));
-    format!(
-        "{{\n  \"dvo360\": \"{}\",\n  \"scene\": \"{scene}\",\n  \"motion\": {motion},\n  \"seed\": {seed},\n  \
-         \"frames\": {frames},\n  \"fps\": {},\n  \"width\": {},\n  \"height\": {},\n  \
-         \"intrinsics\": {{\"fx\": {}, \"fy\": {}, \"cx\": {}, \"cy\": {}}},\n  \
-         \"supersampling\": {},\n  \"exposure\": {exposure},\n  \"motion_blur\": {blur},\n  \"video\": {video},\n  \
-         \"pixel_centres\": \"pixel (x, y) samples the bearing of image coordinate (x + 0.5, y + 0.5)\",\n  \
-         \"world_frame\": \"x right, y down, z forward; ground plane y = 0\",\n  \
-         \"poses\": \"groundtruth.tum: world_from_cam, timestamp tx ty tz qx qy qz qw, timestamp = index / fps\",\n  \
-         \"inverse_range\": \"inverse_range/NNNNNN.npy: float32 (height, width), 1/range in 1/m, 0 for sky\"\n}}\n",
-        env!("CARGO_PKG_VERSION"),
-        s.fps,
-        s.width,
-        s.height,
-        k.fx,
-        k.fy,
-        k.cx,
-        k.cy,
-        json_string(&supersampling),
-    )
-}
-
-/// `s` as a JSON string literal.
-fn json_string(s: &str) -> String {
-    serde_json::Value::from(s).to_string()
+    let mut text = serde_json::to_string_pretty(&settings).context("cannot write settings.json")?;
+    text.push('\n');
+    Ok(text)
 }
