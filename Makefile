@@ -93,9 +93,11 @@ check-layers:
 		echo "check-layers: $$crate is free of $(CORE_DENIED)"; \
 	done
 
+# The benchmarks' smoke run names --workspace so that they build with the workspace's feature set and reuse the
+# test build before it (with -p dvo360-benches every dependency was compiled a second time).
 test-rust: setup
 	cargo test --workspace --locked
-	DVO360_BENCH_SMOKE=1 cargo test -p dvo360-benches --benches --locked
+	DVO360_BENCH_SMOKE=1 cargo test --workspace --benches --locked
 
 test-python: setup build
 	$(PY) -m pytest -q tests/python
