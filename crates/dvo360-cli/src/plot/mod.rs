@@ -2,7 +2,7 @@
 //!
 //! The world y axis points down and the ground plane is y = const, so the top view looks along y: x to the
 //! right, z up on the image, both at the same scale. Everything is drawn on a plain RGB canvas without
-//! anti-aliasing; text uses the 5×7 bitmap font at the end of this file, so no font file is needed.
+//! anti-aliasing; text uses the 5×7 bitmap font of `font.rs`, so no font file is needed.
 //!
 //! Why not `plotters` (0.3.7, `default-features = false` with `bitmap_backend`, `line_series` and `ab_glyph`):
 //! its tree is lean (8 crates: plotters, plotters-backend, plotters-bitmap, ab_glyph, ab_glyph_rasterizer,
@@ -13,11 +13,17 @@
 //! `image` (its own encoder needs plotters' `image` feature). Adopting it would change how every plot looks,
 //! which is what this renderer is kept for.
 
+mod canvas;
+mod font;
+
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use dvo360_core::trajectory::Trajectory;
 use image::{ImageFormat, Rgb, RgbImage};
+
+use canvas::Canvas;
+use font::GLYPH_WIDTH;
 
 /// Width of the plot in pixels.
 const WIDTH: u32 = 1600;
@@ -349,129 +355,6 @@ fn render(
     Ok((canvas.0, layout))
 }
 
-/// An image with the drawing operations the plot needs; everything is clipped to the image.
-struct Canvas(RgbImage);
-
-impl Canvas {
-    fn put(&mut self, x: i64, y: i64, colour: Rgb<u8>) {
-        if let (Ok(x), Ok(y)) = (u32::try_from(x), u32::try_from(y))
-            && x < self.0.width()
-            && y < self.0.height()
-        {
-            self.0.put_pixel(x, y, colour);
-        }
-    }
-
-    fn fill_rect(&mut self, x: i64, y: i64, width: i64, height: i64, colour: Rgb<u8>) {
-        for yy in y..y + height {
-            for xx in x..x + width {
-                self.put(xx, yy, colour);
-            }
-        }
-    }
-
-    /// A filled square of side `size` centred on `(x, y)`.
-    fn square(&mut self, x: i64, y: i64, size: i64, colour: Rgb<u8>) {
-        self.fill_rect(x - size / 2, y - size / 2, size, size, colour);
-    }
-
-    /// A straight line `width` pixels wide; both end pixels are covered.
-    fn line(&mut self, (u0, v0): (f64, f64), (u1, v1): (f64, f64), width: i64, colour: Rgb<u8>) {
-        // The plotted points lie inside the image, so the step count stays within its diagonal.
-        let steps = (u1 - u0).abs().max((v1 - v0).abs()).ceil().min(4096.0) as i64;
-        for k in 0..=steps {
-            let f = if steps == 0 { 0.0 } else { k as f64 / steps as f64 };
-            let (u, v) = (
-                (u0 + f * (u1 - u0)).round() as i64,
-                (v0 + f * (v1 - v0)).round() as i64,
-            );
-            self.fill_rect(u - width / 2, v - width / 2, width, width, colour);
-        }
-    }
-
-    /// Lines between consecutive points; a `None` breaks the line, and a point with no neighbour is drawn as a
-    /// square.
-    fn polyline(&mut self, points: &[Option<(f64, f64)>], colour: Rgb<u8>) {
-        for (i, point) in points.iter().enumerate() {
-            let Some(p) = *point else { continue };
-            let previous = i.checked_sub(1).and_then(|j| points[j]);
-            let next = points.get(i + 1).copied().flatten();
-            match next {
-                Some(q) => self.line(p, q, LINE_WIDTH, colour),
-                None if previous.is_none() => self.square(p.0.round() as i64, p.1.round() as i64, 5, colour),
-                None => {}
-            }
-        }
-    }
-
-    /// The grid at the ticks, the frame, and the tick labels (those of the x axis only if `x_labels`).
-    fn draw_axes(&mut self, axes: &Axes, x_labels: bool) {
-        let (left, top, right, bottom) = (
-            axes.left.round() as i64,
-            axes.top.round() as i64,
-            axes.right.round() as i64,
-            axes.bottom.round() as i64,
-        );
-        let (x_ticks, x_step) = ticks(axes.x);
-        for &value in &x_ticks {
-            let u = axes.project(value, axes.y.lo).0.round() as i64;
-            self.fill_rect(u, top, 1, bottom - top, GRID);
-            if x_labels {
-                self.fill_rect(u, bottom, 1, 6, AXIS);
-                let label = tick_label(value, x_step);
-                let w = text_width(&label);
-                self.text(u - w / 2, bottom + 10, &label, TEXT);
-            }
-        }
-        let (y_ticks, y_step) = ticks(axes.y);
-        for &value in &y_ticks {
-            let v = axes.project(axes.x.lo, value).1.round() as i64;
-            self.fill_rect(left, v, right - left, 1, GRID);
-            self.fill_rect(left - 6, v, 6, 1, AXIS);
-            let label = tick_label(value, y_step);
-            let w = text_width(&label);
-            self.text(left - 10 - w, v - 7, &label, TEXT);
-        }
-        self.fill_rect(left, top, right - left + 1, 1, AXIS);
-        self.fill_rect(left, bottom, right - left + 1, 1, AXIS);
-        self.fill_rect(left, top, 1, bottom - top + 1, AXIS);
-        self.fill_rect(right, top, 1, bottom - top + 1, AXIS);
-    }
-
-    /// `text` with its top-left corner at `(x, y)`.
-    fn text(&mut self, x: i64, y: i64, text: &str, colour: Rgb<u8>) {
-        for (i, c) in text.chars().enumerate() {
-            let rows = glyph(c);
-            let x0 = x + i as i64 * CHAR_ADVANCE;
-            for (row, bits) in rows.iter().enumerate() {
-                for (column, bit) in bits.bytes().enumerate() {
-                    if bit == b'#' {
-                        self.fill_rect(
-                            x0 + column as i64 * TEXT_SCALE,
-                            y + row as i64 * TEXT_SCALE,
-                            TEXT_SCALE,
-                            TEXT_SCALE,
-                            colour,
-                        );
-                    }
-                }
-            }
-        }
-    }
-
-    /// `text` centred horizontally under the frame of `axes`, its top at `y`.
-    fn centred_text(&mut self, axes: Axes, y: i64, text: &str) {
-        let centre = (0.5 * (axes.left + axes.right)).round() as i64;
-        self.text(centre - text_width(text) / 2, y, text, TEXT);
-    }
-}
-
-/// Width of `text` on the image, pixels.
-fn text_width(text: &str) -> i64 {
-    let n = text.chars().count() as i64;
-    if n == 0 { 0 } else { n * CHAR_ADVANCE - TEXT_SCALE }
-}
-
 /// Tick values at a round step (1, 2 or 5 times a power of ten) giving about six ticks, and the step.
 fn ticks(range: Range) -> (Vec<f64>, f64) {
     const TARGET_TICKS: f64 = 6.0;
@@ -500,125 +383,11 @@ fn tick_label(value: f64, step: f64) -> String {
     format!("{value:.decimals$}")
 }
 
-/// Width of a glyph in font pixels.
-const GLYPH_WIDTH: usize = 5;
-
-/// Rows of the glyph for `c`; `?` for a character the font lacks.
-fn glyph(c: char) -> &'static [&'static str; 7] {
-    let find = |c: char| FONT.iter().find(|(k, _)| *k == c).map(|(_, rows)| rows);
-    find(c).or_else(|| find('?')).unwrap_or(&FONT[0].1)
-}
-
-/// A 5×7 bitmap font, one glyph per line: seven rows top to bottom, `#` for a set pixel. It covers printable
-/// ASCII and a few symbols; the first entry is the space.
-#[rustfmt::skip]
-const FONT: &[(char, [&str; 7])] = &[
-    (' ', [".....", ".....", ".....", ".....", ".....", ".....", "....."]),
-    ('!', ["..#..", "..#..", "..#..", "..#..", "..#..", ".....", "..#.."]),
-    ('"', [".#.#.", ".#.#.", ".....", ".....", ".....", ".....", "....."]),
-    ('#', [".#.#.", ".#.#.", "#####", ".#.#.", "#####", ".#.#.", ".#.#."]),
-    ('$', ["..#..", ".####", "#.#..", ".###.", "..#.#", "####.", "..#.."]),
-    ('%', ["##...", "##..#", "...#.", "..#..", ".#...", "#..##", "...##"]),
-    ('&', [".##..", "#..#.", "#.#..", ".#...", "#.#.#", "#..#.", ".##.#"]),
-    ('\'', ["..#..", "..#..", ".....", ".....", ".....", ".....", "....."]),
-    ('(', ["...#.", "..#..", ".#...", ".#...", ".#...", "..#..", "...#."]),
-    (')', [".#...", "..#..", "...#.", "...#.", "...#.", "..#..", ".#..."]),
-    ('*', [".....", "..#..", "#.#.#", ".###.", "#.#.#", "..#..", "....."]),
-    ('+', [".....", "..#..", "..#..", "#####", "..#..", "..#..", "....."]),
-    (',', [".....", ".....", ".....", ".....", ".##..", "..#..", ".#..."]),
-    ('-', [".....", ".....", ".....", "#####", ".....", ".....", "....."]),
-    ('.', [".....", ".....", ".....", ".....", ".....", ".##..", ".##.."]),
-    ('/', [".....", "....#", "...#.", "..#..", ".#...", "#....", "....."]),
-    ('0', [".###.", "#...#", "#..##", "#.#.#", "##..#", "#...#", ".###."]),
-    ('1', ["..#..", ".##..", "..#..", "..#..", "..#..", "..#..", ".###."]),
-    ('2', [".###.", "#...#", "....#", "...#.", "..#..", ".#...", "#####"]),
-    ('3', ["#####", "...#.", "..#..", "...#.", "....#", "#...#", ".###."]),
-    ('4', ["...#.", "..##.", ".#.#.", "#..#.", "#####", "...#.", "...#."]),
-    ('5', ["#####", "#....", "####.", "....#", "....#", "#...#", ".###."]),
-    ('6', ["..##.", ".#...", "#....", "####.", "#...#", "#...#", ".###."]),
-    ('7', ["#####", "....#", "...#.", "..#..", ".#...", ".#...", ".#..."]),
-    ('8', [".###.", "#...#", "#...#", ".###.", "#...#", "#...#", ".###."]),
-    ('9', [".###.", "#...#", "#...#", ".####", "....#", "...#.", ".##.."]),
-    (':', [".....", ".##..", ".##..", ".....", ".##..", ".##..", "....."]),
-    (';', [".....", ".##..", ".##..", ".....", ".##..", "..#..", ".#..."]),
-    ('<', ["...#.", "..#..", ".#...", "#....", ".#...", "..#..", "...#."]),
-    ('=', [".....", ".....", "#####", ".....", "#####", ".....", "....."]),
-    ('>', [".#...", "..#..", "...#.", "....#", "...#.", "..#..", ".#..."]),
-    ('?', [".###.", "#...#", "....#", "...#.", "..#..", ".....", "..#.."]),
-    ('@', [".###.", "#...#", "#.###", "#.#.#", "#.###", "#....", ".####"]),
-    ('A', [".###.", "#...#", "#...#", "#####", "#...#", "#...#", "#...#"]),
-    ('B', ["####.", "#...#", "#...#", "####.", "#...#", "#...#", "####."]),
-    ('C', [".###.", "#...#", "#....", "#....", "#....", "#...#", ".###."]),
-    ('D', ["###..", "#..#.", "#...#", "#...#", "#...#", "#..#.", "###.."]),
-    ('E', ["#####", "#....", "#....", "####.", "#....", "#....", "#####"]),
-    ('F', ["#####", "#....", "#....", "####.", "#....", "#....", "#...."]),
-    ('G', [".###.", "#...#", "#....", "#.###", "#...#", "#...#", ".####"]),
-    ('H', ["#...#", "#...#", "#...#", "#####", "#...#", "#...#", "#...#"]),
-    ('I', [".###.", "..#..", "..#..", "..#..", "..#..", "..#..", ".###."]),
-    ('J', ["..###", "...#.", "...#.", "...#.", "...#.", "#..#.", ".##.."]),
-    ('K', ["#...#", "#..#.", "#.#..", "##...", "#.#..", "#..#.", "#...#"]),
-    ('L', ["#....", "#....", "#....", "#....", "#....", "#....", "#####"]),
-    ('M', ["#...#", "##.##", "#.#.#", "#.#.#", "#...#", "#...#", "#...#"]),
-    ('N', ["#...#", "#...#", "##..#", "#.#.#", "#..##", "#...#", "#...#"]),
-    ('O', [".###.", "#...#", "#...#", "#...#", "#...#", "#...#", ".###."]),
-    ('P', ["####.", "#...#", "#...#", "####.", "#....", "#....", "#...."]),
-    ('Q', [".###.", "#...#", "#...#", "#...#", "#.#.#", "#..#.", ".##.#"]),
-    ('R', ["####.", "#...#", "#...#", "####.", "#.#..", "#..#.", "#...#"]),
-    ('S', [".####", "#....", "#....", ".###.", "....#", "....#", "####."]),
-    ('T', ["#####", "..#..", "..#..", "..#..", "..#..", "..#..", "..#.."]),
-    ('U', ["#...#", "#...#", "#...#", "#...#", "#...#", "#...#", ".###."]),
-    ('V', ["#...#", "#...#", "#...#", "#...#", "#...#", ".#.#.", "..#.."]),
-    ('W', ["#...#", "#...#", "#...#", "#.#.#", "#.#.#", "#.#.#", ".#.#."]),
-    ('X', ["#...#", "#...#", ".#.#.", "..#..", ".#.#.", "#...#", "#...#"]),
-    ('Y', ["#...#", "#...#", ".#.#.", "..#..", "..#..", "..#..", "..#.."]),
-    ('Z', ["#####", "....#", "...#.", "..#..", ".#...", "#....", "#####"]),
-    ('[', [".###.", ".#...", ".#...", ".#...", ".#...", ".#...", ".###."]),
-    ('\\', [".....", "#....", ".#...", "..#..", "...#.", "....#", "....."]),
-    (']', [".###.", "...#.", "...#.", "...#.", "...#.", "...#.", ".###."]),
-    ('^', ["..#..", ".#.#.", "#...#", ".....", ".....", ".....", "....."]),
-    ('_', [".....", ".....", ".....", ".....", ".....", ".....", "#####"]),
-    ('`', [".#...", "..#..", ".....", ".....", ".....", ".....", "....."]),
-    ('a', [".....", ".....", ".###.", "....#", ".####", "#...#", ".####"]),
-    ('b', ["#....", "#....", "#.##.", "##..#", "#...#", "#...#", "####."]),
-    ('c', [".....", ".....", ".###.", "#....", "#....", "#...#", ".###."]),
-    ('d', ["....#", "....#", ".##.#", "#..##", "#...#", "#...#", ".####"]),
-    ('e', [".....", ".....", ".###.", "#...#", "#####", "#....", ".###."]),
-    ('f', ["..##.", ".#..#", ".#...", "###..", ".#...", ".#...", ".#..."]),
-    ('g', [".....", ".....", ".####", "#...#", ".####", "....#", ".###."]),
-    ('h', ["#....", "#....", "#.##.", "##..#", "#...#", "#...#", "#...#"]),
-    ('i', ["..#..", ".....", ".##..", "..#..", "..#..", "..#..", ".###."]),
-    ('j', ["...#.", ".....", "..##.", "...#.", "...#.", "#..#.", ".##.."]),
-    ('k', ["#....", "#....", "#..#.", "#.#..", "##...", "#.#..", "#..#."]),
-    ('l', [".##..", "..#..", "..#..", "..#..", "..#..", "..#..", ".###."]),
-    ('m', [".....", ".....", "##.#.", "#.#.#", "#.#.#", "#...#", "#...#"]),
-    ('n', [".....", ".....", "#.##.", "##..#", "#...#", "#...#", "#...#"]),
-    ('o', [".....", ".....", ".###.", "#...#", "#...#", "#...#", ".###."]),
-    ('p', [".....", ".....", "####.", "#...#", "####.", "#....", "#...."]),
-    ('q', [".....", ".....", ".####", "#...#", ".####", "....#", "....#"]),
-    ('r', [".....", ".....", "#.##.", "##..#", "#....", "#....", "#...."]),
-    ('s', [".....", ".....", ".####", "#....", ".###.", "....#", "####."]),
-    ('t', [".#...", ".#...", "###..", ".#...", ".#...", ".#..#", "..##."]),
-    ('u', [".....", ".....", "#...#", "#...#", "#...#", "#..##", ".##.#"]),
-    ('v', [".....", ".....", "#...#", "#...#", "#...#", ".#.#.", "..#.."]),
-    ('w', [".....", ".....", "#...#", "#...#", "#.#.#", "#.#.#", ".#.#."]),
-    ('x', [".....", ".....", "#...#", ".#.#.", "..#..", ".#.#.", "#...#"]),
-    ('y', [".....", ".....", "#...#", "#...#", ".####", "....#", ".###."]),
-    ('z', [".....", ".....", "#####", "...#.", "..#..", ".#...", "#####"]),
-    ('{', ["...##", "..#..", "..#..", "##...", "..#..", "..#..", "...##"]),
-    ('|', ["..#..", "..#..", "..#..", "..#..", "..#..", "..#..", "..#.."]),
-    ('}', ["##...", "..#..", "..#..", "...##", "..#..", "..#..", "##..."]),
-    ('~', [".....", ".....", ".#...", "#.#.#", "...#.", ".....", "....."]),
-    ('°', [".##..", "#..#.", "#..#.", ".##..", ".....", ".....", "....."]),
-    ('·', [".....", ".....", ".....", "..#..", ".....", ".....", "....."]),
-    ('×', [".....", "#...#", ".#.#.", "..#..", ".#.#.", "#...#", "....."]),
-    ('±', ["..#..", "..#..", "#####", "..#..", "..#..", ".....", "#####"]),
-    ('−', [".....", ".....", ".....", "#####", ".....", ".....", "....."]),
-];
-
 #[cfg(test)]
 mod tests {
     use dvo360_core::lie::Se3;
 
+    use super::font::{FONT, glyph};
     use super::*;
 
     fn trajectory(positions: &[[f64; 3]]) -> Trajectory {
