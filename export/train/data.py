@@ -5,6 +5,12 @@ of them, replacing one sequence of the pool every ``refresh`` clips, so that a l
 holding them all. Everything is drawn from one ``numpy`` generator seeded by the caller: the same seed gives
 the same clips. Scenes, motions, exposure changes and blur are drawn per sequence; seeds of rendered sequences
 start at ``TRAIN_SEED_BASE`` so that validation (seeds below 1000) never sees a training scene.
+
+Two worlds (``world``): ``classic``, the room, street and forest scenes under the easy and the hard walk (what
+the first models were trained on), and ``broad``: every scene family and motion regime of the renderer at 5-30
+frames/s, with camera effects (noise, vignetting, a stitching seam, auto-exposure swings, JPEG). The holder at
+the nadir is left out of training: it moves with the camera, so the ground truth of its pixels is not the
+scene's.
 """
 
 from dataclasses import dataclass
@@ -14,7 +20,40 @@ import torch
 
 SCENES = ("room", "street", "forest")
 MOTIONS = ("easy", "hard")
+BROAD_SCENES = ("room", "corridor", "hall", "street", "driving", "forest", "field", "random")
+# Motion regimes of the broad world with their weights; fast ones (car, spin, hard) join by ``fast_share``.
+SLOW_MOTIONS = ("easy", "handheld", "helmet", "stopgo", "drone")
+FAST_MOTIONS = ("hard", "car", "spin")
+WORLDS = ("classic", "broad")
 TRAIN_SEED_BASE = 100_000
+
+
+def broad_options(rng: np.random.Generator, fast_share: float = 0.4) -> dict:
+    """Keyword arguments of ``dvo360_rs.synth.render`` for one sequence of the broad world: a scene, a motion
+    (a fast one with probability ``fast_share``, the curriculum's knob), a frame rate and camera effects."""
+    scene = BROAD_SCENES[int(rng.integers(len(BROAD_SCENES)))]
+    fast = rng.random() < fast_share
+    pool = FAST_MOTIONS if fast else SLOW_MOTIONS
+    motion = pool[int(rng.integers(len(pool)))]
+    fps = float(rng.choice([5.0, 10.0, 15.0, 30.0])) if motion == "car" else float(rng.choice([15.0, 30.0]))
+    out = {"scene": scene, "motion": motion, "fps": fps}
+    if rng.random() < 0.2:
+        out["auto_exposure"] = True
+    elif rng.random() < 0.3:
+        out["exposure"] = True
+    if rng.random() < 0.2:
+        out["blur"] = True
+    if rng.random() < 0.35:
+        out["noise"] = float(rng.uniform(0.5, 4.0))
+    if rng.random() < 0.3:
+        out["vignetting"] = float(rng.uniform(0.1, 0.5))
+    if rng.random() < 0.2:
+        out["seam"] = True
+    if rng.random() < 0.3:
+        out["jpeg"] = int(rng.integers(50, 96))
+    if motion in ("stopgo", "drone") and rng.random() < 0.3:
+        out["static_start"] = float(rng.uniform(0.3, 1.5))
+    return out
 
 
 @dataclass
@@ -96,7 +135,11 @@ class ClipSource:
         refresh: int = 8,
         max_stride: int = 2,
         scenes: tuple[str, ...] = SCENES,
+        world: str = "classic",
+        fast_share: float = 0.4,
     ):
+        if world not in WORLDS:
+            raise ValueError(f"world {world!r}: expected one of {', '.join(WORLDS)}")
         import dvo360_rs.synth  # the bindings are built into the project's environment by its set-up
 
         self._render = dvo360_rs.synth.render
@@ -108,11 +151,15 @@ class ClipSource:
         self.refresh = refresh
         self.max_stride = max_stride
         self.scenes = scenes
+        self.world = world
+        self.fast_share = fast_share
         self.rendered = 0
         self.served = 0
         self.pool = [self._new_sequence() for _ in range(pool)]
 
     def _new_sequence(self):
+        if self.world == "broad":
+            return self._new_broad_sequence()
         scene = self.scenes[int(self.rng.integers(len(self.scenes)))]
         motion = MOTIONS[int(self.rng.random() < 0.35)]
         exposure = bool(self.rng.random() < 0.3)
@@ -129,6 +176,17 @@ class ClipSource:
             blur=blur,
         )
         name = f"{scene}/{motion}/seed{seed}{'/exposure' if exposure else ''}{'/blur' if blur else ''}"
+        return name, seq.frames, seq.inverse_range, seq.poses
+
+    def _new_broad_sequence(self):
+        options = broad_options(self.rng, self.fast_share)
+        seed = TRAIN_SEED_BASE + self.seed * 10_000 + self.rendered
+        self.rendered += 1
+        seq = self._render(frames=self.sequence_frames, size=self.size, seed=seed, **options)
+        extras = "".join(
+            f"/{k}" if v is True else f"/{k}{v:g}" for k, v in options.items() if k not in ("scene", "motion", "fps")
+        )
+        name = f"{options['scene']}/{options['motion']}@{options['fps']:g}/seed{seed}{extras}"
         return name, seq.frames, seq.inverse_range, seq.poses
 
     def next(self) -> Clip:

@@ -28,7 +28,7 @@ import torch
 
 from ..nets.checkpoint import VONet
 from .ba import BaSettings
-from .data import ClipSource
+from .data import WORLDS, ClipSource
 from .matching import MatchSettings, match_step
 from .model import GraphSettings, unroll
 
@@ -88,6 +88,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clip-grad", type=float, default=10.0)
     p.add_argument("--structure-only", type=int, default=300, help="first steps with ground-truth poses")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--world",
+        choices=WORLDS,
+        default="classic",
+        help="training sequences: classic (room, street, forest; easy and hard walks) or broad (every scene family, "
+        "motion regime and camera effect of the renderer)",
+    )
+    p.add_argument(
+        "--fast-share",
+        type=float,
+        default=0.4,
+        help="broad world: share of fast motions (car, spin, hard), reached linearly over the first half of the "
+        "steps (a curriculum from slow to fast motion)",
+    )
     p.add_argument("--stage", choices=STAGES, default="graph", help="what a step trains (see the module doc)")
     p.add_argument("--init-from", default="", help="start from the model weights of this checkpoint.pt")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
@@ -97,6 +111,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--stop-at", type=int, default=None, help="stop at this step (default: --steps)")
     return p
+
+
+def curriculum(fast_share: float, step: int, steps: int) -> float:
+    """Share of fast motions at ``step``: from 0 up to ``fast_share`` over the first half of ``steps``."""
+    return fast_share * min(1.0, step / max(1.0, 0.5 * steps))
 
 
 def _settings(args) -> dict:
@@ -187,7 +206,7 @@ def train(args) -> dict:
     matching = MatchSettings(patches=args.patches, steps=args.update_steps)
     ba = BaSettings()
     stop_at = args.steps if args.stop_at is None else min(args.stop_at, args.steps)
-    clips = ClipSource(seed=args.seed * 1_000_003 + step, frames=args.frames, size=tuple(args.size))
+    clips = ClipSource(seed=args.seed * 1_000_003 + step, frames=args.frames, size=tuple(args.size), world=args.world)
     model.train()
     started = time.monotonic()
     last_save = started
@@ -208,6 +227,7 @@ def train(args) -> dict:
     window: list[float] = []
     while step < stop_at:
         t = time.monotonic()
+        clips.fast_share = curriculum(args.fast_share, step, args.steps)
         clip = clips.next()
         generator = torch.Generator().manual_seed(args.seed * 1_000_003 + step)
         structure_only = step < args.structure_only

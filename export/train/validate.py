@@ -2,11 +2,18 @@
 configuration, through the runtime (``target/release/dvo360``).
 
 ``python -m export.train.validate --model models/das128 --model models/classic`` renders (once, cached in
-``--work``) the held-out sequences — every scene with the easy and the hard motion, seeds ``--seed`` onwards
-(below the training seeds), 512x256, 200 frames — tracks each with every model and configuration, and prints
-a markdown table per sequence and a summary. Success: every frame gets a pose and the ATE is at most
-``--success-ate`` percent of the path length. ``--card FILE`` replaces the validation section of a model card
-with the tables.
+``--work``) the held-out sequences, tracks each with every model and configuration, and prints a markdown table
+per sequence, a table per motion regime and a summary. Two sets, below the training seeds (``--set``):
+
+- ``history``: the first validation set, kept so that results stay comparable over time — the room, street
+  and forest scenes with the easy and the hard motion, seeds 101-106, 200 frames;
+- ``broad``: every scene family (indoor, driving, open outdoor, procedural) under every motion regime (walk,
+  handheld, helmet, drone, car at 5-30 frames/s, fast spins, stops and starts with a static start), some
+  with the consumer-camera effects (noise, vignetting, seam, nadir holder, auto-exposure, JPEG), seeds 201
+  onwards, 120 frames.
+
+Success: every frame gets a pose and the ATE is at most ``--success-ate`` percent of the path length.
+``--card FILE`` replaces the validation section of a model card with the tables.
 
 Every successful track leaves a record beside its trajectory (``run-MODEL-CONFIG.json``: the hashes of the
 binary, of the model's networks and settings and of a configuration file). With ``--reuse`` a track whose record
@@ -27,6 +34,92 @@ from .data import MOTIONS, SCENES
 from .export import VALIDATION_MARK, sha256
 
 ROOT = Path(__file__).resolve().parents[2]
+
+# The broad set: (scene, motion, frames per second, extra `dvo360 synth` options). Regimes group motions.
+BROAD = [
+    ("room", "handheld", 30, []),
+    ("corridor", "helmet", 30, []),
+    ("hall", "drone", 30, []),
+    ("hall", "stopgo", 30, ["--static-start", "1.5"]),
+    ("room", "spin", 30, []),
+    ("corridor", "handheld", 30, ["--camera-effects"]),
+    ("driving", "car", 10, []),
+    ("driving", "car", 5, []),
+    ("street", "car", 30, []),
+    ("driving", "drone", 30, ["--camera-effects"]),
+    ("street", "helmet", 30, []),
+    ("field", "handheld", 30, []),
+    ("field", "drone", 30, []),
+    ("field", "car", 10, []),
+    ("forest", "stopgo", 30, ["--static-start", "2"]),
+    ("forest", "spin", 30, []),
+    ("random", "easy", 30, []),
+    ("random", "hard", 30, []),
+    ("random", "drone", 30, ["--camera-effects"]),
+    ("field", "helmet", 30, ["--camera-effects"]),
+]
+BROAD_SEED = 201
+BROAD_FRAMES = 120
+REGIMES = {
+    "easy": "walk",
+    "handheld": "walk",
+    "hard": "hard",
+    "helmet": "helmet",
+    "drone": "drone",
+    "car": "car",
+    "spin": "spin",
+    "stopgo": "stop-go",
+}
+FAMILIES = {
+    "room": "indoor",
+    "corridor": "indoor",
+    "hall": "indoor",
+    "street": "driving",
+    "driving": "driving",
+    "forest": "outdoor",
+    "field": "outdoor",
+    "random": "procedural",
+}
+
+
+def sequences(which: str, history_seed: int, frames: int) -> list[dict]:
+    """The held-out sequences of a set (``history``, ``broad`` or ``all``), each with its ``synth`` options."""
+    out = []
+    if which in ("history", "all"):
+        seed = history_seed
+        for scene in SCENES:
+            for motion in MOTIONS:
+                out.append(
+                    {
+                        "set": "history",
+                        "scene": scene,
+                        "motion": motion,
+                        "seed": seed,
+                        "fps": 30,
+                        "frames": frames,
+                        "extra": [],
+                    }
+                )
+                seed += 1
+    if which in ("broad", "all"):
+        for k, (scene, motion, fps, extra) in enumerate(BROAD):
+            out.append(
+                {
+                    "set": "broad",
+                    "scene": scene,
+                    "motion": motion,
+                    "seed": BROAD_SEED + k,
+                    "fps": fps,
+                    "frames": BROAD_FRAMES,
+                    "extra": extra,
+                }
+            )
+    return out
+
+
+def sequence_name(s: dict, size: str) -> str:
+    effects = "-camera" if "--camera-effects" in s["extra"] else ""
+    return f"{s['scene']}-{s['motion']}-{s['seed']}-{s['fps']}fps{effects}-{size}-{s['frames']}"
 
 
 def path_length(gt: np.ndarray) -> float:
@@ -114,6 +207,36 @@ def run_sequence(
     }
 
 
+def regime_table(rows: list, success_ate: float) -> list[str]:
+    """Markdown rows: mean ATE % of path and successes per motion regime (columns) for each model and
+    configuration (rows), over the broad set; the history set's mean beside it."""
+    regimes = list(dict.fromkeys(REGIMES[m] for _, m, *_ in BROAD))
+    combos = list(dict.fromkeys((r[3], r[4]) for r in rows))
+    head = "| model | config | history (6) | " + " | ".join(regimes) + " | broad mean | broad success |"
+    lines = [head, "|---|---|" + "---|" * (len(regimes) + 3)]
+    for model, config in combos:
+        mine = [r for r in rows if (r[3], r[4]) == (model, config)]
+
+        def cell(sel: list) -> str:
+            if not sel:
+                return "—"
+            done = [r for r in sel if "ate" in r[5]]
+            ates = [100 * r[5]["ate"] / r[5]["path"] for r in done]
+            ok = sum(1 for r, a in zip(done, ates) if r[5]["posed"] == r[5]["frames"] and a <= success_ate)
+            mean = f"{np.mean(ates):.2f}" if ates else "failed"
+            return f"{mean} ({ok}/{len(sel)})"
+
+        hist = [r for r in mine if r[6] == "history"]
+        broad = [r for r in mine if r[6] == "broad"]
+        cells = [cell([r for r in broad if REGIMES[r[1]] == g]) for g in regimes]
+        done = [r for r in broad if "ate" in r[5]]
+        ates = [100 * r[5]["ate"] / r[5]["path"] for r in done]
+        ok = sum(1 for r, a in zip(done, ates) if r[5]["posed"] == r[5]["frames"] and a <= success_ate)
+        mean = f"{np.mean(ates):.2f}" if ates else "—"
+        lines.append(f"| {model} | {config} | {cell(hist)} | " + " | ".join(cells) + f" | {mean} | {ok}/{len(broad)} |")
+    return lines
+
+
 def summary(results: dict, success_ate: float) -> list[str]:
     """Markdown rows of the per-model summary of ``results`` ``{(model, config): [run_sequence result, ...]}``.
 
@@ -140,8 +263,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m export.train.validate", description=__doc__.split("\n")[0])
     p.add_argument("--model", type=Path, action="append", required=True, help="model folder (repeatable)")
     p.add_argument("--config", action="append", help="configuration (repeatable; default: default and fast)")
-    p.add_argument("--seed", type=int, default=101, help="seed of the first held-out sequence")
-    p.add_argument("--frames", type=int, default=200)
+    p.add_argument("--set", choices=("history", "broad", "all"), default="all", help="which held-out sequences")
+    p.add_argument("--seed", type=int, default=101, help="seed of the first sequence of the history set")
+    p.add_argument("--frames", type=int, default=200, help="frames of each sequence of the history set")
     p.add_argument("--size", default="512x256")
     p.add_argument("--success-ate", type=float, default=10.0, help="success: ATE at most this %% of the path")
     p.add_argument("--work", type=Path, default=Path("/tmp/dvo360-validation"))
@@ -162,61 +286,64 @@ def main(argv: list[str] | None = None) -> int:
 
     keys = {(model, config): fingerprint(args.binary, model, config) for model in args.model for config in configs}
     rows, results = [], {}
-    seed = args.seed
-    for scene in SCENES:
-        for motion in MOTIONS:
-            seq = args.work / f"{scene}-{motion}-{seed}-{args.size}-{args.frames}"
-            if not (seq / "groundtruth.tum").is_file():
-                subprocess.run(
-                    [
-                        str(args.binary),
-                        "synth",
-                        str(seq),
-                        "--scene",
-                        scene,
-                        "--motion",
-                        motion,
-                        "--frames",
-                        str(args.frames),
-                        "--size",
-                        args.size,
-                        "--seed",
-                        str(seed),
-                    ],
-                    check=True,
-                    capture_output=True,
+    for spec in sequences(args.set, args.seed, args.frames):
+        scene, motion, seed = spec["scene"], spec["motion"], spec["seed"]
+        seq = args.work / sequence_name(spec, args.size)
+        if not (seq / "groundtruth.tum").is_file():
+            subprocess.run(
+                [
+                    str(args.binary),
+                    "synth",
+                    str(seq),
+                    "--scene",
+                    scene,
+                    "--motion",
+                    motion,
+                    "--frames",
+                    str(spec["frames"]),
+                    "--fps",
+                    str(spec["fps"]),
+                    "--size",
+                    args.size,
+                    "--seed",
+                    str(seed),
+                    *spec["extra"],
+                ],
+                check=True,
+                capture_output=True,
+            )
+        for model in args.model:
+            for config in configs:
+                r = run_sequence(
+                    args.binary,
+                    seq,
+                    model,
+                    config,
+                    model.resolve().name,
+                    reuse=args.reuse,
+                    key=keys[(model, config)],
                 )
-            for model in args.model:
-                for config in configs:
-                    r = run_sequence(
-                        args.binary,
-                        seq,
-                        model,
-                        config,
-                        model.resolve().name,
-                        reuse=args.reuse,
-                        key=keys[(model, config)],
-                    )
-                    results.setdefault((model.resolve().name, config), []).append(r)
-                    rows.append((scene, motion, seed, model.resolve().name, config, r))
-                    outcome = (
-                        f"{100 * r['ate'] / r['path']:.2f} %{' (reused)' if r.get('reused') else ''}"
-                        if "ate" in r
-                        else f"failed {r.get('error')}"
-                    )
-                    print(
-                        f"{scene}/{motion}/{seed} {model.resolve().name} {config}: {outcome}",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-            seed += 1
+                results.setdefault((model.resolve().name, config), []).append(r)
+                label = f"{motion}@{spec['fps']}" + ("+camera" if "--camera-effects" in spec["extra"] else "")
+                rows.append((scene, motion, seed, model.resolve().name, config, r, spec["set"], label))
+                outcome = (
+                    f"{100 * r['ate'] / r['path']:.2f} %{' (reused)' if r.get('reused') else ''}"
+                    if "ate" in r
+                    else f"failed {r.get('error')}"
+                )
+                print(
+                    f"{scene}/{label}/{seed} {model.resolve().name} {config}: {outcome}",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     lines = [
         "| scene | motion | seed | model | config | frames posed | ATE [m] | ATE % of path | RPE [m/frame] | "
         "RPE [deg/frame] |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for scene, motion, row_seed, model, config, r in rows:
+    for scene, _, row_seed, model, config, r, _, label in rows:
+        motion = label
         if "ate" in r:
             lines.append(
                 f"| {scene} | {motion} | {row_seed} | {model} | {config} | {r['posed']}/{r['frames']} | "
@@ -225,12 +352,19 @@ def main(argv: list[str] | None = None) -> int:
         else:
             lines.append(f"| {scene} | {motion} | {row_seed} | {model} | {config} | failed | | | | |")
     lines += ["", *summary(results, args.success_ate)]
+    if args.set != "history":
+        lines += [
+            "",
+            "Mean ATE % of path (successes) per motion regime, broad set:",
+            "",
+            *regime_table(rows, args.success_ate),
+        ]
     table = "\n".join(lines)
     print(table)
     if args.card:
         text = args.card.read_text()
         head = text.split(VALIDATION_MARK)[0]
-        sizes = f"{args.size}, {args.frames} frames, seeds {args.seed}-{seed - 1}"
+        sizes = f"{args.size}, set {args.set}"
         args.card.write_text(
             f"{head}{VALIDATION_MARK}\n\nHeld-out rendered sequences ({sizes}), "
             f"`python -m export.train.validate` with models {', '.join(str(m) for m in args.model)}:\n\n{table}\n"

@@ -327,3 +327,29 @@ def test_default_model_and_library_are_found_from_anywhere(tmp_path: Path) -> No
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "(2, 7)" in out.stdout
+
+
+def test_the_broader_world_and_the_camera_effects_render() -> None:
+    clean = synth.render(frames=3, scene="driving", motion="car", size=(128, 64), seed=4, fps=10.0)
+    assert clean.frames.shape == (3, 64, 128, 3)
+    # A car at 5-15 m/s sampled at 10 frames/s moves 0.5-1.5 m a frame.
+    step = np.linalg.norm(np.diff(clean.poses[:, :3], axis=0), axis=1)
+    assert np.all((step > 0.4) & (step < 1.6)), step
+    effects = synth.render(
+        frames=3, scene="driving", motion="car", size=(128, 64), seed=4, fps=10.0, camera_effects=True
+    )
+    assert np.array_equal(effects.poses, clean.poses)
+    assert not np.array_equal(effects.frames, clean.frames)
+    assert not np.all(effects.gains == 1.0)  # auto-exposure swings
+    # The holder at the nadir: the bottom row is at its range (0.4 m) in every frame.
+    assert np.allclose(effects.inverse_range[:, -1, :], 2.5)
+    still = synth.render(frames=20, scene="hall", motion="stopgo", size=(64, 32), seed=1, static_start=0.5)
+    assert np.ptp(still.poses[:15, :3], axis=0).max() < 1e-9
+    for scene in ("corridor", "hall", "field", "random"):
+        assert synth.render(frames=1, scene=scene, size=(64, 32)).frames.std() > 5.0, scene
+    with pytest.raises(ValueError, match="jpeg"):
+        synth.render(frames=1, jpeg=0)
+    with pytest.raises(ValueError, match="vignetting"):
+        synth.render(frames=1, vignetting=2.0)
+    with pytest.raises(ValueError, match="static_start"):
+        synth.render(frames=1, static_start=-1.0)

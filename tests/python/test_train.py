@@ -493,3 +493,49 @@ def test_a_chain_of_runs_is_trained_again_from_one_command(tmp_path, monkeypatch
     assert json.loads((root / "model" / "model.json").read_text())["source"]["step"] == 3
     with pytest.raises(SystemExit, match="no checkpoint"):
         reproduce.commands(tmp_path / "missing", root)
+
+
+def test_the_broad_validation_set_covers_every_family_and_regime() -> None:
+    from export.train.validate import FAMILIES, REGIMES, regime_table, sequences
+
+    broad = sequences("broad", 101, 200)
+    assert len(broad) >= 18
+    assert {FAMILIES[s["scene"]] for s in broad} == {"indoor", "driving", "outdoor", "procedural"}
+    assert {REGIMES[s["motion"]] for s in broad} == set(REGIMES.values())
+    assert {s["fps"] for s in broad if s["motion"] == "car"} >= {5, 10, 30}
+    history = sequences("history", 101, 200)
+    assert [s["seed"] for s in history] == list(range(101, 107))
+    # Seeds never collide between the sets, nor reach the training seeds.
+    from export.train.data import TRAIN_SEED_BASE
+
+    seeds = [s["seed"] for s in sequences("all", 101, 200)]
+    assert len(set(seeds)) == len(seeds) and max(seeds) < TRAIN_SEED_BASE
+    good = {"frames": 120, "posed": 120, "path": 10.0, "ate": 0.1}
+    bad = {"frames": 120, "posed": 100, "path": 10.0, "ate": 0.1}
+    rows = [
+        ("room", "easy", 101, "m", "fast", good, "history", "easy@30"),
+        ("room", "handheld", 201, "m", "fast", good, "broad", "handheld@30"),
+        ("driving", "car", 207, "m", "fast", bad, "broad", "car@10"),
+    ]
+    table = regime_table(rows, 5.0)
+    assert table[0].startswith("| model | config | history (6) | walk |")
+    cells = [c.strip() for c in table[2].split("|")[1:-1]]
+    head = [c.strip() for c in table[0].split("|")[1:-1]]
+    row = dict(zip(head, cells))
+    assert row["history (6)"] == "1.00 (1/1)" and row["walk"] == "1.00 (1/1)"
+    assert row["car"] == "1.00 (0/1)"  # not every frame posed: no success
+    assert row["spin"] == "—" and row["broad success"] == "1/2"
+
+
+def test_broad_clip_options_are_seeded_and_span_the_world() -> None:
+    from export.train.data import BROAD_SCENES, broad_options
+
+    draws = [broad_options(np.random.default_rng(5)) for _ in range(2)]
+    assert draws[0] == draws[1]
+    rng = np.random.default_rng(1)
+    many = [broad_options(rng) for _ in range(400)]
+    assert {d["scene"] for d in many} == set(BROAD_SCENES)
+    assert {d["motion"] for d in many} >= {"car", "spin", "drone", "stopgo", "handheld", "helmet"}
+    assert all("nadir" not in d and "camera_effects" not in d for d in many)
+    slow = [broad_options(rng, fast_share=0.0)["motion"] for _ in range(100)]
+    assert not {"car", "spin", "hard"} & set(slow)

@@ -6,12 +6,14 @@
 //!   message, and where the networks come from ([`models`]).
 //! - [`AnyTracker`]: the tracker on either bundle-adjustment backend.
 //! - [`RunStats`]: the run statistics, one serde schema for `dvo360 track --stats` and `TrackResult.stats`.
+//! - [`synth`]: rendered sequences from one set of options ([`synth::SynthOptions`]), with JPEG compression.
 //! - [`frame_rgb`]: a decoded [`dvo360_io::Frame`] as the tracker's input.
 
 pub mod backend;
 pub mod config;
 pub mod models;
 pub mod stats;
+pub mod synth;
 mod tracker;
 
 pub use backend::{BaChoice, Backend};

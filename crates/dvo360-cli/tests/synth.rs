@@ -631,3 +631,72 @@ fn bad_options_are_clear_errors_naming_the_value() {
     let output = dvo360().arg("synth").arg(&out).arg("--colour").output().unwrap();
     assert_eq!(output.status.code(), Some(2), "{}", text(&output));
 }
+
+#[test]
+fn camera_effects_and_new_worlds_are_written_and_recorded() {
+    let scratch = Scratch::new("camera");
+    let args = [
+        "--scene", "driving", "--motion", "car", "--fps", "10", "--frames", "4", "--seed", "3",
+    ];
+    let plain = scratch.join("plain");
+    synth(&plain, &args);
+    let json = settings(&plain);
+    assert_eq!(json["family"], "driving");
+    assert!(
+        json["effects"]["noise"].is_null() && json["jpeg_quality"].is_null(),
+        "{json}"
+    );
+    let effects = scratch.join("effects");
+    let mut with = args.to_vec();
+    with.extend(["--camera-effects", "--jpeg", "70", "--nadir", "30"]);
+    synth(&effects, &with);
+    let json = settings(&effects);
+    assert_eq!(json["jpeg_quality"], 70);
+    assert_eq!(json["effects"]["nadir"]["radius_deg"], 30.0);
+    assert!(json["effects"]["seam"]["mismatch"].is_number() && json["effects"]["vignetting"].is_number());
+    assert!(json["exposure"]["max_log_gain"].as_f64().unwrap() > 0.5, "{json}");
+    // Same poses, other pixels; the holder's range at the bottom of every frame.
+    assert_eq!(
+        std::fs::read(effects.join("groundtruth.tum")).unwrap(),
+        std::fs::read(plain.join("groundtruth.tum")).unwrap()
+    );
+    assert_ne!(png(&effects, 1).as_raw(), png(&plain, 1).as_raw());
+    // A car at 10 frames/s moves 0.5-1.5 m a frame.
+    for pair in ground_truth(&plain).poses.windows(2) {
+        let step = (pair[1].translation - pair[0].translation).norm();
+        assert!((0.4..1.6).contains(&step), "{step} m per frame");
+    }
+    let static_start = scratch.join("still");
+    synth(
+        &static_start,
+        &[
+            "--scene",
+            "hall",
+            "--motion",
+            "stopgo",
+            "--frames",
+            "3",
+            "--static-start",
+            "1",
+        ],
+    );
+    assert_eq!(settings(&static_start)["static_start_s"], 1.0);
+    for (bad, named) in [
+        (vec!["--jpeg", "0"], "--jpeg"),
+        (vec!["--vignetting", "3"], "vignetting"),
+        (vec!["--static-start=-2"], "--static-start"),
+        (vec!["--exposure", "--auto-exposure"], "--auto-exposure"),
+    ] {
+        let mut cmd = dvo360();
+        cmd.arg("synth")
+            .arg(scratch.join("bad"))
+            .args(["--size", SIZE, "--frames", "1"])
+            .args(&bad);
+        let out = cmd.output().unwrap();
+        assert!(
+            !out.status.success() && text(&out).contains(named),
+            "{bad:?}: {}",
+            text(&out)
+        );
+    }
+}

@@ -1,9 +1,8 @@
 //! `synth.render`: rendered 360° sequences with ground truth, as numpy arrays.
 
+use dvo360_app::synth::{EffectSwitches, SynthOptions};
 use dvo360_core::lie::Se3;
-use dvo360_synth::render::{
-    Exposure, MotionBlur, MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind,
-};
+use dvo360_synth::render::{MotionKind, SceneKind};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
@@ -45,7 +44,9 @@ impl SynthSequence {
 /// Renders `frames` frames of `scene` along `motion` (the frames `dvo360 synth` writes for the same options).
 #[pyfunction]
 #[pyo3(signature = (
-    *, frames=150, scene="room", motion="easy", size=(512, 256), seed=0, fps=30.0, exposure=false, blur=false
+    *, frames=150, scene="room", motion="easy", size=(512, 256), seed=0, fps=30.0, exposure=false, blur=false,
+    auto_exposure=false, noise=None, vignetting=None, seam=false, nadir=None, jpeg=None, camera_effects=false,
+    static_start=0.0
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn render(
@@ -58,6 +59,14 @@ pub fn render(
     fps: f64,
     exposure: bool,
     blur: bool,
+    auto_exposure: bool,
+    noise: Option<f64>,
+    vignetting: Option<f64>,
+    seam: bool,
+    nadir: Option<f64>,
+    jpeg: Option<u8>,
+    camera_effects: bool,
+    static_start: f64,
 ) -> PyResult<SynthSequence> {
     if frames == 0 {
         return Err(error::value("frames must be at least 1"));
@@ -65,38 +74,65 @@ pub fn render(
     if !(fps.is_finite() && fps > 0.0) {
         return Err(error::value(format!("fps = {fps}: expected a positive number")));
     }
+    if !(static_start.is_finite() && static_start >= 0.0) {
+        return Err(error::value(format!(
+            "static_start = {static_start}: expected seconds ≥ 0"
+        )));
+    }
+    if let Some(q) = jpeg
+        && !(1..=100).contains(&q)
+    {
+        return Err(error::value(format!("jpeg = {q}: expected a quality in 1..=100")));
+    }
+    if exposure && auto_exposure {
+        return Err(error::value("exposure and auto_exposure exclude each other"));
+    }
     let (width, height) = size;
-    let kind: SceneKind = scene.parse().map_err(error::core)?;
+    let scene_kind: SceneKind = scene.parse().map_err(error::core)?;
     let motion_kind: MotionKind = motion.parse().map_err(error::core)?;
-    let settings = RenderSettings {
-        width,
-        height,
-        fps,
-        exposure: exposure.then(Exposure::default),
-        motion_blur: blur.then(MotionBlur::default),
-        seed,
-        ..RenderSettings::default()
+    let switches = EffectSwitches {
+        exposure,
+        auto_exposure,
+        noise,
+        vignetting,
+        seam,
+        nadir,
+        jpeg,
+        camera_effects,
     };
-    let renderer = Renderer::new(settings).map_err(error::core)?;
-    let rendered = py.detach(|| {
-        let scene = Scene::new(kind, seed);
-        let motion = ProceduralMotion::new(&scene, motion_kind, seed);
+    let options = SynthOptions {
+        scene: scene_kind,
+        motion: motion_kind,
+        size,
+        fps,
+        seed,
+        exposure: switches.exposure(),
+        blur,
+        effects: switches.effects(),
+        jpeg: switches.jpeg(),
+        static_start,
+    };
+    let renderer = options.renderer().map_err(error::core)?;
+    let rendered = py.detach(|| -> Result<_, String> {
+        let scene = options.build_scene();
+        let motion = options.build_motion(&scene);
         let mut rgb = Vec::with_capacity(frames * width * height * 3);
         let mut inverse_range = Vec::with_capacity(frames * width * height);
         let mut timestamps = Vec::with_capacity(frames);
         let mut poses = Vec::with_capacity(frames * 7);
         let mut gains = Vec::with_capacity(frames);
         for index in 0..frames {
-            let frame = renderer.render_frame(&scene, &motion, index);
+            let mut frame = renderer.render_frame(&scene, &motion, index);
+            options.compress(&mut frame)?;
             rgb.extend_from_slice(&frame.rgb);
             inverse_range.extend_from_slice(&frame.inverse_range);
             timestamps.push(frame.time);
             poses.extend(Se3::to_array(&frame.world_from_cam));
             gains.push(frame.gain);
         }
-        (rgb, inverse_range, timestamps, poses, gains)
+        Ok((rgb, inverse_range, timestamps, poses, gains))
     });
-    let (rgb, inverse_range, timestamps, poses, gains) = rendered;
+    let (rgb, inverse_range, timestamps, poses, gains) = rendered.map_err(PyRuntimeError::new_err)?;
     let frames_array = PyArray1::from_vec(py, rgb)
         .reshape([frames, height, width, 3])
         .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;

@@ -10,11 +10,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use dvo360_app::synth::{EffectSwitches, SynthOptions};
 use dvo360_core::trajectory::{Trajectory, tum};
 use dvo360_io::{VideoCodec, VideoWriter};
 use dvo360_synth::render::{
-    Exposure, Frame, Motion, MotionBlur, MotionKind, ProceduralMotion, RenderSettings, Renderer,
-    SampledMotion, Scene, SceneKind,
+    Frame, Motion, MotionKind, ProceduralMotion, Renderer, SampledMotion, Scene, SceneKind,
 };
 use serde::Serialize;
 
@@ -26,11 +26,13 @@ const DEFAULT_FRAMES: usize = 150;
 pub struct SynthArgs {
     /// Output folder: frames/NNNNNN.png, inverse_range/NNNNNN.npy, groundtruth.tum, settings.json.
     out: PathBuf,
-    /// Scene: room, street or forest.
+    /// Scene: room, corridor, hall (indoor), street, driving (city driving), forest, field (open
+    /// outdoor) or random (a random procedural world).
     #[arg(long, default_value = "room")]
     scene: String,
-    /// Motion: easy, hard, or a TUM file of world_from_cam poses in the scene's frame (y down, ground at
-    /// y = 0), interpolated at the frame times from its first timestamp on.
+    /// Motion: easy, hard, handheld, helmet, drone, car, spin, stopgo, or a TUM file of world_from_cam
+    /// poses in the scene's frame (y down, ground at y = 0), interpolated at the frame times from its first
+    /// timestamp on.
     #[arg(long, default_value = "easy")]
     motion: String,
     /// Number of frames [default: 150, or as many as the motion file spans at --fps].
@@ -43,11 +45,36 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Let the exposure gain drift smoothly from frame to frame.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "auto_exposure")]
     exposure: bool,
+    /// Auto-exposure swings: the gain hunts over about 0.4–2.5 within 0.4–2 s.
+    #[arg(long)]
+    auto_exposure: bool,
     /// Motion blur: average sub-frame poses over half the frame interval.
     #[arg(long)]
     blur: bool,
+    /// Sensor noise: the read noise's standard deviation in 8-bit levels (plus shot noise).
+    #[arg(long, value_name = "LEVELS")]
+    noise: Option<f64>,
+    /// Vignetting: brightness falls by this fraction towards each lens's edge (0–1).
+    #[arg(long, value_name = "FRACTION")]
+    vignetting: Option<f64>,
+    /// A visible stitching seam between the two lenses (at longitudes ±90°).
+    #[arg(long)]
+    seam: bool,
+    /// The camera's holder at the nadir, a blob of this angular radius in degrees.
+    #[arg(long, value_name = "DEGREES", num_args = 0..=1, default_missing_value = "25")]
+    nadir: Option<f64>,
+    /// Compress every frame as JPEG at this quality (1–100) before it is written.
+    #[arg(long, value_name = "QUALITY", value_parser = clap::value_parser!(u8).range(1..=100))]
+    jpeg: Option<u8>,
+    /// A consumer camera on a holder: noise, vignetting, seam, nadir blob, auto-exposure, JPEG at 85 (each
+    /// can still be set on its own).
+    #[arg(long)]
+    camera_effects: bool,
+    /// Seconds the camera stands still at the start (procedural motions).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    static_start: f64,
     /// Frames per second; frame i is at time i / fps.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
@@ -58,14 +85,14 @@ pub struct SynthArgs {
 
 /// Where the camera's poses come from.
 enum Source {
-    Procedural(ProceduralMotion),
+    Procedural(Box<ProceduralMotion>),
     File { path: PathBuf, motion: SampledMotion },
 }
 
 impl Source {
     fn motion(&self) -> &dyn Motion {
         match self {
-            Self::Procedural(m) => m,
+            Self::Procedural(m) => m.as_ref(),
             Self::File { motion, .. } => motion,
         }
     }
@@ -85,18 +112,16 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
         bail!("--fps must be a positive number, got {}", args.fps);
     }
     let kind: SceneKind = args.scene.parse()?;
-    let settings = RenderSettings {
-        width,
-        height,
-        fps: args.fps,
-        exposure: args.exposure.then(Exposure::default),
-        motion_blur: args.blur.then(MotionBlur::default),
-        seed: args.seed,
-        ..RenderSettings::default()
-    };
-    let renderer = Renderer::new(settings)?;
-    let scene = Scene::new(kind, args.seed);
-    let source = load_motion(&args.motion, &scene, args.seed)?;
+    if !(args.static_start.is_finite() && args.static_start >= 0.0) {
+        bail!(
+            "--static-start must be a number of seconds ≥ 0, got {}",
+            args.static_start
+        );
+    }
+    let options = synth_options(args, kind, (width, height));
+    let renderer = options.renderer()?;
+    let scene = options.build_scene();
+    let source = load_motion(&args.motion, &scene, &options)?;
     let frames = frame_count(args.frames, &source, args.fps)?;
 
     let frames_dir = args.out.join("frames");
@@ -136,7 +161,8 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
                 .map_err(anyhow::Error::from)
         });
         for index in 0..frames {
-            let frame = renderer.render_frame(&scene, source.motion(), index);
+            let mut frame = renderer.render_frame(&scene, source.motion(), index);
+            options.compress(&mut frame).map_err(anyhow::Error::msg)?;
             timestamps.push(frame.time);
             poses.push(frame.world_from_cam);
             if sender.send((index, frame)).is_err() {
@@ -159,7 +185,7 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
     let settings_path = args.out.join("settings.json");
     fs::write(
         &settings_path,
-        settings_json(&renderer, kind, &source, frames, args.seed, args.video.as_deref())?,
+        settings_json(&renderer, &options, &source, frames, args.video.as_deref())?,
     )
     .with_context(|| format!("cannot write {}", settings_path.display()))?;
     let seconds = started.elapsed().as_secs_f64();
@@ -192,9 +218,36 @@ fn parse_size(text: &str) -> Result<(usize, usize)> {
     Ok((w, h))
 }
 
-fn load_motion(text: &str, scene: &Scene, seed: u64) -> Result<Source> {
-    if let Ok(kind) = text.parse::<MotionKind>() {
-        return Ok(Source::Procedural(ProceduralMotion::new(scene, kind, seed)));
+/// The rendering options the arguments name (`--camera-effects` fills in what is not set on its own).
+fn synth_options(args: &SynthArgs, scene: SceneKind, size: (usize, usize)) -> SynthOptions {
+    let switches = EffectSwitches {
+        exposure: args.exposure,
+        auto_exposure: args.auto_exposure,
+        noise: args.noise,
+        vignetting: args.vignetting,
+        seam: args.seam,
+        nadir: args.nadir,
+        jpeg: args.jpeg,
+        camera_effects: args.camera_effects,
+    };
+    SynthOptions {
+        scene,
+        // A motion file gives its own poses; the procedural kind is then unused.
+        motion: args.motion.parse().unwrap_or(MotionKind::Easy),
+        size,
+        fps: args.fps,
+        seed: args.seed,
+        exposure: switches.exposure(),
+        blur: args.blur,
+        effects: switches.effects(),
+        jpeg: switches.jpeg(),
+        static_start: args.static_start,
+    }
+}
+
+fn load_motion(text: &str, scene: &Scene, options: &SynthOptions) -> Result<Source> {
+    if text.parse::<MotionKind>().is_ok() {
+        return Ok(Source::Procedural(Box::new(options.build_motion(scene))));
     }
     let path = PathBuf::from(text);
     let file = File::open(&path).with_context(|| {
@@ -279,8 +332,12 @@ struct Settings {
     height: usize,
     intrinsics: IntrinsicsJson,
     supersampling: String,
+    family: &'static str,
     exposure: Option<ExposureJson>,
     motion_blur: Option<BlurJson>,
+    effects: EffectsJson,
+    jpeg_quality: Option<u8>,
+    static_start_s: f64,
     video: Option<String>,
     pixel_centres: &'static str,
     world_frame: &'static str,
@@ -311,6 +368,34 @@ struct ExposureJson {
     max_period: f64,
 }
 
+/// The camera effects, each `null` when off.
+#[derive(Serialize)]
+struct EffectsJson {
+    noise: Option<NoiseJson>,
+    vignetting: Option<f64>,
+    seam: Option<SeamJson>,
+    nadir: Option<NadirJson>,
+}
+
+#[derive(Serialize)]
+struct NoiseJson {
+    read: f64,
+    shot: f64,
+}
+
+#[derive(Serialize)]
+struct SeamJson {
+    mismatch: f64,
+    band_deg: f64,
+    shift_px: usize,
+}
+
+#[derive(Serialize)]
+struct NadirJson {
+    radius_deg: f64,
+    range: f64,
+}
+
 #[derive(Serialize)]
 struct BlurJson {
     samples: usize,
@@ -319,17 +404,19 @@ struct BlurJson {
 
 fn settings_json(
     renderer: &Renderer,
-    scene: SceneKind,
+    options: &SynthOptions,
     source: &Source,
     frames: usize,
-    seed: u64,
     video: Option<&Path>,
 ) -> Result<String> {
     let s = renderer.settings();
     let k = renderer.intrinsics();
+    let e = s.effects;
+    let seed = options.seed;
     let settings = Settings {
         dvo360: env!("CARGO_PKG_VERSION"),
-        scene: scene.to_string(),
+        scene: options.scene.to_string(),
+        family: options.scene.family(),
         motion: match source {
             Source::Procedural(m) => MotionSource::Kind(m.kind().name()),
             Source::File { path, .. } => MotionSource::File(path.display().to_string()),
@@ -355,11 +442,30 @@ fn settings_json(
             samples: b.samples,
             shutter: b.shutter,
         }),
+        effects: EffectsJson {
+            noise: e.noise.map(|n| NoiseJson {
+                read: n.read,
+                shot: n.shot,
+            }),
+            vignetting: e.vignetting,
+            seam: e.seam.map(|m| SeamJson {
+                mismatch: m.mismatch,
+                band_deg: m.band_deg,
+                shift_px: m.shift_px,
+            }),
+            nadir: e.nadir.map(|n| NadirJson {
+                radius_deg: n.radius_deg,
+                range: n.range,
+            }),
+        },
+        jpeg_quality: options.jpeg,
+        static_start_s: options.static_start,
         video: video.map(|p| p.display().to_string()),
         pixel_centres: "pixel (x, y) samples the bearing of image coordinate (x + 0.5, y + 0.5)",
         world_frame: "x right, y down, z forward; ground plane y = 0",
         poses: "groundtruth.tum: world_from_cam, timestamp tx ty tz qx qy qz qw, timestamp = index / fps",
-        inverse_range: "inverse_range/NNNNNN.npy: float32 (height, width), 1/range in 1/m, 0 for sky",
+        inverse_range: "inverse_range/NNNNNN.npy: float32 (height, width), 1/range in 1/m, 0 for sky; the holder \
+                        at the nadir (effects.nadir) moves with the camera",
     };
     let mut text = serde_json::to_string_pretty(&settings).context("cannot write settings.json")?;
     text.push('\n');

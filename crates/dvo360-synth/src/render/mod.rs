@@ -7,7 +7,8 @@
 //! - Motions ([`Motion`]): [`ProceduralMotion`] walks a scene's loop ([`MotionKind::Easy`] or
 //!   [`MotionKind::Hard`]); [`SampledMotion`] interpolates given poses.
 //! - [`Renderer`]: frames at `time = index / fps`, supersampled, optionally with a drifting exposure gain and
-//!   motion blur, rows in parallel and bit-identical for any number of threads.
+//!   motion blur, rows in parallel and bit-identical for any number of threads; then camera effects
+//!   ([`Effects`]: vignetting, the stitching seam, the holder at the nadir, sensor noise).
 //!
 //! **Pixel convention.** Pixel `(x, y)` (column, row; `0 ≤ x < W`, `0 ≤ y < H`) shows what lies along the
 //! bearing of its *centre* `(x + ½, y + ½)` under [`Intrinsics::equirect`]`(H, W)`, i.e.
@@ -25,6 +26,7 @@
 //! [`Intrinsics::project`]: dvo360_core::camera::Intrinsics::project
 
 mod cull;
+mod effects;
 mod geometry;
 mod layouts;
 mod motion;
@@ -36,6 +38,7 @@ mod texture;
 #[cfg(test)]
 mod tests;
 
+pub use effects::{Effects, Nadir, Noise, Seam};
 pub use motion::{Motion, MotionKind, ProceduralMotion, SampledMotion};
 pub use renderer::{Frame, Renderer};
 pub use scene::{Scene, SceneKind, WalkLoop};
@@ -75,6 +78,19 @@ pub struct Exposure {
     pub min_period: f64,
     /// Longest period of the drift, seconds.
     pub max_period: f64,
+}
+
+impl Exposure {
+    /// Auto-exposure swings: the gain ranges over about 0.4–2.5 with periods of 0.4–2 s, as a camera's
+    /// exposure control hunts between bright and dark views.
+    #[must_use]
+    pub fn swings() -> Self {
+        Self {
+            max_log_gain: 0.9,
+            min_period: 0.4,
+            max_period: 2.0,
+        }
+    }
 }
 
 impl Default for Exposure {
@@ -124,7 +140,9 @@ pub struct RenderSettings {
     pub exposure: Option<Exposure>,
     /// Motion blur; `None` renders each frame at its instant.
     pub motion_blur: Option<MotionBlur>,
-    /// Seed of the exposure drift (scenes and motions have their own).
+    /// Camera effects over each frame (none by default).
+    pub effects: Effects,
+    /// Seed of the exposure drift and the camera effects (scenes and motions have their own).
     pub seed: u64,
 }
 
@@ -138,6 +156,7 @@ impl Default for RenderSettings {
             fps: 30.0,
             exposure: None,
             motion_blur: None,
+            effects: Effects::default(),
             seed: 0,
         }
     }

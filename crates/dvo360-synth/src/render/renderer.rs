@@ -77,6 +77,7 @@ impl Renderer {
                 });
             }
         }
+        settings.effects.check()?;
         let exposure = match settings.exposure {
             Some(e) => exposure_waves(&e, settings.seed)?,
             None => Vec::new(),
@@ -140,14 +141,17 @@ impl Renderer {
             .exp()
     }
 
-    /// Frame `index` of `motion` through `scene`, with the settings' exposure drift and motion blur.
+    /// Frame `index` of `motion` through `scene`, with the settings' exposure drift, motion blur and camera
+    /// effects.
     #[must_use]
     pub fn render_frame(&self, scene: &Scene, motion: &dyn Motion, index: usize) -> Frame {
         let time = self.time(index);
         let pose = motion.world_from_cam(time);
         let gain = self.gain(time);
         let Some(blur) = self.settings.motion_blur else {
-            return self.render_at(scene, &pose, time, gain);
+            let mut frame = self.render_at(scene, &pose, time, gain);
+            self.finish(&mut frame, index);
+            return frame;
         };
         let offsets = self.colour_offsets();
         let n = blur.samples;
@@ -168,10 +172,24 @@ impl Renderer {
             passes.push(self.pass(scene, &pose, Vec::new(), true));
         }
         let (rgb, inverse_range) = sampled(&self.bearings, scene, &passes, gain as f32);
-        self.frame(time, pose, gain, rgb, inverse_range)
+        let mut frame = self.frame(time, pose, gain, rgb, inverse_range);
+        self.finish(&mut frame, index);
+        frame
     }
 
-    /// One frame at `world_from_cam`, without exposure drift or motion blur (gain 1, time 0).
+    /// The camera effects of the settings over frame `index`.
+    fn finish(&self, frame: &mut Frame, index: usize) {
+        let size = (frame.width, frame.height);
+        self.settings.effects.apply(
+            &mut frame.rgb,
+            &mut frame.inverse_range,
+            size,
+            self.settings.seed,
+            index,
+        );
+    }
+
+    /// One frame at `world_from_cam`, without exposure drift, motion blur or camera effects (gain 1, time 0).
     #[must_use]
     pub fn render_pose(&self, scene: &Scene, world_from_cam: &Se3) -> Frame {
         self.render_at(scene, world_from_cam, 0.0, 1.0)

@@ -10,7 +10,8 @@ use nalgebra::{Vector2, Vector3};
 use super::geometry::{Shape, V3};
 use super::texture::{Material, Sky};
 
-/// The procedural scenes.
+/// The procedural scenes, in four families ([`SceneKind::family`]): indoor (room, corridor, hall), driving
+/// (street, driving), open outdoor (forest, field) and random procedural worlds (random).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum SceneKind {
     /// A box room with furniture-like boxes, pillars and lamps.
@@ -19,13 +20,36 @@ pub enum SceneKind {
     Street,
     /// A ground plane with many tree trunks at varied distances, rocks and a tree line around.
     Forest,
+    /// A ring corridor around a building core: narrow (1.9–2.6 m), long, doors and boards on both walls,
+    /// ceiling lights, a little clutter along the walls.
+    Corridor,
+    /// A large hall (up to 40 × 30 m, 6–12 m high): a grid of pillars, stands and crates, beams under the roof.
+    Hall,
+    /// City blocks for a car: a road loop around a block, façades 3–15 m from the lane, cross streets at
+    /// intersections, parked cars at both curbs, poles with signs, lane markings.
+    Driving,
+    /// Open ground (grass, gravel or paving) with a paved path, sparse thin posts, fences, benches and trees,
+    /// hills and a tree line far away under the sky.
+    Field,
+    /// A random world: boxes, cylinders, balls and slabs of random sizes (decimetres to tens of metres) and
+    /// materials, standing or floating, on a ground or inside a hall.
+    Random,
 }
 
 impl SceneKind {
     /// Every scene, in the order of their names in [`SceneKind::NAMES`].
-    pub const ALL: [Self; 3] = [Self::Room, Self::Street, Self::Forest];
+    pub const ALL: [Self; 8] = [
+        Self::Room,
+        Self::Street,
+        Self::Forest,
+        Self::Corridor,
+        Self::Hall,
+        Self::Driving,
+        Self::Field,
+        Self::Random,
+    ];
     /// The accepted names.
-    pub const NAMES: &'static str = "room, street, forest";
+    pub const NAMES: &'static str = "room, street, forest, corridor, hall, driving, field, random";
 
     /// The scene's name.
     #[must_use]
@@ -34,6 +58,22 @@ impl SceneKind {
             Self::Room => "room",
             Self::Street => "street",
             Self::Forest => "forest",
+            Self::Corridor => "corridor",
+            Self::Hall => "hall",
+            Self::Driving => "driving",
+            Self::Field => "field",
+            Self::Random => "random",
+        }
+    }
+
+    /// The family of scenes it belongs to: `indoor`, `driving`, `outdoor` or `procedural`.
+    #[must_use]
+    pub fn family(self) -> &'static str {
+        match self {
+            Self::Room | Self::Corridor | Self::Hall => "indoor",
+            Self::Street | Self::Driving => "driving",
+            Self::Forest | Self::Field => "outdoor",
+            Self::Random => "procedural",
         }
     }
 }
@@ -58,6 +98,9 @@ impl FromStr for SceneKind {
             })
     }
 }
+
+/// [`Scene::max_speed`] of scenes that do not set their own, m/s.
+const DEFAULT_MAX_SPEED: f64 = 15.0;
 
 /// A closed walkway on the ground, a "stadium": two straights parallel to the world `z` axis joined by half
 /// circles. Points at distance `radius` from the segment `x = centre_x`, `z ∈ centre_z ± half_length`.
@@ -168,6 +211,10 @@ pub struct Scene {
     pub(crate) haze: Option<(f32, V3)>,
     walk: WalkLoop,
     camera_height: f64,
+    /// Height above the ground up to which nothing comes within the clearance of the walk loop, metres.
+    pub(crate) headroom: f64,
+    /// Fastest speed the procedural motions take in this scene, m/s.
+    pub(crate) max_speed: f64,
 }
 
 impl Scene {
@@ -203,6 +250,8 @@ impl Scene {
             haze: None,
             walk,
             camera_height,
+            headroom: super::layouts::HEADROOM,
+            max_speed: DEFAULT_MAX_SPEED,
         }
     }
 
@@ -222,6 +271,19 @@ impl Scene {
     #[must_use]
     pub fn camera_height(&self) -> f64 {
         self.camera_height
+    }
+
+    /// Height above the ground up to which the space within the clearance of the walk loop is free, metres:
+    /// how high a flying camera may go.
+    #[must_use]
+    pub fn headroom(&self) -> f64 {
+        self.headroom
+    }
+
+    /// Fastest speed the procedural motions take in this scene, m/s (a car in a room is slowed to it).
+    #[must_use]
+    pub fn max_speed(&self) -> f64 {
+        self.max_speed
     }
 
     /// Number of primitives.

@@ -310,7 +310,12 @@ fn every_scene_has_depth_variety() {
                 .collect();
             ranges.sort_by(f32::total_cmp);
             let (near, far) = (quantile(&ranges, 0.1), quantile(&ranges, 0.9));
-            let spread = if kind == SceneKind::Room { 2.2 } else { 5.0 };
+            // A corridor's walls are all near: only the view along it reaches far.
+            let spread = match kind {
+                SceneKind::Corridor => 1.8,
+                _ if kind.family() == "indoor" => 2.2,
+                _ => 5.0,
+            };
             assert!(
                 far > spread * near,
                 "{kind} seed {seed} frame {index}: ranges p10 {near} p90 {far}"
@@ -331,8 +336,14 @@ fn every_scene_is_textured_at_512x256() {
         let motion = ProceduralMotion::new(&scene, MotionKind::Easy, seed);
         let frame = r.render_frame(&scene, &motion, 15);
         let (flat, mean) = flatness(&frame, 2.0);
+        // Open scenes show more sky and far, hazy surfaces: their mean gradient is lower.
+        let least = if matches!(kind, SceneKind::Driving | SceneKind::Field) {
+            3.0
+        } else {
+            5.0
+        };
         assert!(
-            flat <= 0.15 && mean >= 5.0,
+            flat <= 0.15 && mean >= least,
             "{kind} seed {seed}: {flat:.3} of the surface blocks are flat, mean gradient {mean:.2}"
         );
     }
@@ -591,4 +602,321 @@ fn the_walk_loop_is_continuous_and_closed() {
         assert!(walk.distance(outside.x, outside.y) > 0.099);
     }
     assert!((walk.at(0.0).0 - walk.at(walk.length()).0).norm() < 1e-9);
+}
+
+/// Per-frame angular (rad) and linear (m) steps of a motion at `fps` over `frames` frames.
+fn steps(m: &dyn Motion, fps: f64, frames: usize) -> Vec<(f64, f64)> {
+    let poses: Vec<Se3> = (0..frames).map(|i| m.world_from_cam(i as f64 / fps)).collect();
+    poses
+        .windows(2)
+        .map(|p| {
+            let delta = p[0].rotation.inverse() * p[1].rotation;
+            (delta.angle(), (p[1].translation - p[0].translation).norm())
+        })
+        .collect()
+}
+
+#[test]
+fn scene_names_and_families_round_trip() {
+    for kind in SceneKind::ALL {
+        assert_eq!(kind.name().parse::<SceneKind>().unwrap(), kind);
+        assert!(["indoor", "driving", "outdoor", "procedural"].contains(&kind.family()));
+        assert!(SceneKind::NAMES.contains(kind.name()));
+    }
+    for kind in MotionKind::ALL {
+        assert_eq!(kind.name().parse::<MotionKind>().unwrap(), kind);
+        assert!(MotionKind::NAMES.contains(kind.name()));
+    }
+    assert!("parking".parse::<SceneKind>().is_err());
+}
+
+#[test]
+fn a_car_drives_at_road_speed_facing_along_the_road() {
+    for (kind, seed) in [
+        (SceneKind::Driving, 3),
+        (SceneKind::Street, 4),
+        (SceneKind::Field, 5),
+    ] {
+        let scene = Scene::new(kind, seed);
+        let m = ProceduralMotion::new(&scene, MotionKind::Car, seed);
+        let fps = 10.0;
+        let s = steps(&m, fps, 200);
+        let mean = s.iter().map(|p| p.1).sum::<f64>() / s.len() as f64 * fps;
+        assert!((4.0..=15.0).contains(&mean), "{kind}: mean speed {mean} m/s");
+        // The camera is fixed to the vehicle: the direction of travel in the camera frame barely changes.
+        let dirs: Vec<Vector3<f64>> = (0..199)
+            .map(|i| {
+                let (a, b) = (
+                    m.world_from_cam(i as f64 / fps),
+                    m.world_from_cam((i as f64 + 0.01) / fps),
+                );
+                (a.rotation.inverse() * (b.translation - a.translation)).normalize()
+            })
+            .collect();
+        let worst = dirs.iter().map(|d| d.dot(&dirs[0]).acos()).fold(0.0, f64::max);
+        assert!(
+            worst < 0.2,
+            "{kind}: travel direction in the camera turns by {worst} rad"
+        );
+    }
+    // A room slows a car down to its own limit.
+    let room = Scene::new(SceneKind::Room, 1);
+    let m = ProceduralMotion::new(&room, MotionKind::Car, 1);
+    let fastest = steps(&m, 30.0, 300).iter().map(|p| p.1).fold(0.0, f64::max) * 30.0;
+    assert!(fastest <= 1.4 * room.max_speed(), "{fastest} m/s in a room");
+}
+
+#[test]
+fn spins_turn_up_to_twenty_degrees_a_frame() {
+    for seed in 0..4 {
+        let scene = Scene::new(SceneKind::Room, seed);
+        let m = ProceduralMotion::new(&scene, MotionKind::Spin, seed);
+        let s = steps(&m, 30.0, 600);
+        let fastest = s.iter().map(|p| p.0).fold(0.0, f64::max).to_degrees();
+        let travelled: f64 = s.iter().map(|p| p.1).sum();
+        assert!(
+            (8.0..=20.0).contains(&fastest),
+            "seed {seed}: {fastest}° per frame"
+        );
+        assert!(travelled < 0.6 * 20.0, "seed {seed}: {travelled} m in 20 s");
+    }
+}
+
+#[test]
+fn stop_and_go_stands_still_then_walks() {
+    let scene = Scene::new(SceneKind::Hall, 2);
+    let m = ProceduralMotion::new(&scene, MotionKind::StopGo, 2);
+    let s = steps(&m, 30.0, 900);
+    // Runs of at least 15 frames (0.5 s) below 1 mm per frame, and frames faster than 0.8 m/s.
+    let mut still_runs = 0;
+    let mut run = 0;
+    for p in &s {
+        if p.1 < 1e-3 {
+            run += 1;
+        } else {
+            if run >= 15 {
+                still_runs += 1;
+            }
+            run = 0;
+        }
+    }
+    let fast = s.iter().filter(|p| p.1 * 30.0 > 0.8).count();
+    assert!(
+        still_runs >= 3 && fast > 200,
+        "{still_runs} stops, {fast} fast frames"
+    );
+    assert!(s[0].1 < 1e-9, "stop-and-go starts standing");
+}
+
+#[test]
+fn a_static_start_holds_the_position_then_moves() {
+    let scene = Scene::new(SceneKind::Street, 6);
+    for kind in [MotionKind::Easy, MotionKind::Car, MotionKind::StopGo] {
+        let m = ProceduralMotion::new(&scene, kind, 6).with_static_start(2.0);
+        let start = m.world_from_cam(0.0).translation;
+        for i in 0..=20 {
+            let t = 2.0 * f64::from(i) / 20.0;
+            assert!(
+                (m.world_from_cam(t).translation - start).norm() < 1e-12,
+                "{kind} t {t}"
+            );
+        }
+        assert!(
+            (m.world_from_cam(6.0).translation - start).norm() > 1.0,
+            "{kind} never starts"
+        );
+    }
+    // Without the option nothing changes.
+    let plain = ProceduralMotion::new(&scene, MotionKind::Easy, 6);
+    assert_eq!(plain.clone().with_static_start(0.0), plain);
+}
+
+#[test]
+fn the_stop_and_go_progress_is_the_integral_of_its_gate() {
+    let scene = Scene::new(SceneKind::Room, 3);
+    let m = ProceduralMotion::new(&scene, MotionKind::StopGo, 3);
+    // Midpoint sums at 1 ms against the closed form: the error of the rule is O(dt²) per second.
+    let gate = m.gate.as_ref().unwrap();
+    let mut sum = 0.0;
+    let dt = 1e-3;
+    for k in 0..30_000 {
+        sum += gate.value((f64::from(k) + 0.5) * dt) * dt;
+        if (k + 1) % 5000 == 0 {
+            let t = f64::from(k + 1) * dt;
+            assert!(
+                (gate.integral(t) - sum).abs() < 1e-5,
+                "t {t}: {} against {sum}",
+                gate.integral(t)
+            );
+        }
+    }
+}
+
+#[test]
+fn drones_fly_between_the_camera_height_and_the_headroom() {
+    for (kind, seed) in [
+        (SceneKind::Field, 1),
+        (SceneKind::Driving, 2),
+        (SceneKind::Hall, 3),
+    ] {
+        let scene = Scene::new(kind, seed);
+        let m = ProceduralMotion::new(&scene, MotionKind::Drone, seed);
+        let heights: Vec<f64> = (0..600)
+            .map(|i| -m.world_from_cam(f64::from(i) / 10.0).translation.y)
+            .collect();
+        let (lo, hi) = heights
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &h| (a.min(h), b.max(h)));
+        assert!(
+            lo >= scene.camera_height() - 1e-9 && hi <= scene.headroom() - 0.5 + 1e-9,
+            "{kind}: {lo}..{hi}"
+        );
+        assert!(
+            hi - lo > 0.3 * (scene.headroom() - 0.5 - scene.camera_height()),
+            "{kind}: {lo}..{hi}"
+        );
+    }
+}
+
+fn effect_renderer(effects: Effects) -> Renderer {
+    Renderer::new(RenderSettings {
+        width: 128,
+        height: 64,
+        supersampling: Supersampling::Off,
+        effects,
+        seed: 5,
+        ..RenderSettings::default()
+    })
+    .unwrap()
+}
+
+/// Mean brightness of the pixels whose bearing lies within `band` of the given `|z|` range of the bearing.
+fn mean_where(frame: &Frame, keep: impl Fn(f64, f64) -> bool) -> f64 {
+    let (w, h) = (frame.width, frame.height);
+    let (mut sum, mut n) = (0.0, 0);
+    for y in 0..h {
+        let lat = FRAC_PI_2 - (y as f64 + 0.5) / h as f64 * PI;
+        for x in 0..w {
+            let lon = (x as f64 + 0.5) / w as f64 * 2.0 * PI - PI;
+            if keep(lon, lat) {
+                sum += frame.rgb[3 * (y * w + x)..3 * (y * w + x) + 3]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .sum::<f64>();
+                n += 3;
+            }
+        }
+    }
+    sum / f64::from(n)
+}
+
+#[test]
+fn camera_effects_do_what_they_say() {
+    let scene = Scene::new(SceneKind::Hall, 4);
+    let motion = ProceduralMotion::new(&scene, MotionKind::Easy, 4);
+    let clean = effect_renderer(Effects::default()).render_frame(&scene, &motion, 3);
+    // No effect: exactly the plain frame.
+    assert_eq!(
+        clean,
+        effect_renderer(Effects::default()).render_frame(&scene, &motion, 3)
+    );
+    let ratio =
+        |frame: &Frame, keep: &dyn Fn(f64, f64) -> bool| mean_where(frame, keep) / mean_where(&clean, keep);
+    let centre = |lon: f64, lat: f64| lat.cos() * lon.cos() > 0.95;
+    let edge = |lon: f64, lat: f64| (lat.cos() * lon.cos()).abs() < 0.1;
+
+    let vignetted = effect_renderer(Effects {
+        vignetting: Some(0.5),
+        ..Effects::default()
+    })
+    .render_frame(&scene, &motion, 3);
+    assert!(
+        ratio(&vignetted, &centre) > 0.97,
+        "centre {}",
+        ratio(&vignetted, &centre)
+    );
+    let e = ratio(&vignetted, &edge);
+    assert!((0.45..0.62).contains(&e), "edge {e}");
+
+    let seam = Seam {
+        mismatch: 0.2,
+        band_deg: 2.0,
+        shift_px: 1,
+    };
+    let seamed = effect_renderer(Effects {
+        seam: Some(seam),
+        ..Effects::default()
+    })
+    .render_frame(&scene, &motion, 3);
+    let front = |lon: f64, lat: f64| lat.cos() * lon.cos() > 0.2;
+    let rear = |lon: f64, lat: f64| lat.cos() * lon.cos() < -0.2;
+    assert!(ratio(&seamed, &front) > 0.99 && ratio(&seamed, &front) < 1.01);
+    assert!(
+        (1.15..1.22).contains(&ratio(&seamed, &rear)),
+        "rear {}",
+        ratio(&seamed, &rear)
+    );
+
+    let nadir = Nadir {
+        radius_deg: 20.0,
+        range: 0.5,
+    };
+    let r = effect_renderer(Effects {
+        nadir: Some(nadir),
+        ..Effects::default()
+    });
+    let (a, b) = (
+        r.render_frame(&scene, &motion, 3),
+        r.render_frame(&scene, &motion, 40),
+    );
+    let bottom = 64 * 128 - 128..64 * 128;
+    assert!(
+        a.inverse_range[bottom.clone()]
+            .iter()
+            .all(|&d| (d - 2.0).abs() < 1e-6)
+    );
+    // The holder moves with the camera: the same pixels at another pose.
+    assert_eq!(a.rgb[3 * bottom.start..], b.rgb[3 * bottom.start..]);
+    assert_eq!(
+        a.inverse_range[..64 * 64],
+        clean.inverse_range[..64 * 64],
+        "the upper half is untouched"
+    );
+
+    let noise = Noise { read: 3.0, shot: 0.0 };
+    let r = effect_renderer(Effects {
+        noise: Some(noise),
+        ..Effects::default()
+    });
+    let noisy = r.render_frame(&scene, &motion, 3);
+    assert_eq!(noisy, r.render_frame(&scene, &motion, 3), "deterministic");
+    let diffs: Vec<f64> = noisy
+        .rgb
+        .iter()
+        .zip(&clean.rgb)
+        .filter(|&(_, &c)| (10..245).contains(&c))
+        .map(|(&n, &c)| f64::from(n) - f64::from(c))
+        .collect();
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let std = (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt();
+    // σ of 3 levels plus the rounding to integers (variance 1/12): within 5 % for ~24 000 samples.
+    let expected = (9.0_f64 + 1.0 / 12.0).sqrt();
+    assert!(
+        mean.abs() < 0.1 && (std / expected - 1.0).abs() < 0.05,
+        "mean {mean}, std {std}"
+    );
+    assert_ne!(
+        noisy.rgb,
+        r.render_frame(&scene, &motion, 4).rgb,
+        "each frame its own noise"
+    );
+
+    let bad = Renderer::new(RenderSettings {
+        effects: Effects {
+            vignetting: Some(1.5),
+            ..Effects::default()
+        },
+        ..RenderSettings::default()
+    });
+    assert!(bad.unwrap_err().to_string().contains("vignetting"));
 }

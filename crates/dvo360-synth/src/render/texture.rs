@@ -179,6 +179,16 @@ pub(crate) enum Role {
     Soil,
     Rock,
     Metal,
+    /// Lawn and meadow: fine green dots and blobs.
+    Grass,
+    /// Gravel and sand: fine grey-brown dots.
+    Gravel,
+    /// Paving stones and slabs: tiles and bricks on the ground, coarser than floors.
+    Paving,
+    /// Road markings and painted lines: white or yellow.
+    Marking,
+    /// Sign boards: saturated colours, stripes and plain.
+    Sign,
 }
 
 impl Material {
@@ -210,6 +220,11 @@ impl Material {
             Role::Soil => ((0.06, 0.2), (0.3, 0.6), (0.35, 0.65)),
             Role::Rock => ((0.05, 0.15), (0.0, 0.2), (0.35, 0.7)),
             Role::Metal => ((0.5, 0.7), (0.0, 0.2), (0.3, 0.8)),
+            Role::Grass => ((0.2, 0.33), (0.35, 0.75), (0.25, 0.6)),
+            Role::Gravel => ((0.05, 0.15), (0.05, 0.3), (0.35, 0.7)),
+            Role::Paving => ((0.0, 0.12), (0.05, 0.35), (0.35, 0.75)),
+            Role::Marking => ((0.1, 0.16), (0.0, 0.7), (0.8, 0.95)),
+            Role::Sign => ((0.0, 1.0), (0.6, 0.95), (0.5, 0.95)),
         };
         let mut colour = |dv: f32| {
             let h = rng.random_range(hue.0..=hue.1);
@@ -229,6 +244,11 @@ impl Material {
             Role::Bark => &[Stripes],
             Role::Foliage | Role::Soil | Role::Rock => &[Dots, Blobs],
             Role::Metal => &[Blobs, Stripes, Plain],
+            Role::Grass => &[Dots, Blobs],
+            Role::Gravel => &[Dots],
+            Role::Paving => &[Tiles, Bricks],
+            Role::Marking => &[Plain],
+            Role::Sign => &[Stripes, Plain, Dots],
         };
         let kind = kinds[rng.random_range(0..kinds.len())];
         let mut size = |lo: f32, hi: f32| rng.random_range(lo..=hi);
@@ -266,6 +286,13 @@ impl Material {
                 frequency: size(1.0, 5.0),
                 threshold: size(0.45, 0.6),
             },
+        };
+        // Ground of open scenes spans metres to hundreds of metres: its pattern takes a scale of its own, from
+        // fine grain (a tenth) to coarse slabs (three times), so that scale alone does not tell distance.
+        let pattern = match role {
+            Role::Grass | Role::Gravel => pattern.scaled(size(0.1, 0.6)),
+            Role::Paving => pattern.scaled(size(0.6, 3.0)),
+            _ => pattern,
         };
         // The base noise is the main texture of plain surfaces: give them more of it.
         let noise_frequency = match pattern {
@@ -312,6 +339,45 @@ impl Material {
 }
 
 impl Pattern {
+    /// The pattern with every length multiplied by `k` (frequencies divided by it).
+    fn scaled(self, k: f32) -> Self {
+        match self {
+            Self::Plain => Self::Plain,
+            Self::Bricks {
+                width,
+                height,
+                mortar,
+            } => Self::Bricks {
+                width: width * k,
+                height: height * k,
+                mortar: mortar * k,
+            },
+            Self::Stripes {
+                period,
+                duty,
+                cos,
+                sin,
+            } => Self::Stripes {
+                period: period * k,
+                duty,
+                cos,
+                sin,
+            },
+            Self::Dots { cell, radius } => Self::Dots {
+                cell: cell * k,
+                radius,
+            },
+            Self::Tiles { size, grout } => Self::Tiles {
+                size: size * k,
+                grout: grout * k,
+            },
+            Self::Blobs { frequency, threshold } => Self::Blobs {
+                frequency: frequency / k,
+                threshold,
+            },
+        }
+    }
+
     /// `(accent mask, shade factor)` at `uv`, band-limited by `fp` (metres).
     #[inline]
     fn eval(&self, [u, v]: [f32; 2], fp: f32, seed: u32) -> (f32, f32) {
