@@ -539,3 +539,29 @@ def test_broad_clip_options_are_seeded_and_span_the_world() -> None:
     assert all("nadir" not in d and "camera_effects" not in d for d in many)
     slow = [broad_options(rng, fast_share=0.0)["motion"] for _ in range(100)]
     assert not {"car", "spin", "hard"} & set(slow)
+
+
+def test_the_curriculum_ramps_fast_motion_in_and_old_runs_keep_the_classic_world() -> None:
+    assert loop.curriculum(0.4, 0, 1000) == 0.0
+    assert loop.curriculum(0.4, 250, 1000) == pytest.approx(0.2)
+    assert loop.curriculum(0.4, 900, 1000) == pytest.approx(0.4)
+    args = loop.build_parser().parse_args(["--out", "x"])
+    saved = {k: v for k, v in loop._settings(args).items() if k not in ("world", "fast_share")}
+    # A run saved before the broad world existed continues unchanged; asking for another world is refused.
+    assert loop._settings_changes(saved, loop._settings(args)) == {}
+    broad = loop.build_parser().parse_args(["--out", "x", "--world", "broad"])
+    assert loop._settings_changes(saved, loop._settings(broad)) == {"world": ("classic", "broad")}
+
+
+def test_broad_clips_come_from_the_renderer_with_their_options() -> None:
+    from export.train.data import ClipSource
+
+    source = ClipSource(seed=3, frames=3, size=(64, 32), pool=2, sequence_frames=8, world="broad", fast_share=1.0)
+    clip = source.next()
+    assert clip.images.shape == (3, 3, 32, 64) and clip.inverse_range.shape == (3, 32, 64)
+    assert clip.name.split("/")[1].split("@")[0] in ("hard", "car", "spin")
+    assert torch.isfinite(clip.translation).all()
+    again = ClipSource(seed=3, frames=3, size=(64, 32), pool=2, sequence_frames=8, world="broad", fast_share=1.0)
+    assert again.next().name == clip.name
+    with pytest.raises(ValueError, match="world"):
+        ClipSource(seed=3, frames=3, size=(64, 32), world="moon")
