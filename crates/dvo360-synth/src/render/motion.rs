@@ -122,6 +122,13 @@ impl Wave {
     }
 }
 
+/// Waves of the given amplitudes and angular-frequency ranges, drawn in order.
+fn waves(rng: &mut impl RngExt, spec: &[(f64, (f64, f64))]) -> Vec<Wave> {
+    spec.iter()
+        .map(|&(amplitude, omega)| Wave::random(rng, amplitude, omega))
+        .collect()
+}
+
 fn sum(waves: &[Wave], t: f64) -> f64 {
     waves.iter().map(|w| w.at(t)).sum()
 }
@@ -280,89 +287,42 @@ impl ProceduralMotion {
         let (speed, speed_waves, lateral, vertical, yaw, pitch, roll): (f64, _, _, _, _, _, _) = match kind {
             MotionKind::Easy => (
                 r.random_range(1.0..1.3),
-                vec![
-                    Wave::random(r, 0.1, (0.3, 0.8)),
-                    Wave::random(r, 0.05, (0.8, 1.5)),
-                ],
-                vec![
-                    Wave::random(r, 0.1, (0.2, 0.6)),
-                    Wave::random(r, 0.04, (0.6, 1.2)),
-                ],
-                vec![Wave::random(r, 0.02, step), Wave::random(r, 0.01, (0.3, 0.7))],
-                vec![
-                    Wave::random(r, 0.5, (0.15, 0.35)),
-                    Wave::random(r, 0.2, (0.3, 0.5)),
-                ],
-                vec![Wave::random(r, 0.03, (0.5, 1.5)), Wave::random(r, 0.005, step)],
-                vec![Wave::random(r, 0.03, (0.5, 1.5)), Wave::random(r, 0.005, step)],
+                waves(r, &[(0.1, (0.3, 0.8)), (0.05, (0.8, 1.5))]),
+                waves(r, &[(0.1, (0.2, 0.6)), (0.04, (0.6, 1.2))]),
+                waves(r, &[(0.02, step), (0.01, (0.3, 0.7))]),
+                waves(r, &[(0.5, (0.15, 0.35)), (0.2, (0.3, 0.5))]),
+                waves(r, &[(0.03, (0.5, 1.5)), (0.005, step)]),
+                waves(r, &[(0.03, (0.5, 1.5)), (0.005, step)]),
             ),
             MotionKind::Hard => (
                 r.random_range(1.5..2.0),
-                vec![
-                    Wave::random(r, 0.55, (0.5, 1.5)),
-                    Wave::random(r, 0.3, (1.5, 3.0)),
-                ],
-                vec![Wave::random(r, 0.2, (1.0, 2.0)), Wave::random(r, 0.1, (2.0, 4.0))],
-                vec![
-                    Wave::random(r, 0.08, (2.0, 4.0)),
-                    Wave::random(r, 0.04, (4.0, 7.0)),
-                ],
-                vec![
-                    Wave::random(r, 2.0, (0.8, 1.6)),
-                    Wave::random(r, 0.8, (2.5, 4.0)),
-                    Wave::random(r, 0.3, (6.0, 9.0)),
-                ],
-                vec![
-                    Wave::random(r, 0.35, (1.0, 2.0)),
-                    Wave::random(r, 0.15, (3.0, 5.0)),
-                ],
-                vec![
-                    Wave::random(r, 0.4, (1.0, 2.0)),
-                    Wave::random(r, 0.15, (3.0, 5.0)),
-                ],
+                waves(r, &[(0.55, (0.5, 1.5)), (0.3, (1.5, 3.0))]),
+                waves(r, &[(0.2, (1.0, 2.0)), (0.1, (2.0, 4.0))]),
+                waves(r, &[(0.08, (2.0, 4.0)), (0.04, (4.0, 7.0))]),
+                waves(r, &[(2.0, (0.8, 1.6)), (0.8, (2.5, 4.0)), (0.3, (6.0, 9.0))]),
+                waves(r, &[(0.35, (1.0, 2.0)), (0.15, (3.0, 5.0))]),
+                waves(r, &[(0.4, (1.0, 2.0)), (0.15, (3.0, 5.0))]),
             ),
             MotionKind::Handheld => (
                 r.random_range(0.9..1.4),
-                vec![
-                    Wave::random(r, 0.15, (0.3, 0.8)),
-                    Wave::random(r, 0.05, (0.8, 1.5)),
-                ],
-                vec![
-                    Wave::random(r, 0.12, (0.2, 0.6)),
-                    Wave::random(r, 0.05, (0.6, 1.2)),
-                ],
-                vec![Wave::random(r, 0.025, step), Wave::random(r, 0.01, (0.3, 0.7))],
-                vec![
-                    Wave::random(r, 0.6, (0.15, 0.35)),
-                    Wave::random(r, 0.25, (0.3, 0.6)),
-                    Wave::random(r, 0.02, (15.0, 30.0)),
-                ],
-                vec![
-                    Wave::random(r, 0.06, (0.5, 1.5)),
-                    Wave::random(r, 0.02, (15.0, 30.0)),
-                ],
-                vec![
-                    Wave::random(r, 0.06, (0.5, 1.5)),
-                    Wave::random(r, 0.02, (15.0, 30.0)),
-                ],
+                waves(r, &[(0.15, (0.3, 0.8)), (0.05, (0.8, 1.5))]),
+                waves(r, &[(0.12, (0.2, 0.6)), (0.05, (0.6, 1.2))]),
+                waves(r, &[(0.025, step), (0.01, (0.3, 0.7))]),
+                waves(
+                    r,
+                    &[(0.6, (0.15, 0.35)), (0.25, (0.3, 0.6)), (0.02, (15.0, 30.0))],
+                ),
+                waves(r, &[(0.06, (0.5, 1.5)), (0.02, (15.0, 30.0))]),
+                waves(r, &[(0.06, (0.5, 1.5)), (0.02, (15.0, 30.0))]),
             ),
             MotionKind::Helmet => (
                 r.random_range(1.0..1.5),
-                vec![
-                    Wave::random(r, 0.1, (0.3, 0.8)),
-                    Wave::random(r, 0.05, (0.8, 1.5)),
-                ],
-                vec![
-                    Wave::random(r, 0.1, (0.2, 0.6)),
-                    Wave::random(r, 0.04, (0.6, 1.2)),
-                ],
-                vec![Wave::random(r, 0.03, step), Wave::random(r, 0.01, (0.3, 0.7))],
-                vec![Wave::random(r, 0.8, (0.8, 2.0)), Wave::random(r, 0.3, (2.5, 4.0))],
-                vec![
-                    Wave::random(r, 0.25, (0.8, 2.0)),
-                    Wave::random(r, 0.08, (2.5, 4.0)),
-                ],
-                vec![Wave::random(r, 0.06, (0.5, 1.5)), Wave::random(r, 0.01, step)],
+                waves(r, &[(0.1, (0.3, 0.8)), (0.05, (0.8, 1.5))]),
+                waves(r, &[(0.1, (0.2, 0.6)), (0.04, (0.6, 1.2))]),
+                waves(r, &[(0.03, step), (0.01, (0.3, 0.7))]),
+                waves(r, &[(0.8, (0.8, 2.0)), (0.3, (2.5, 4.0))]),
+                waves(r, &[(0.25, (0.8, 2.0)), (0.08, (2.5, 4.0))]),
+                waves(r, &[(0.06, (0.5, 1.5)), (0.01, step)]),
             ),
             MotionKind::Drone => {
                 // Between the camera height and half a metre under the headroom (at most 15 m).
@@ -372,56 +332,35 @@ impl ProceduralMotion {
                 pitch0 = r.random_range(0.05..0.15);
                 (
                     r.random_range(2.0..6.0),
-                    vec![Wave::random(r, 0.3, (0.1, 0.4))],
-                    vec![
-                        Wave::random(r, 0.3, (0.1, 0.3)),
-                        Wave::random(r, 0.08, (0.3, 0.8)),
-                    ],
-                    vec![
-                        Wave::random(r, 0.75 * climb, (0.1, 0.3)),
-                        Wave::random(r, 0.25 * climb, (0.3, 0.8)),
-                    ],
-                    vec![Wave::random(r, 0.8, (0.1, 0.3)), Wave::random(r, 0.3, (0.3, 0.8))],
-                    vec![Wave::random(r, 0.06, (0.3, 1.0))],
-                    vec![Wave::random(r, 0.08, (0.3, 1.0))],
+                    waves(r, &[(0.3, (0.1, 0.4))]),
+                    waves(r, &[(0.3, (0.1, 0.3)), (0.08, (0.3, 0.8))]),
+                    waves(r, &[(0.75 * climb, (0.1, 0.3)), (0.25 * climb, (0.3, 0.8))]),
+                    waves(r, &[(0.8, (0.1, 0.3)), (0.3, (0.3, 0.8))]),
+                    waves(r, &[(0.06, (0.3, 1.0))]),
+                    waves(r, &[(0.08, (0.3, 1.0))]),
                 )
             }
             MotionKind::Car => {
                 follow_heading = true;
                 (
                     r.random_range(5.0..15.0),
-                    vec![
-                        Wave::random(r, 0.25, (0.05, 0.2)),
-                        Wave::random(r, 0.1, (0.2, 0.5)),
-                    ],
-                    vec![
-                        Wave::random(r, 0.12, (0.05, 0.15)),
-                        Wave::random(r, 0.03, (0.3, 0.8)),
-                    ],
-                    vec![
-                        Wave::random(r, 0.01, (8.0, 15.0)),
-                        Wave::random(r, 0.005, (15.0, 30.0)),
-                    ],
-                    vec![Wave::random(r, 0.02, (0.3, 1.0))],
-                    vec![
-                        Wave::random(r, 0.01, (6.0, 12.0)),
-                        Wave::random(r, 0.01, (0.3, 1.0)),
-                    ],
-                    vec![
-                        Wave::random(r, 0.01, (6.0, 12.0)),
-                        Wave::random(r, 0.015, (0.3, 1.0)),
-                    ],
+                    waves(r, &[(0.25, (0.05, 0.2)), (0.1, (0.2, 0.5))]),
+                    waves(r, &[(0.12, (0.05, 0.15)), (0.03, (0.3, 0.8))]),
+                    waves(r, &[(0.01, (8.0, 15.0)), (0.005, (15.0, 30.0))]),
+                    waves(r, &[(0.02, (0.3, 1.0))]),
+                    waves(r, &[(0.01, (6.0, 12.0)), (0.01, (0.3, 1.0))]),
+                    waves(r, &[(0.01, (6.0, 12.0)), (0.015, (0.3, 1.0))]),
                 )
             }
             MotionKind::Spin => {
                 let waves = (
                     r.random_range(0.2..0.5),
-                    vec![Wave::random(r, 0.1, (0.3, 0.8))],
-                    vec![Wave::random(r, 0.05, (0.2, 0.6))],
-                    vec![Wave::random(r, 0.01, step)],
-                    vec![Wave::random(r, 0.1, (0.2, 0.5))],
-                    vec![Wave::random(r, 0.1, (0.5, 1.0))],
-                    vec![Wave::random(r, 0.1, (0.5, 1.0))],
+                    waves(r, &[(0.1, (0.3, 0.8))]),
+                    waves(r, &[(0.05, (0.2, 0.6))]),
+                    waves(r, &[(0.01, step)]),
+                    waves(r, &[(0.1, (0.2, 0.5))]),
+                    waves(r, &[(0.1, (0.5, 1.0))]),
+                    waves(r, &[(0.1, (0.5, 1.0))]),
                 );
                 spins = Spins::random(r, 9.5);
                 waves
@@ -443,17 +382,11 @@ impl ProceduralMotion {
                 (
                     r.random_range(1.0..1.5),
                     Vec::new(),
-                    vec![
-                        Wave::random(r, 0.1, (0.2, 0.6)),
-                        Wave::random(r, 0.04, (0.6, 1.2)),
-                    ],
-                    vec![Wave::random(r, 0.02, step), Wave::random(r, 0.01, (0.3, 0.7))],
-                    vec![
-                        Wave::random(r, 0.5, (0.15, 0.35)),
-                        Wave::random(r, 0.2, (0.3, 0.5)),
-                    ],
-                    vec![Wave::random(r, 0.03, (0.5, 1.5)), Wave::random(r, 0.005, step)],
-                    vec![Wave::random(r, 0.03, (0.5, 1.5)), Wave::random(r, 0.005, step)],
+                    waves(r, &[(0.1, (0.2, 0.6)), (0.04, (0.6, 1.2))]),
+                    waves(r, &[(0.02, step), (0.01, (0.3, 0.7))]),
+                    waves(r, &[(0.5, (0.15, 0.35)), (0.2, (0.3, 0.5))]),
+                    waves(r, &[(0.03, (0.5, 1.5)), (0.005, step)]),
+                    waves(r, &[(0.03, (0.5, 1.5)), (0.005, step)]),
                 )
             }
         };

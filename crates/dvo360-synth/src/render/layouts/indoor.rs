@@ -81,10 +81,7 @@ pub(super) fn room(rng: &mut StdRng) -> Scene {
             b.range(-half_z + 0.5 * d, half_z - 0.5 * d),
         );
         let top = b.range(0.4, 2.2);
-        let (x0, x1, z0, z1) = (x - 0.5 * w, x + 0.5 * w, z - 0.5 * d, z + 0.5 * d);
-        b.scene.walk().clears_rect(x0, x1, z0, z1, CLEARANCE)
-            && taken.claim(x0, x1, z0, z1, 0.1)
-            && b.block(x0, x1, z0, z1, 0.0, top, Role::Furniture)
+        b.furniture(&mut taken, x, z, w, d, top, 0.1)
     });
     // Round tables: a top on a pedestal.
     b.scatter(3, |b| {
@@ -94,10 +91,7 @@ pub(super) fn room(rng: &mut StdRng) -> Scene {
             b.range(0.35, 0.7),
         );
         let top = b.range(0.7, 1.0);
-        b.scene.walk().clears_disc(x, z, r, CLEARANCE)
-            && taken.claim(x - r, x + r, z - r, z + r, 0.1)
-            && b.pillar(x, z, r, top - 0.05, top, Role::Furniture)
-            && b.pillar(x, z, 0.06, 0.0, top - 0.05, Role::Metal)
+        b.table(&mut taken, x, z, r, top, 0.1)
     });
     // Pillars floor to ceiling, one of them inside the loop when it is wide enough.
     let inner = walk.radius - CLEARANCE;
@@ -264,10 +258,7 @@ pub(super) fn hall(rng: &mut StdRng) -> Scene {
             b.range(-half_z + 0.5 * d, half_z - 0.5 * d),
         );
         let top = b.log_range(0.5, 4.0);
-        let (x0, x1, z0, z1) = (x - 0.5 * w, x + 0.5 * w, z - 0.5 * d, z + 0.5 * d);
-        b.scene.walk().clears_rect(x0, x1, z0, z1, CLEARANCE)
-            && taken.claim(x0, x1, z0, z1, 0.3)
-            && b.block(x0, x1, z0, z1, 0.0, top, Role::Furniture)
+        b.furniture(&mut taken, x, z, w, d, top, 0.3)
     });
     // Round tables and hanging lamps.
     b.scatter(8, |b| {
@@ -277,10 +268,7 @@ pub(super) fn hall(rng: &mut StdRng) -> Scene {
             b.range(0.4, 0.8),
         );
         let top = b.range(0.7, 1.1);
-        b.scene.walk().clears_disc(x, z, r, CLEARANCE)
-            && taken.claim(x - r, x + r, z - r, z + r, 0.3)
-            && b.pillar(x, z, r, top - 0.05, top, Role::Furniture)
-            && b.pillar(x, z, 0.06, 0.0, top - 0.05, Role::Metal)
+        b.table(&mut taken, x, z, r, top, 0.3)
     });
     b.scatter(10, |b| {
         let (x, z, r) = (

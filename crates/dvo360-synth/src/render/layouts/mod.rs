@@ -14,7 +14,7 @@ use rand::rngs::StdRng;
 
 use super::geometry::{Shape, V3};
 use super::scene::{Scene, SceneKind};
-use super::texture::{Material, Role};
+use super::texture::{Material, Role, Sky};
 
 /// Horizontal distance every low obstacle keeps from the walk loop, metres.
 pub(crate) const CLEARANCE: f64 = 0.9;
@@ -119,6 +119,42 @@ impl Builder<'_> {
         let (w, t) = (self.range(0.4, 0.9), self.range(0.3, 0.7));
         let board = self.block(x - 0.5 * w, x + 0.5 * w, z - 0.03, z + 0.03, h - t, h, Role::Sign);
         board && self.pillar(x, z, r, 0.0, h - t, Role::Metal)
+    }
+
+    /// A random sky over the scene, with far surfaces fading into its horizon colour over `haze` metres.
+    fn open_sky(&mut self, haze: f32) {
+        let sky = Sky::random(self.rng);
+        self.scene.haze = Some((haze, sky.colour(V3::new(1.0, -0.03, 0.0).normalize(), 0.0)));
+        self.scene.sky = Some(sky);
+    }
+
+    /// A box standing on the floor, footprint `w × d` centred at `(x, z)`, up to height `top`, if it clears
+    /// the walk loop and keeps `gap` from the furniture in `taken`.
+    #[allow(clippy::too_many_arguments)]
+    fn furniture(
+        &mut self,
+        taken: &mut Footprints,
+        x: f64,
+        z: f64,
+        w: f64,
+        d: f64,
+        top: f64,
+        gap: f64,
+    ) -> bool {
+        let (x0, x1, z0, z1) = (x - 0.5 * w, x + 0.5 * w, z - 0.5 * d, z + 0.5 * d);
+        self.scene.walk().clears_rect(x0, x1, z0, z1, CLEARANCE)
+            && taken.claim(x0, x1, z0, z1, gap)
+            && self.block(x0, x1, z0, z1, 0.0, top, Role::Furniture)
+    }
+
+    /// A round table of radius `r` at height `top` on a thin pedestal, with the checks of
+    /// [`Builder::furniture`].
+    #[allow(clippy::too_many_arguments)]
+    fn table(&mut self, taken: &mut Footprints, x: f64, z: f64, r: f64, top: f64, gap: f64) -> bool {
+        self.scene.walk().clears_disc(x, z, r, CLEARANCE)
+            && taken.claim(x - r, x + r, z - r, z + r, gap)
+            && self.pillar(x, z, r, top - 0.05, top, Role::Furniture)
+            && self.pillar(x, z, 0.06, 0.0, top - 0.05, Role::Metal)
     }
 
     /// A random size between `lo` and `hi`, uniform in its logarithm (as many small as large).

@@ -4,9 +4,9 @@ use rand::RngExt;
 use rand::rngs::StdRng;
 
 use super::{Builder, CLEARANCE, Footprints};
-use crate::render::geometry::{Shape, V3};
+use crate::render::geometry::Shape;
 use crate::render::scene::{Scene, SceneKind, WalkLoop};
-use crate::render::texture::{Role, Sky};
+use crate::render::texture::Role;
 
 pub(super) fn street(rng: &mut StdRng) -> Scene {
     let walk = WalkLoop {
@@ -19,9 +19,7 @@ pub(super) fn street(rng: &mut StdRng) -> Scene {
         scene: Scene::with_parts(Some(SceneKind::Street), walk, 1.6),
         rng,
     };
-    let sky = Sky::random(b.rng);
-    b.scene.haze = Some((300.0, sky.colour(V3::new(1.0, -0.03, 0.0).normalize(), 0.0)));
-    b.scene.sky = Some(sky);
+    b.open_sky(300.0);
     b.add(Shape::Ground { level: 0.0 }, Role::Road);
     let facade = walk.radius + b.range(2.5, 3.5);
     let reach = walk.half_length + 30.0;
@@ -130,9 +128,7 @@ pub(super) fn forest(rng: &mut StdRng) -> Scene {
         rng,
     };
     b.scene.max_speed = 8.0;
-    let sky = Sky::random(b.rng);
-    b.scene.haze = Some((90.0, sky.colour(V3::new(1.0, -0.03, 0.0).normalize(), 0.0)));
-    b.scene.sky = Some(sky);
+    b.open_sky(90.0);
     b.add(Shape::Ground { level: 0.0 }, Role::Soil);
     let edge = b.range(28.0, 36.0);
     let canopy = b.range(12.0, 20.0);
@@ -213,9 +209,7 @@ pub(super) fn driving(rng: &mut StdRng) -> Scene {
     };
     // Nothing overhangs the road below the roofs: a flying camera may rise to the lowest of them.
     b.scene.headroom = 8.0;
-    let sky = Sky::random(b.rng);
-    b.scene.haze = Some((400.0, sky.colour(V3::new(1.0, -0.03, 0.0).normalize(), 0.0)));
-    b.scene.sky = Some(sky);
+    b.open_sky(400.0);
     b.add(Shape::Ground { level: 0.0 }, Role::Road);
     let (r, l) = (walk.radius, walk.half_length);
     // Half the road's width on either side of the lane; sidewalks beyond; façades behind the sidewalks.
@@ -403,9 +397,7 @@ pub(super) fn field(rng: &mut StdRng) -> Scene {
         rng,
     };
     b.scene.headroom = 12.0;
-    let sky = Sky::random(b.rng);
-    b.scene.haze = Some((700.0, sky.colour(V3::new(1.0, -0.03, 0.0).normalize(), 0.0)));
-    b.scene.sky = Some(sky);
+    b.open_sky(700.0);
     let ground = [Role::Grass, Role::Gravel, Role::Paving][b.rng.random_range(0..3)];
     b.add(Shape::Ground { level: 0.0 }, ground);
     let (r, l) = (walk.radius, walk.half_length);

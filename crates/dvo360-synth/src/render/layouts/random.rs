@@ -7,7 +7,7 @@ use rand::rngs::StdRng;
 use super::{Builder, CLEARANCE};
 use crate::render::geometry::{Shape, V3};
 use crate::render::scene::{Scene, SceneKind, WalkLoop};
-use crate::render::texture::{Role, Sky};
+use crate::render::texture::Role;
 
 /// Every role a random primitive may take.
 const ROLES: [Role; 16] = [
@@ -61,10 +61,8 @@ pub(super) fn world(rng: &mut StdRng) -> Scene {
         );
         b.scene.max_speed = 5.0;
     } else {
-        let sky = Sky::random(b.rng);
         let haze = b.log_range(60.0, 800.0) as f32;
-        b.scene.haze = Some((haze, sky.colour(V3::new(1.0, -0.03, 0.0).normalize(), 0.0)));
-        b.scene.sky = Some(sky);
+        b.open_sky(haze);
     }
     let count = b.rng.random_range(20..120);
     b.scatter(count, |b| {
