@@ -353,3 +353,18 @@ def test_the_broader_world_and_the_camera_effects_render() -> None:
         synth.render(frames=1, vignetting=2.0)
     with pytest.raises(ValueError, match="static_start"):
         synth.render(frames=1, static_start=-1.0)
+
+
+def test_track_caps_the_working_size_like_the_cli(tmp_path: Path) -> None:
+    from PIL import Image
+
+    seq = synth.render(frames=3, size=(128, 64), seed=2)
+    for i, frame in enumerate(seq.frames):
+        Image.fromarray(frame).save(tmp_path / f"{i:06d}.png")
+    classic = Path(__file__).resolve().parents[2] / "models" / "classic"
+    whole = dvo360_rs.track(tmp_path, model=classic, config="fast", ba="cpu", max_size=None)
+    assert len(whole) == 3
+    # A cap below 16 pixels leaves nothing after the crop to multiples of 16: the cap is applied.
+    with pytest.raises(ValueError, match="16"):
+        dvo360_rs.track(tmp_path, model=classic, config="fast", ba="cpu", max_size=(8, 4))
+    assert len(dvo360_rs.track(tmp_path, model=classic, config="fast", ba="cpu", size=(64, 32))) == 3

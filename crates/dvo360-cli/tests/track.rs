@@ -415,3 +415,45 @@ fn ctrl_c_writes_the_trajectory_so_far() {
         partial.len()
     );
 }
+
+#[test]
+fn the_working_size_is_capped_stated_and_overridable() {
+    let out = scratch("max-size");
+    let big = out.join("big");
+    assert!(
+        run(dvo360().arg("synth").arg(&big).args([
+            "--scene", "room", "--frames", "3", "--seed", "2", "--size", "1024x512"
+        ]))
+        .status
+        .success()
+    );
+    let track = |extra: &[&str]| {
+        run(dvo360()
+            .arg("track")
+            .arg(big.join("frames"))
+            .args(["--config", "fast", "--ba", "cpu"])
+            .arg("--model")
+            .arg(classic())
+            .arg("--out")
+            .arg(out.join("est.tum"))
+            .args(extra))
+    };
+    // Images keep their size within the default cap (1024x512); a smaller cap shrinks them; --size wins.
+    for (extra, size) in [
+        (vec![], "1024x512"),
+        (vec!["--max-size", "512x256"], "512x256"),
+        (vec!["--max-size", "none"], "1024x512"),
+        (vec!["--max-size", "512x256", "--size", "256x128"], "256x128"),
+    ] {
+        let output = track(&extra);
+        assert!(output.status.success(), "{extra:?}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            stderr.contains(&format!("working size {size}")),
+            "{extra:?}: {stderr}"
+        );
+    }
+    let output = track(&["--max-size", "huge"]);
+    assert!(!output.status.success());
+    assert!(String::from_utf8_lossy(&output.stderr).contains("--max-size"));
+}

@@ -38,7 +38,7 @@ pub use error::{Error, Result};
 pub use frame::Frame;
 pub use images::{IMAGE_EXTENSIONS, ImageSequence};
 pub use natural::natural_cmp;
-pub use options::{Size, SourceOptions, WorkingSize};
+pub use options::{DEFAULT_MAX_SIZE, Size, SourceOptions, WorkingSize};
 pub use resample::crop_to_16;
 pub use shape::{delivered_size, working_size};
 pub use source::{FrameSource, InputKind, Source, open};

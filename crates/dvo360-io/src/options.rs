@@ -18,6 +18,26 @@ pub enum WorkingSize {
     Scale(f64),
     /// Resize to exactly this size, whatever the input's aspect.
     Exact(Size),
+    /// The reference's size, shrunk by one factor for both sides to fit within this size (never enlarged):
+    /// what `dvo360 track` does by default, with [`DEFAULT_MAX_SIZE`].
+    Capped(Size),
+}
+
+/// The largest working size `dvo360 track` and `dvo360_rs.track` use unless told otherwise: the speed and
+/// accuracy of the default model are measured up to it (benches/README.md), and larger inputs mostly cost time.
+pub const DEFAULT_MAX_SIZE: Size = Size::new(1024, 512);
+
+impl WorkingSize {
+    /// The working size a front end's options name: `exact` (`--size`) wins; else the reference's size capped
+    /// at `max` (`--max-size`), or uncapped without one.
+    #[must_use]
+    pub fn choose(exact: Option<Size>, max: Option<Size>) -> Self {
+        match (exact, max) {
+            (Some(size), _) => Self::Exact(size),
+            (None, Some(max)) => Self::Capped(max),
+            (None, None) => Self::Reference,
+        }
+    }
 }
 
 /// A width and a height in pixels, written `WxH` (`1920x960`).

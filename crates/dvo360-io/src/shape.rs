@@ -26,6 +26,19 @@ pub fn working_size(native: Size, size: WorkingSize, from_video: bool) -> Size {
         WorkingSize::Reference | WorkingSize::Native => native,
         WorkingSize::Scale(s) => scaled(s),
         WorkingSize::Exact(exact) => exact,
+        WorkingSize::Capped(max) => {
+            let base = working_size(native, WorkingSize::Reference, from_video);
+            let fit = (max.width as f64 / base.width.max(1) as f64)
+                .min(max.height as f64 / base.height.max(1) as f64);
+            if fit < 1.0 {
+                Size::new(
+                    (base.width as f64 * fit).round() as usize,
+                    (base.height as f64 * fit).round() as usize,
+                )
+            } else {
+                base
+            }
+        }
     }
 }
 
@@ -128,6 +141,46 @@ mod tests {
             delivered_size(native, WorkingSize::Exact(Size::new(256, 128)), true),
             Size::new(256, 128)
         );
+    }
+
+    #[test]
+    fn a_cap_shrinks_large_inputs_to_fit_and_keeps_small_ones() {
+        let cap = WorkingSize::Capped(crate::DEFAULT_MAX_SIZE);
+        // A 5.7K camera's video: halved to 2880x1440, then shrunk to 1024x512.
+        assert_eq!(
+            working_size(Size::new(5760, 2880), cap, true),
+            Size::new(1024, 512)
+        );
+        assert_eq!(
+            working_size(Size::new(3840, 1920), cap, false),
+            Size::new(1024, 512)
+        );
+        // Within the cap: the reference's size.
+        assert_eq!(working_size(Size::new(1920, 960), cap, true), Size::new(960, 480));
+        assert_eq!(working_size(Size::new(512, 256), cap, false), Size::new(512, 256));
+        // Another aspect fits by its larger side, one factor for both.
+        assert_eq!(
+            working_size(
+                Size::new(3000, 1000),
+                WorkingSize::Capped(Size::new(1024, 512)),
+                false
+            ),
+            Size::new(1024, 341)
+        );
+        assert_eq!(
+            delivered_size(
+                Size::new(3000, 1000),
+                WorkingSize::Capped(Size::new(1024, 512)),
+                false
+            ),
+            Size::new(1024, 336)
+        );
+        assert_eq!(WorkingSize::choose(None, None), WorkingSize::Reference);
+        assert_eq!(
+            WorkingSize::choose(Some(Size::new(64, 32)), Some(crate::DEFAULT_MAX_SIZE)),
+            WorkingSize::Exact(Size::new(64, 32))
+        );
+        assert_eq!(WorkingSize::choose(None, Some(crate::DEFAULT_MAX_SIZE)), cap);
     }
 
     #[test]

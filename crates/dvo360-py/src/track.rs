@@ -9,7 +9,7 @@ use dvo360_app::{AnyTracker, DEFAULT_CONFIG, Run, RunStats};
 use dvo360_core::net::FrameRgb;
 use dvo360_core::track::{FrameOutcome, TrackConfig, TrackStats};
 use dvo360_core::trajectory::{Trajectory, tum};
-use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
+use dvo360_io::{DEFAULT_MAX_SIZE, FrameSource, Size, SourceOptions, WorkingSize};
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::{PyOSError, PyRuntimeError};
 use pyo3::prelude::*;
@@ -136,16 +136,18 @@ fn parse_size(size: &Bound<'_, PyAny>) -> PyResult<Size> {
 /// Tracks a video file, a folder of images or a `.txt` list of images and returns a pose for every frame.
 ///
 /// `config` is a preset name (`"default"`, `"fast"`) or a TOML file; the default is the preset `"default"`,
-/// as for `dvo360 track`. `overrides` then sets single fields. With `ba="auto"` and no hardware GPU the
+/// as for `dvo360 track`. `overrides` then sets single fields. Frames are resized to `size` if given, else to
+/// the reference's size (videos halved) shrunk to fit `max_size` (`None`: no limit), as `dvo360 track` does. With `ba="auto"` and no hardware GPU the
 /// bundle adjustment runs on the CPU and a `RuntimeWarning` says so.
 #[pyfunction]
 #[pyo3(signature = (
-    path, *, model=None, config=PathBuf::from(DEFAULT_CONFIG), overrides=None, size=None, ba="auto",
-    provider="auto", threads=0, fps=30.0, allow_aspect=false
+    path, *, model=None, config=PathBuf::from(DEFAULT_CONFIG), overrides=None, size=None,
+    max_size=Some((DEFAULT_MAX_SIZE.width, DEFAULT_MAX_SIZE.height)), ba="auto", provider="auto", threads=0,
+    fps=30.0, allow_aspect=false
 ))]
 #[pyo3(
-    text_signature = "(path, *, model=None, config='default', overrides=None, size=None, ba='auto', \
-                         provider='auto', threads=0, fps=30.0, allow_aspect=False)"
+    text_signature = "(path, *, model=None, config='default', overrides=None, size=None, max_size=(1024, 512), \
+                         ba='auto', provider='auto', threads=0, fps=30.0, allow_aspect=False)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn track(
@@ -155,6 +157,7 @@ pub fn track(
     config: PathBuf,
     overrides: Option<&Bound<'_, PyDict>>,
     size: Option<&Bound<'_, PyAny>>,
+    max_size: Option<(usize, usize)>,
     ba: &str,
     provider: &str,
     threads: usize,
@@ -165,10 +168,10 @@ pub fn track(
     let ba = parse_ba(ba)?;
     let choice = ModelChoice::new(py, model, provider, threads)?;
     let options = SourceOptions {
-        size: size
-            .map(parse_size)
-            .transpose()?
-            .map_or(WorkingSize::Reference, WorkingSize::Exact),
+        size: WorkingSize::choose(
+            size.map(parse_size).transpose()?,
+            max_size.map(|(w, h)| Size::new(w, h)),
+        ),
         allow_aspect,
         fps,
         ..SourceOptions::default()

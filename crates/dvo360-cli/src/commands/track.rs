@@ -39,9 +39,14 @@ pub struct TrackArgs {
     /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
     #[arg(long = "set", value_name = "FIELD=VALUE")]
     overrides: Vec<String>,
-    /// Resize frames to WIDTHxHEIGHT before cropping to multiples of 16 [default: videos halved, images kept].
+    /// Resize frames to WIDTHxHEIGHT before cropping to multiples of 16 [default: videos halved, images kept,
+    /// both shrunk to fit --max-size].
     #[arg(long, value_name = "WxH")]
     size: Option<Size>,
+    /// Largest working size when --size is not given: larger inputs are shrunk (area filter) to fit; `none`
+    /// keeps the reference's size (videos halved, images kept).
+    #[arg(long, value_name = "WxH|none", default_value = "1024x512", value_parser = parse_max_size)]
+    max_size: MaxSize,
     /// Accept frames that are not 2:1.
     #[arg(long)]
     allow_aspect: bool,
@@ -105,6 +110,19 @@ impl From<BaBackend> for BaChoice {
     }
 }
 
+/// `--max-size`: a size, or none.
+#[derive(Clone, Copy, Debug)]
+struct MaxSize(Option<Size>);
+
+fn parse_max_size(text: &str) -> std::result::Result<MaxSize, String> {
+    if text.eq_ignore_ascii_case("none") {
+        return Ok(MaxSize(None));
+    }
+    text.parse::<Size>()
+        .map(|s| MaxSize(Some(s)))
+        .map_err(|e| e.to_string())
+}
+
 /// Tracks the input and writes the outputs.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let config = load_config(&args.config, &args.overrides)?;
@@ -121,7 +139,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         .with_context(|| format!("loading the model in {}", model_dir.display()))?;
     let reference = args.gt.as_deref().map(crate::commands::eval::load).transpose()?;
     let options = SourceOptions {
-        size: args.size.map_or(WorkingSize::Reference, WorkingSize::Exact),
+        size: WorkingSize::choose(args.size, args.max_size.0),
         allow_aspect: args.allow_aspect,
         fps: args.fps,
         convert_images: args.convert_images,
@@ -195,6 +213,14 @@ impl Run<'_> {
                 Err(error) => break Ending::Failed(error.into()),
             };
             read_time += t.elapsed();
+            if tracker.frames() == 0 && !self.args.quiet {
+                eprintln!(
+                    "dvo360: working size {}x{} ({})",
+                    frame.width,
+                    frame.height,
+                    self.size_origin()
+                );
+            }
             if let Err(error) = tracker.push(dvo360_app::frame_rgb(&frame), frame.timestamp_secs) {
                 let input = self.args.input.display().to_string();
                 break Ending::Failed(
@@ -249,6 +275,17 @@ impl Run<'_> {
                 ExitCode::from(EXIT_PARTIAL)
             }
         })
+    }
+
+    /// Where the working size comes from, for the line that states it.
+    fn size_origin(&self) -> String {
+        match (self.args.size, self.args.max_size.0) {
+            (Some(_), _) => "--size".to_owned(),
+            (None, Some(max)) => {
+                format!("the input's, videos halved, at most {max}: --size WxH or --max-size WxH|none")
+            }
+            (None, None) => "the input's, videos halved: --size WxH to change".to_owned(),
+        }
     }
 
     fn write_outputs(&self, stats: &RunStats, result: &TrackResult) -> Result<Option<Evaluation>> {

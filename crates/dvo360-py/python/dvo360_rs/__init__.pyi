@@ -38,6 +38,7 @@ def track(
     config: _Path = "default",
     overrides: Mapping[str, _Override] | None = None,
     size: str | tuple[int, int] | None = None,
+    max_size: tuple[int, int] | None = (1024, 512),
     ba: Literal["auto", "cpu", "gpu"] = "auto",
     provider: Literal["auto", "cpu", "cuda"] = "auto",
     threads: int = 0,
