@@ -6,7 +6,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .encoder import IMAP_DIM, DasFeat
+from .arch import REFERENCE, architecture
+from .encoder import IMAP_DIM, DasFeat, SharedFeat
 from .update import Update
 
 DROPPED_KEY = "update.lmbda"  # a training-only parameter the reference drops before loading
@@ -17,13 +18,20 @@ class VONet(nn.Module):
     """Module tree with the reference's names: ``patchify.{fnet,inet}.*`` and ``update.*`` (94 tensors).
 
     ``dim`` is the width of the context features and of the update operator (the reference's 384); the
-    matching features keep 128 channels.
+    matching features keep 128 channels. ``arch`` names the architecture (``arch.ARCHITECTURES``): the
+    reference's ``das`` has exactly the reference's module tree; the others a ``SharedFeat`` encoder with the
+    architecture's matching width and an update with its number of gated residual layers.
     """
 
-    def __init__(self, dim: int = IMAP_DIM):
+    def __init__(self, dim: int = IMAP_DIM, arch: str = REFERENCE):
         super().__init__()
-        self.patchify = DasFeat(imap_dim=dim)
-        self.update = Update(dim)
+        spec = architecture(arch)
+        self.arch = arch
+        if arch == REFERENCE:
+            self.patchify = DasFeat(imap_dim=dim)
+        else:
+            self.patchify = SharedFeat(spec, spec.fmap_dim, dim)
+        self.update = Update(dim, spec.update_layers)
 
 
 class CheckpointError(ValueError):

@@ -27,3 +27,20 @@ class _GatherStem(torch.autograd.Function):
 def gather_stem(image: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """``out[n, ch, t, a, b] = image[n, ch].flat[index[t, a, b]]``: the stem samples, ``(N, 3, 49, h1, w1)``."""
     return _GatherStem.apply(image, index)
+
+
+class _GatherPixels(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, pixels: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        return pixels[:, index.long()]
+
+    @staticmethod
+    def symbolic(g, pixels, index):
+        return g.op("Gather", pixels, index, axis_i=1)
+
+
+def gather_pixels(pixels: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``out[n, ..., ch] = pixels[n, index[...], ch]`` for pixel rows ``(N, H*W, C)``: one ``Gather`` on the
+    ``int32`` index in ONNX. Gathering whole pixels (``C`` values per index) rather than single values, as
+    ``gather_stem`` does, is about twice as fast in onnxruntime. The pixels take no gradient (they are the image)."""
+    return _GatherPixels.apply(pixels, index)

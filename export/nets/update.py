@@ -65,9 +65,12 @@ class GradientClip(nn.Module):
 
 
 class Update(nn.Module):
-    """``(net, inp, corr, ix, jx, ix_mask, jx_mask, kk_*, ij_*) -> (net', delta, weight)`` over E edges."""
+    """``(net, inp, corr, ix, jx, ix_mask, jx_mask, kk_*, ij_*) -> (net', delta, weight)`` over E edges.
 
-    def __init__(self, dim: int = DIM):
+    ``layers`` is the number of gated residual layers at the end (the reference's 2).
+    """
+
+    def __init__(self, dim: int = DIM, layers: int = 2):
         super().__init__()
         self.corr = nn.Sequential(
             nn.Linear(CORR_DIM, dim),
@@ -83,10 +86,7 @@ class Update(nn.Module):
         self.agg_kk = SoftAgg(dim)
         self.agg_ij = SoftAgg(dim)
         self.gru = nn.Sequential(
-            nn.LayerNorm(dim, eps=LN_EPS),
-            GatedResidual(dim),
-            nn.LayerNorm(dim, eps=LN_EPS),
-            GatedResidual(dim),
+            *(m for _ in range(layers) for m in (nn.LayerNorm(dim, eps=LN_EPS), GatedResidual(dim)))
         )
         self.d = nn.Sequential(nn.ReLU(), nn.Linear(dim, 2), GradientClip())
         self.w = nn.Sequential(nn.ReLU(), nn.Linear(dim, 2), GradientClip(), nn.Sigmoid())

@@ -12,6 +12,7 @@ import numpy as np
 import onnx
 import torch
 
+from ..nets.arch import REFERENCE, architecture
 from ..nets.checkpoint import VONet, perturb_layer_norms, random_init
 from ..nets.encoder import DasFeat
 from ..nets.sphereconv import flat_stem_index
@@ -46,12 +47,12 @@ def _save(torch_module: torch.nn.Module, args: tuple, path: Path, inputs, output
 
 
 def model_dims(model: VONet) -> contract.ModelDims:
-    """The widths of ``model``, read from its layers: ``fmap`` and ``imap`` are the output channels of ``fnet`` and
-    ``inet``, ``hidden`` the update's state width. Raises ``ValueError`` if they cannot run (imap != hidden, or an
-    update whose correlation input is not 882 wide)."""
+    """The widths of ``model``: ``fmap`` and ``imap`` are the encoder's output channels, ``hidden`` the update's
+    state width. Raises ``ValueError`` if they cannot run (imap != hidden, or an update whose correlation input is
+    not 882 wide)."""
     dims = contract.ModelDims(
-        fmap=model.patchify.fnet.conv2.out_channels,
-        imap=model.patchify.inet.conv2.out_channels,
+        fmap=model.patchify.fmap_dim,
+        imap=model.patchify.imap_dim,
         hidden=model.update.norm.normalized_shape[0],
     )
     dims.check("VONet")
@@ -110,14 +111,23 @@ def random_init_source(seed: int, dims: contract.ModelDims = contract.REFERENCE_
     return source
 
 
-def random_model(seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = contract.FMAP_DIM) -> VONet:
+def random_model(
+    seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = contract.FMAP_DIM, arch: str = REFERENCE
+) -> VONet:
     """A random ``VONet`` of context/update width ``dim`` and matching width ``fmap_dim``, in eval mode.
 
     At the reference widths this is ``checkpoint.random_init(seed)``; at others the same recipe: the modules drawn
     under ``torch.manual_seed(seed)`` (``VONet(dim)``, then ``DasFeat(fmap_dim, dim)`` in place of its encoders
-    when ``fmap_dim`` is not 128), LayerNorm scales and offsets perturbed away from 1 and 0.
+    when ``fmap_dim`` is not 128), LayerNorm scales and offsets perturbed away from 1 and 0. Another ``arch``
+    (``nets.arch``) is ``VONet(dim, arch)`` drawn the same way; its matching width is the architecture's, so
+    ``fmap_dim`` must be left at 128 there.
     """
     contract.ModelDims(fmap_dim, dim, dim).check("random model")
+    if arch != REFERENCE:
+        if fmap_dim != contract.FMAP_DIM:
+            raise ValueError(f"random model: architecture {arch!r} sets its own matching width")
+        torch.manual_seed(seed)
+        return perturb_layer_norms(VONet(dim, arch)).eval()
     if (dim, fmap_dim) == (contract.HIDDEN_DIM, contract.FMAP_DIM):
         return random_init(seed)
     torch.manual_seed(seed)
@@ -130,6 +140,10 @@ def random_model(seed: int, dim: int = contract.HIDDEN_DIM, fmap_dim: int = cont
 DESCRIPTION = (
     "360DVO networks: DAS-Feat (SphereResNet fnet/inet) and the update operator, exported in float32. "
     "The reference runs them under fp16 autocast; expect differences at the 1e-3 relative level."
+)
+LIGHT_DESCRIPTION = (
+    "dvo360 networks of a lighter architecture than 360DVO's (one spherical encoder trunk for both maps), "
+    "with the 360DVO interface and update operator structure, exported in float32."
 )
 
 
@@ -149,16 +163,17 @@ def export_model(model: VONet, out: Path, source: dict, *, name: str | None = No
     with torch.no_grad():
         export_encoder(model, out / "encoder.onnx")
         export_update(model, out / "update.onnx")
-    extra = {
-        "training_free": False,
-        "parameters": {
-            "fnet": _count(model.patchify.fnet),
-            "inet": _count(model.patchify.inet),
-            "update": _count(model.update),
-        },
-    }
+    arch = getattr(model, "arch", REFERENCE)
+    if arch == REFERENCE:
+        parameters = {"fnet": _count(model.patchify.fnet), "inet": _count(model.patchify.inet)}
+        extra, description = {}, DESCRIPTION
+    else:
+        # Only the lighter architectures state theirs, so that reference models export exactly as before.
+        parameters = {"encoder": _count(model.patchify)}
+        extra, description = {"architecture": architecture(arch).as_json(arch)}, LIGHT_DESCRIPTION
+    extra = {"training_free": False, "parameters": parameters | {"update": _count(model.update)}} | extra
     name = name or out.resolve().name
-    return contract.write_model_json(out, name, "learned", DESCRIPTION, source, extra, dims)
+    return contract.write_model_json(out, name, "learned", description, source, extra, dims)
 
 
 def _count(module: torch.nn.Module) -> int:
