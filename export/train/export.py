@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 
+from ..nets.arch import REFERENCE, architecture
 from ..nets.checkpoint import VONet
 from ..to_onnx.exporter import export_model
 from .data import MOTIONS, SCENES, TRAIN_SEED_BASE
@@ -42,7 +43,7 @@ def load_state(run: Path) -> dict:
 def load_run(run: Path) -> tuple[VONet, dict]:
     """The model of ``run``'s checkpoint (eval mode) and the checkpoint state."""
     state = load_state(run)
-    model = VONet(state["settings"]["dim"])
+    model = VONet(state["settings"]["dim"], state["settings"].get("arch", REFERENCE))
     model.load_state_dict(state["model"])
     return model.eval(), state
 
@@ -118,6 +119,7 @@ def _arguments(s: dict) -> str:
     keys = (
         "stage",
         "init_from",
+        "arch",
         "steps",
         "dim",
         "patches",
@@ -128,7 +130,7 @@ def _arguments(s: dict) -> str:
         "lr",
         "seed",
     )
-    defaults = {"stage": "graph", "init_from": ""}
+    defaults = {"stage": "graph", "init_from": "", "arch": REFERENCE}
     shown = [k for k in keys if k in s and not (k in defaults and s[k] == defaults[k])]
     return " ".join(f"--{k.replace('_', '-')} {s[k]}" for k in shown)
 
@@ -143,6 +145,22 @@ def _reproduce_text(s: dict, chain: list[tuple[Path, dict]], run: Path) -> str:
         lines.append(f"python -m export.train --out ROOT/{name} {_arguments(settings | {'init_from': start})}{stop}")
         before = name
     return "\n".join(lines)
+
+
+def _networks_text(s: dict) -> str:
+    arch = s.get("arch", REFERENCE)
+    if arch == REFERENCE:
+        return (
+            f"A learned 360DVO model (DAS-Feat encoders and update operator of width {s['dim']}, matching features "
+            "128 wide)"
+        )
+    spec = architecture(arch)
+    return (
+        f"A learned model of the `{arch}` architecture (`export/nets/arch.py`: one spherical trunk for both maps, "
+        f"stem stride {spec.stem_stride}, {spec.blocks} {spec.block} blocks of width {spec.width}; update operator "
+        f"of width {s['dim']} with {spec.update_layers} gated residual layer(s), matching features "
+        f"{spec.fmap_dim} wide)"
+    )
 
 
 def model_card(name: str, run: Path, state: dict, losses: dict) -> str:
@@ -161,7 +179,7 @@ def model_card(name: str, run: Path, state: dict, losses: dict) -> str:
     )
     return f"""# {name}
 
-A learned 360DVO model (DAS-Feat encoders and update operator of width {s["dim"]}, matching features 128 wide)
+{_networks_text(s)}
 trained by `python -m export.train` on sequences from dvo360's own renderer only.
 
 | | |

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import torch
 
+from ..nets.arch import ARCHITECTURES, REFERENCE, architecture
 from ..nets.checkpoint import VONet
 from .ba import BaSettings
 from .data import ClipSource
@@ -78,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="run folder: checkpoint, log, exported model")
     p.add_argument("--steps", type=int, default=20000, help="total optimiser steps of the schedule")
     p.add_argument("--dim", type=int, default=128, help="width of the context features and update operator")
+    p.add_argument(
+        "--arch", choices=tuple(ARCHITECTURES), default=REFERENCE, help="network architecture (export/nets/arch.py)"
+    )
     p.add_argument("--patches", type=int, default=48, help="patches per frame")
     p.add_argument("--frames", type=int, default=8, help="frames per clip")
     p.add_argument("--init-frames", type=int, default=5, help="frames connected from the first step")
@@ -150,7 +154,7 @@ def train(args) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / CHECKPOINT
     torch.manual_seed(args.seed)
-    model = VONet(args.dim).to(device)
+    model = VONet(args.dim, args.arch).to(device)
     optimiser = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     schedule = torch.optim.lr_scheduler.OneCycleLR(
         optimiser,
@@ -181,6 +185,9 @@ def train(args) -> dict:
         width = source.get("settings", {}).get("dim")
         if width != args.dim:
             raise SystemExit(f"--init-from {start}: width {width}, expected --dim {args.dim}")
+        arch = source.get("settings", {}).get("arch", REFERENCE)
+        if arch != args.arch:
+            raise SystemExit(f"--init-from {start}: architecture {arch}, expected --arch {args.arch}")
         model.load_state_dict(source["model"])
         print(f"train: starting from the weights of {start} (step {source.get('step')})", flush=True)
     graph = GraphSettings(patches=args.patches, init_frames=args.init_frames, steps=args.update_steps)
@@ -203,7 +210,7 @@ def train(args) -> dict:
             "settings": _settings(args),
             "graph": asdict(graph) if args.stage == "graph" else asdict(matching),
             "hardware": f"{device.type}, {torch.get_num_threads()} threads",
-        }
+        } | ({} if args.arch == REFERENCE else {"architecture": architecture(args.arch).as_json(args.arch)})
 
     window: list[float] = []
     while step < stop_at:
