@@ -37,10 +37,11 @@ def encoder_flops(height: int, width: int) -> int:
     return 2 * macs
 
 
-def update_flops(edges: int, groups: dict[str, int]) -> int:
-    """Multiply-adds x2 of the update's linear layers: 17 square ones per edge plus corr and heads, ``h`` per group."""
-    per_edge = CORR * HID + 2 * HID * HID + 4 * HID * HID + 4 * HID * HID + 6 * HID * HID + 4 * HID
-    return 2 * (edges * per_edge + (groups["kk"] + groups["ij"]) * HID * HID)
+def update_flops(edges: int, groups: dict[str, int], hid: int = HID) -> int:
+    """Multiply-adds x2 of the reference update's linear layers at width ``hid``: 17 square ones per edge plus corr
+    and heads, ``h`` per group."""
+    per_edge = CORR * hid + 2 * hid * hid + 4 * hid * hid + 4 * hid * hid + 6 * hid * hid + 4 * hid
+    return 2 * (edges * per_edge + (groups["kk"] + groups["ij"]) * hid * hid)
 
 
 def gemm_rate(threads: int) -> float:
@@ -69,14 +70,15 @@ def session(path: Path, threads: int, profile_dir: str | None = None) -> ort.Inf
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
-def update_feeds(edges: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Random dense inputs on the last ``edges`` edges of a sliding-window graph."""
+def update_feeds(edges: int, seed: int = 0, hidden: int = HID) -> dict[str, np.ndarray]:
+    """Random dense inputs on the last ``edges`` edges of a sliding-window graph, for an update of width
+    ``hidden``."""
     frames = 1
     while len(sliding_window_edges(frames, PATCHES, LIFETIME)[0]) < edges:
         frames += 1
     ii, jj, kk = (a[-edges:] for a in sliding_window_edges(frames, PATCHES, LIFETIME))
     rng = np.random.default_rng(seed)
-    dims = (("net", 384), ("inp", 384), ("corr", 882))
+    dims = (("net", hidden), ("inp", hidden), ("corr", CORR))
     dense = {name: rng.standard_normal((edges, dim), dtype=np.float32) for name, dim in dims}
     return dense | update_inputs(ii, jj, kk)
 
@@ -100,8 +102,14 @@ def _op_shares(profile: str) -> dict[str, float]:
     return {op: round(t / whole, 4) for op, t in sorted(totals.items(), key=lambda kv: -kv[1])}
 
 
+def model_hidden(path: Path) -> int:
+    """The update width ``dims.hidden`` from the ``model.json`` beside the graph ``path``."""
+    return json.loads((Path(path).parent / "model.json").read_text())["dims"]["hidden"]
+
+
 def bench_update(path: Path, edges: int, threads: int, repeats: int) -> dict:
-    feeds = update_feeds(edges)
+    hidden = model_hidden(path)
+    feeds = update_feeds(edges, hidden=hidden)
     sess = session(path, threads)
     seconds = _median_time(lambda: sess.run(None, feeds), repeats)
     with tempfile.TemporaryDirectory() as tmp:
@@ -109,7 +117,7 @@ def bench_update(path: Path, edges: int, threads: int, repeats: int) -> dict:
         prof.run(None, feeds)
         shares = _op_shares(prof.end_profiling())
     groups = {"kk": int(feeds["kk_group"].max()) + 1, "ij": int(feeds["ij_group"].max()) + 1}
-    flops = update_flops(edges, groups)
+    flops = update_flops(edges, groups, hidden)
     return {
         "edges": edges,
         "groups": groups,
