@@ -3,12 +3,14 @@
 python -m export --checkpoint 360dvo.pth --out models/360dvo
 python -m export --random-init 0 --out /tmp/random0
 python -m export --random-init 0 --dim 128 --fmap-dim 64 --out /tmp/random0-128
+python -m export --random-init 0 --arch lite --dim 64 --out /tmp/random0-lite64
 """
 
 import argparse
 import sys
 from pathlib import Path
 
+from .nets.arch import ARCHITECTURES, REFERENCE
 from .nets.checkpoint import CheckpointError, load_checkpoint
 from .to_onnx import contract
 from .to_onnx.contract import sha256_file
@@ -32,13 +34,20 @@ def main(argv: list[str] | None = None) -> int:
         metavar="F",
         help=f"with --random-init: matching-feature (fmap) width (default {contract.FMAP_DIM})",
     )
+    parser.add_argument(
+        "--arch",
+        choices=tuple(ARCHITECTURES),
+        help=f"with --random-init: architecture (export/nets/arch.py; default {REFERENCE}, which --fmap-dim widens)",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder, e.g. models/NAME")
     parser.add_argument("--name", help="model name in model.json (default: the output folder's name)")
     args = parser.parse_args(argv)
 
     if args.checkpoint is not None:
-        if args.dim is not None or args.fmap_dim is not None:
-            parser.error("--dim and --fmap-dim apply to --random-init only (a checkpoint has the reference's widths)")
+        if args.dim is not None or args.fmap_dim is not None or args.arch is not None:
+            parser.error(
+                "--dim, --fmap-dim and --arch apply to --random-init only (a checkpoint has the reference's widths)"
+            )
         try:
             model = load_checkpoint(args.checkpoint)
         except CheckpointError as err:
@@ -51,8 +60,15 @@ def main(argv: list[str] | None = None) -> int:
         for flag, value in (("--dim", dim), ("--fmap-dim", fmap_dim)):
             if value < 1:
                 parser.error(f"{flag} {value}: expected a positive width")
-        model = random_model(args.random_init, dim, fmap_dim)
+        arch = args.arch or REFERENCE
+        if arch != REFERENCE:
+            if args.fmap_dim is not None:
+                parser.error(f"--fmap-dim: architecture {arch} has its own matching width")
+            fmap_dim = ARCHITECTURES[arch].fmap_dim
+        model = random_model(args.random_init, dim, contract.FMAP_DIM if arch != REFERENCE else fmap_dim, arch)
         source = random_init_source(args.random_init, contract.ModelDims(fmap_dim, dim, dim))
+        if arch != REFERENCE:
+            source |= {"arch": arch}
 
     meta = export_model(model, args.out, source, name=args.name)
     for graph in meta["graphs"].values():

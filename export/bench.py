@@ -35,6 +35,7 @@ CANDIDATES = (
     ("s4dw-128", "s4dw", 128),
     ("lite96", "lite", 96),
     ("lite64", "lite", 64),
+    ("lite48", "lite", 48),
     ("litedw64", "litedw", 64),
     ("micro64", "micro", 64),
 )
@@ -180,7 +181,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--edges", type=int, default=13500, help="edges of the update timing")
-    parser.add_argument("--patches", type=int, default=64, help="patches per frame of the training step")
+    parser.add_argument(
+        "--patches", type=int, default=128, help="patches per frame of the training step (das128m's 128)"
+    )
     parser.add_argument("--match-runs", type=int, default=3, help="update runs of the training step")
     parser.add_argument("--no-train", action="store_true", help="leave out the training step")
     args = parser.parse_args(argv)

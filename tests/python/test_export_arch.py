@@ -209,3 +209,24 @@ def test_a_light_run_records_its_architecture_resumes_and_exports(tmp_path, monk
     with torch.no_grad():
         want, _ = model.patchify(image, torch.from_numpy(index))
     assert relative_error(fmap, want.numpy()) < TOLERANCE
+
+
+def test_cli_exports_a_random_model_of_an_architecture(tmp_path, capsys):
+    from export.__main__ import main
+
+    out = tmp_path / "lite64"
+    assert main(["--random-init", "2", "--arch", "lite", "--dim", "64", "--out", str(out)]) == 0
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["dims"] == {"fmap": 64, "imap": 64, "hidden": 64, "corr": 882}
+    assert meta["source"] == {"random_init": "random-init seed 2", "seed": 2, "dim": 64, "fmap_dim": 64, "arch": "lite"}
+    assert meta["architecture"]["name"] == "lite"
+    assert "dims fmap 64, imap 64, hidden 64" in capsys.readouterr().out
+    refused = (
+        ["--random-init", "1", "--arch", "lite", "--fmap-dim", "32"],
+        ["--checkpoint", "x.pth", "--arch", "lite"],
+    )
+    for argv in refused:
+        with pytest.raises(SystemExit) as exit_info:
+            main([*argv, "--out", str(tmp_path / "refused")])
+        assert exit_info.value.code == 2
+    assert not (tmp_path / "refused").exists()
