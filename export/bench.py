@@ -6,7 +6,8 @@ the most recent ``--edges`` edges of the reference's sliding-window graph), and 
 PyTorch: one matching step (``train/matching.py``: encoders, correlation and ``--match-runs`` update runs forward
 and backward, then the optimiser) on one rendered 512x256 clip of 3 frames. FLOPs are twice the multiply-adds of
 every convolution and linear layer, counted by hooks on a PyTorch forward pass of the same input. Times are
-medians over ``--repeats`` rounds, each of which times every candidate once in turn (after one warm-up run of
+medians (of wall time, and of the process's CPU time, which a loaded machine distorts less) over ``--repeats``
+rounds, each of which times every candidate once in turn (after one warm-up run of
 each), so that a machine whose load changes affects all candidates alike; torch and onnxruntime use
 ``--threads`` threads.
 """
@@ -101,10 +102,11 @@ class TrainStep:
         self.optimiser.step()
 
 
-def _timed(run) -> float:
-    start = time.perf_counter()
+def _timed(run) -> tuple[float, float]:
+    """Wall and process CPU seconds of ``run()``."""
+    start, cpu = time.perf_counter(), time.process_time()
     run()
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.process_time() - cpu
 
 
 class Candidate:
@@ -138,6 +140,7 @@ class Candidate:
         if clip is not None:
             self.runs["train_s"] = (TrainStep(model, clip, args.patches, args.match_runs), 1.0)
         self.times: dict[str, list[float]] = {key: [] for key in self.runs}
+        self.cpu: dict[str, list[float]] = {key: [] for key in self.runs}
 
     def warm_up(self) -> None:
         for run, _ in self.runs.values():
@@ -145,10 +148,14 @@ class Candidate:
 
     def time_round(self) -> None:
         for key, (run, scale) in self.runs.items():
-            self.times[key].append(scale * _timed(run))
+            wall, cpu = _timed(run)
+            self.times[key].append(scale * wall)
+            self.cpu[key].append(scale * cpu)
 
     def result(self) -> dict:
-        return self.row | {key: float(np.median(t)) for key, t in self.times.items()}
+        """The candidate's row: counts, and the median wall and CPU time (``cpu_`` keys) of each timing."""
+        wall = {key: float(np.median(t)) for key, t in self.times.items()}
+        return self.row | wall | {f"cpu_{key}": float(np.median(t)) for key, t in self.cpu.items()}
 
 
 def table(rows: list[dict], args, gemm: float) -> str:
@@ -157,6 +164,7 @@ def table(rows: list[dict], args, gemm: float) -> str:
         f"| candidate | arch | dim | fmap | parameters | encoder GFLOP | encoder [ms] | update kFLOP/edge "
         f"| update [µs/edge] | {train} |"
     )
+    cell = "{:.1f} ({:.1f})"
     lines = [
         f"onnxruntime {ort.__version__} CPU EP and torch {torch.__version__}, {args.threads} threads; encoder on "
         f"{WIDTH}x{HEIGHT}, update at E = {args.edges:,}; medians of {args.repeats} rounds, each timing every "
@@ -166,11 +174,14 @@ def table(rows: list[dict], args, gemm: float) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        step = f"{r['train_s']:.2f}" if "train_s" in r else "-"
+        step = cell.format(r["train_s"], r["cpu_train_s"]) if "train_s" in r else "-"
+        encoder = cell.format(r["encoder_ms"], r["cpu_encoder_ms"])
+        update = "{:.2f} ({:.2f})".format(r["update_us_per_edge"], r["cpu_update_us_per_edge"])
         lines.append(
             f"| {r['label']} | {r['arch']} | {r['dim']} | {r['fmap']} | {r['params']:,} | {r['encoder_gflop']:.3f} "
-            f"| {r['encoder_ms']:.1f} | {r['update_kflop_per_edge']:.0f} | {r['update_us_per_edge']:.2f} | {step} |"
+            f"| {encoder} | {r['update_kflop_per_edge']:.0f} | {update} | {step} |"
         )
+    lines += ["", "Times: median wall time (median process CPU time, all threads, in brackets)."]
     return "\n".join(lines)
 
 
