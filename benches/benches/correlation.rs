@@ -1,6 +1,7 @@
 //! The two-level correlation of the tracking loop (docs/pipeline.md §5.2) at the bundle-adjustment benchmark's edge counts:
 //! random 128-d features on a 128×64 feature grid (a 512×256 frame), reprojections spread over the grid and
-//! straddling the seam, seam-aware mode.
+//! straddling the seam, seam-aware mode. Three variants in one run: the portable kernel on `f32` maps (pulp's
+//! dispatch), the native kernel on `f32` maps and the native kernel on bfloat16 maps.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -10,8 +11,10 @@ use dvo360_benches::{BA_SIZES, criterion_config, smoke};
 use dvo360_core::net::FMAP_DIM;
 use dvo360_core::synthetic::rng;
 use dvo360_core::track::CorrelationMode;
-use dvo360_core::track::correlation::{CORR_DIM, CorrEdge, PATCH_PIXELS, correlate};
-use dvo360_core::track::features::FramePyramid;
+use dvo360_core::track::correlation::{
+    CORR_DIM, CorrEdge, Kernel, PATCH_PIXELS, correlate_with, native_kernel_available,
+};
+use dvo360_core::track::features::{Bf16, FramePyramid, PyramidRef};
 use rand::RngExt;
 
 fn correlation(c: &mut Criterion) {
@@ -27,6 +30,17 @@ fn correlation(c: &mut Criterion) {
             p
         })
         .collect();
+    let rounded: Vec<FramePyramid<Bf16>> = frames
+        .iter()
+        .map(|f| {
+            let mut p = FramePyramid::default();
+            p.fill_rounded(f);
+            p
+        })
+        .collect();
+    if !native_kernel_available() {
+        eprintln!("correlation: no native kernel on this CPU, the native rows run the portable kernel");
+    }
     let patches: Vec<f32> = (0..256 * PATCH_PIXELS * FMAP_DIM)
         .map(|_| r.random_range(-1.0f32..1.0))
         .collect();
@@ -47,27 +61,48 @@ fn correlation(c: &mut Criterion) {
             })
             .collect();
         let stride = PATCH_PIXELS * FMAP_DIM;
-        let list: Vec<CorrEdge<'_>> = (0..edges)
-            .map(|e| CorrEdge {
-                patch: &patches[(e % 256) * stride..(e % 256 + 1) * stride],
-                frame: &frames[e % frames.len()],
-                coords: &coords[e],
+        let patch = |e: usize| &patches[(e % 256) * stride..(e % 256 + 1) * stride];
+        let f32_edges: Vec<CorrEdge<'_>> = (0..edges)
+            .map(|e| {
+                let frame = PyramidRef::F32(&frames[e % frames.len()]);
+                CorrEdge {
+                    patch: patch(e),
+                    frame,
+                    coords: &coords[e],
+                }
+            })
+            .collect();
+        let bf16_edges: Vec<CorrEdge<'_>> = (0..edges)
+            .map(|e| {
+                let frame = PyramidRef::Bf16(&rounded[e % rounded.len()]);
+                CorrEdge {
+                    patch: patch(e),
+                    frame,
+                    coords: &coords[e],
+                }
             })
             .collect();
         let mut out = vec![0.0f32; edges * CORR_DIM];
         group.throughput(Throughput::Elements(edges as u64));
-        group.bench_with_input(BenchmarkId::from_parameter(edges), &edges, |b, _| {
-            b.iter(|| {
-                correlate(black_box(&list), CorrelationMode::SeamAware, &mut out)
-                    .unwrap_or_else(|e| panic!("{e}"));
+        let variants = [
+            ("f32_portable", &f32_edges, Kernel::Portable),
+            ("f32_native", &f32_edges, Kernel::Native),
+            ("bf16_native", &bf16_edges, Kernel::Native),
+        ];
+        for (name, list, kernel) in variants {
+            group.bench_with_input(BenchmarkId::new(name, edges), &edges, |b, _| {
+                b.iter(|| {
+                    correlate_with(black_box(list), CorrelationMode::SeamAware, kernel, &mut out)
+                        .unwrap_or_else(|e| panic!("{e}"));
+                });
             });
-        });
+        }
     }
     group.finish();
 }
 
 fn config() -> Criterion {
-    criterion_config(20, Duration::from_secs(4))
+    criterion_config(10, Duration::from_secs(3))
 }
 
 criterion_group! {

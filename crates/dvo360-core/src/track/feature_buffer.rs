@@ -5,17 +5,42 @@
 //! own frames; with [`crate::track::FeatureBuffer::Reference`] the reference's 32 slots, under which a few old
 //! edges read another frame's features.
 
+use super::config::FeaturePrecision;
 use super::correlation::PATCH_PIXELS;
-use super::features::{FeatureMap, FramePyramid};
+use super::features::{Bf16, FeatureMap, FramePyramid, PyramidRef};
 use super::patchify::{ContextMap, gather_context, gather_patch};
 use crate::Result;
 use crate::net::{FeatureMaps, ModelDims};
 
+/// A keyframe's pyramid in the buffer's precision.
+#[derive(Clone, Debug)]
+enum StoredPyramid {
+    F32(FramePyramid),
+    Bf16(FramePyramid<Bf16>),
+}
+
+impl StoredPyramid {
+    fn new(precision: FeaturePrecision) -> Self {
+        match precision {
+            FeaturePrecision::F32 => Self::F32(FramePyramid::default()),
+            FeaturePrecision::Bf16 => Self::Bf16(FramePyramid::default()),
+        }
+    }
+
+    fn bytes(&self) -> usize {
+        match self {
+            Self::F32(p) => p.bytes(),
+            Self::Bf16(p) => p.bytes(),
+        }
+    }
+}
+
 /// What the buffer keeps of a keyframe.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 struct Slot {
-    pyramid: FramePyramid,
-    /// `[M][3][3][fmap]` level-0 patch features.
+    pyramid: StoredPyramid,
+    /// `[M][3][3][fmap]` level-0 patch features, `f32` in either precision (read from the `f32` pyramid
+    /// before it is rounded).
     gmap: Vec<f32>,
     /// `[M][imap]` context vectors.
     imap: Vec<f32>,
@@ -25,15 +50,32 @@ struct Slot {
 #[derive(Clone, Debug)]
 pub(super) struct FeatureRing {
     slots: Vec<Slot>,
+    /// With [`FeaturePrecision::Bf16`]: the `f32` pyramid of the newest keyframe (the one filled last, number
+    /// `staged`), from which its patch centres are chosen and its patch features read.
+    staging: FramePyramid,
+    staged: Option<usize>,
     dims: ModelDims,
     patches_per_frame: usize,
 }
 
 impl FeatureRing {
-    /// `slots` empty slots for features of widths `dims`, `patches_per_frame` patches each.
-    pub(super) fn new(slots: usize, dims: ModelDims, patches_per_frame: usize) -> Self {
+    /// `slots` empty slots for features of widths `dims` stored in `precision`, `patches_per_frame` patches
+    /// each.
+    pub(super) fn new(
+        slots: usize,
+        dims: ModelDims,
+        patches_per_frame: usize,
+        precision: FeaturePrecision,
+    ) -> Self {
+        let slot = Slot {
+            pyramid: StoredPyramid::new(precision),
+            gmap: Vec::new(),
+            imap: Vec::new(),
+        };
         Self {
-            slots: vec![Slot::default(); slots],
+            slots: vec![slot; slots],
+            staging: FramePyramid::default(),
+            staged: None,
             dims,
             patches_per_frame,
         }
@@ -43,13 +85,25 @@ impl FeatureRing {
         &self.slots[kf % self.slots.len()]
     }
 
-    /// Fills keyframe `kf`'s pyramid from the encoder's matching map and returns its level 0, from which the
-    /// patch centres are chosen before [`FeatureRing::gather`].
+    /// Fills keyframe `kf`'s pyramid from the encoder's matching map and returns its level 0 in `f32`, from
+    /// which the patch centres are chosen before [`FeatureRing::gather`].
     pub(super) fn fill_pyramid(&mut self, kf: usize, encoded: &FeatureMaps) -> Result<&FeatureMap> {
         let slots = self.slots.len();
-        let pyramid = &mut self.slots[kf % slots].pyramid;
-        pyramid.fill(&encoded.fmap, self.dims.fmap, encoded.height, encoded.width)?;
-        Ok(&pyramid.level0)
+        let (fmap, h, w) = (self.dims.fmap, encoded.height, encoded.width);
+        match &mut self.slots[kf % slots].pyramid {
+            StoredPyramid::F32(pyramid) => {
+                self.staged = None;
+                pyramid.fill(&encoded.fmap, fmap, h, w)?;
+                Ok(&pyramid.level0)
+            }
+            StoredPyramid::Bf16(pyramid) => {
+                self.staged = None;
+                self.staging.fill(&encoded.fmap, fmap, h, w)?;
+                pyramid.fill_rounded(&self.staging);
+                self.staged = Some(kf);
+                Ok(&self.staging.level0)
+            }
+        }
     }
 
     /// Stores the patch features and context vectors of keyframe `kf` at `centres` (feature `(column, row)`).
@@ -65,7 +119,14 @@ impl FeatureRing {
             width: encoded.width,
         };
         for &(x, y) in centres {
-            gather_patch(&slot.pyramid.level0, x, y, &mut slot.gmap);
+            match &slot.pyramid {
+                StoredPyramid::F32(pyramid) => gather_patch(&pyramid.level0, x, y, &mut slot.gmap),
+                StoredPyramid::Bf16(_) if self.staged == Some(kf) => {
+                    gather_patch(&self.staging.level0, x, y, &mut slot.gmap);
+                }
+                // Not the keyframe filled last: its features only survive rounded.
+                StoredPyramid::Bf16(pyramid) => gather_rounded_patch(&pyramid.level0, x, y, &mut slot.gmap),
+            }
             gather_context(&context, x, y, &mut slot.imap);
         }
     }
@@ -85,8 +146,11 @@ impl FeatureRing {
     }
 
     /// The pyramid of keyframe `j`'s slot.
-    pub(super) fn pyramid(&self, j: usize) -> &FramePyramid {
-        &self.slot(j).pyramid
+    pub(super) fn pyramid(&self, j: usize) -> PyramidRef<'_> {
+        match &self.slot(j).pyramid {
+            StoredPyramid::F32(p) => PyramidRef::F32(p),
+            StoredPyramid::Bf16(p) => PyramidRef::Bf16(p),
+        }
     }
 
     /// Keyframe `k` of `n` was removed: the slots of keyframes `k + 1..n` move down by one.
@@ -95,13 +159,26 @@ impl FeatureRing {
         for s in k..n - 1 {
             self.slots.swap(s % slots, (s + 1) % slots);
         }
+        self.staged = None;
     }
 
-    /// Bytes held by the slots.
+    /// Bytes held by the slots (and the `f32` staging pyramid).
     pub(super) fn bytes(&self) -> usize {
-        self.slots
+        let slots: usize = self
+            .slots
             .iter()
             .map(|s| s.pyramid.bytes() + 4 * (s.gmap.capacity() + s.imap.capacity()))
-            .sum()
+            .sum();
+        slots + self.staging.bytes()
+    }
+}
+
+/// [`gather_patch`] from a bfloat16 map: the 3×3 window's level-0 features centred at `(column, row)`, widened
+/// to `f32`.
+fn gather_rounded_patch(map: &FeatureMap<Bf16>, column: usize, row: usize, out: &mut Vec<f32>) {
+    for p in 0..3 {
+        for q in 0..3 {
+            out.extend(map.at(row + p - 1, column + q - 1).iter().map(|v| v.to_f32()));
+        }
     }
 }

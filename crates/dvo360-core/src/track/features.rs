@@ -1,14 +1,43 @@
 //! Per-frame feature maps in the layout the correlation reads: channels last, so every tap is one
-//! contiguous vector.
+//! contiguous vector. Maps hold `f32` or [`Bf16`] values ([`crate::track::FeaturePrecision`]).
 
 use crate::{Error, Result};
 
 /// Side of the average pooling that makes the coarse correlation level.
 pub const LEVEL1_POOL: usize = 4;
 
-/// A feature map stored `[row][column][channel]`.
+/// A bfloat16 value: the upper half of an IEEE `f32` (8 exponent bits, 8 significant bits), so that widening
+/// it back is a shift.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[repr(transparent)]
+pub struct Bf16(pub u16);
+
+impl Bf16 {
+    /// `value` rounded to the nearest bfloat16, ties to even; NaN stays a (quiet) NaN, infinities stay
+    /// infinite, and finite values beyond the largest bfloat16 round to infinity as in IEEE arithmetic.
+    #[inline]
+    #[must_use]
+    pub fn from_f32(value: f32) -> Self {
+        let bits = value.to_bits();
+        if value.is_nan() {
+            return Self(((bits >> 16) as u16) | 0x0040);
+        }
+        let lsb = (bits >> 16) & 1;
+        let rounded = bits.wrapping_add(0x7fff + lsb);
+        Self((rounded >> 16) as u16)
+    }
+
+    /// The exact `f32` value.
+    #[inline]
+    #[must_use]
+    pub fn to_f32(self) -> f32 {
+        f32::from_bits(u32::from(self.0) << 16)
+    }
+}
+
+/// A feature map stored `[row][column][channel]`, in `f32` or [`Bf16`].
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct FeatureMap {
+pub struct FeatureMap<T = f32> {
     /// Rows.
     pub height: usize,
     /// Columns.
@@ -16,7 +45,28 @@ pub struct FeatureMap {
     /// Channels.
     pub channels: usize,
     /// `height · width · channels` values, channel fastest.
-    pub data: Vec<f32>,
+    pub data: Vec<T>,
+}
+
+impl<T> FeatureMap<T> {
+    /// The channel vector at `(row, column)`; both must be in range.
+    #[inline]
+    #[must_use]
+    pub fn at(&self, row: usize, column: usize) -> &[T] {
+        let start = (row * self.width + column) * self.channels;
+        &self.data[start..start + self.channels]
+    }
+}
+
+impl FeatureMap<Bf16> {
+    /// `source` rounded to bfloat16, reusing `self`'s storage.
+    pub fn fill_rounded(&mut self, source: &FeatureMap) {
+        self.height = source.height;
+        self.width = source.width;
+        self.channels = source.channels;
+        self.data.clear();
+        self.data.extend(source.data.iter().map(|&v| Bf16::from_f32(v)));
+    }
 }
 
 impl FeatureMap {
@@ -41,14 +91,6 @@ impl FeatureMap {
             }
         }
         Ok(())
-    }
-
-    /// The channel vector at `(row, column)`; both must be in range.
-    #[inline]
-    #[must_use]
-    pub fn at(&self, row: usize, column: usize) -> &[f32] {
-        let start = (row * self.width + column) * self.channels;
-        &self.data[start..start + self.channels]
     }
 
     /// The `pool × pool` average pooling with stride `pool` (floor of the size), as `avg_pool2d` computes it,
@@ -80,13 +122,62 @@ impl FeatureMap {
     }
 }
 
-/// What the tracker keeps of a frame: both correlation levels of its matching features.
+/// What the tracker keeps of a frame: both correlation levels of its matching features, in `f32` or [`Bf16`].
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct FramePyramid {
+pub struct FramePyramid<T = f32> {
     /// Level 0: the matching features at 1/4 of the image.
-    pub level0: FeatureMap,
+    pub level0: FeatureMap<T>,
     /// Level 1: level 0 average-pooled 4×4.
-    pub level1: FeatureMap,
+    pub level1: FeatureMap<T>,
+}
+
+impl<T> FramePyramid<T> {
+    /// Bytes held.
+    #[must_use]
+    pub fn bytes(&self) -> usize {
+        (self.level0.data.capacity() + self.level1.data.capacity()) * std::mem::size_of::<T>()
+    }
+}
+
+impl FramePyramid<Bf16> {
+    /// Both levels of `source` rounded to bfloat16 (level 1 pooled in `f32` first, then rounded), reusing
+    /// `self`'s storage.
+    pub fn fill_rounded(&mut self, source: &FramePyramid) {
+        self.level0.fill_rounded(&source.level0);
+        self.level1.fill_rounded(&source.level1);
+    }
+}
+
+/// A frame pyramid in either precision, as the correlation reads it.
+#[derive(Clone, Copy, Debug)]
+pub enum PyramidRef<'a> {
+    /// `f32` features.
+    F32(&'a FramePyramid),
+    /// bfloat16 features.
+    Bf16(&'a FramePyramid<Bf16>),
+}
+
+impl PyramidRef<'_> {
+    /// Channels of level 0 and of level 1.
+    #[must_use]
+    pub fn channels(&self) -> (usize, usize) {
+        match self {
+            Self::F32(p) => (p.level0.channels, p.level1.channels),
+            Self::Bf16(p) => (p.level0.channels, p.level1.channels),
+        }
+    }
+}
+
+impl<'a> From<&'a FramePyramid> for PyramidRef<'a> {
+    fn from(pyramid: &'a FramePyramid) -> Self {
+        Self::F32(pyramid)
+    }
+}
+
+impl<'a> From<&'a FramePyramid<Bf16>> for PyramidRef<'a> {
+    fn from(pyramid: &'a FramePyramid<Bf16>) -> Self {
+        Self::Bf16(pyramid)
+    }
 }
 
 impl FramePyramid {
@@ -96,12 +187,6 @@ impl FramePyramid {
         self.level0.fill_from_chw(fmap_chw, channels, height, width)?;
         self.level0.average_pool_into(LEVEL1_POOL, &mut self.level1);
         Ok(())
-    }
-
-    /// Bytes held.
-    #[must_use]
-    pub fn bytes(&self) -> usize {
-        (self.level0.data.capacity() + self.level1.data.capacity()) * std::mem::size_of::<f32>()
     }
 }
 
@@ -127,6 +212,61 @@ mod tests {
         }
         assert!((p.at(1, 2)[2] - expect / 16.0).abs() < 1e-4);
         assert!(m.fill_from_chw(&chw[1..], c, h, w).is_err());
+    }
+
+    #[test]
+    fn bfloat16_rounds_to_nearest_even() {
+        let bits = |v: f32| Bf16::from_f32(v).0;
+        assert_eq!(bits(1.0), 0x3f80);
+        assert_eq!(bits(-2.0), 0xc000);
+        assert_eq!(bits(0.0), 0x0000);
+        assert_eq!(bits(-0.0), 0x8000);
+        // Halfway cases go to the even neighbour, anything above half rounds up.
+        assert_eq!(bits(f32::from_bits(0x3f80_8000)), 0x3f80);
+        assert_eq!(bits(f32::from_bits(0x3f81_8000)), 0x3f82);
+        assert_eq!(bits(f32::from_bits(0x3f80_8001)), 0x3f81);
+        assert_eq!(bits(f32::from_bits(0x3f80_7fff)), 0x3f80);
+        assert_eq!(bits(f32::INFINITY), 0x7f80);
+        assert_eq!(bits(f32::NEG_INFINITY), 0xff80);
+        assert_eq!(bits(f32::MAX), 0x7f80, "beyond the largest bfloat16: infinity");
+        assert!(Bf16::from_f32(f32::NAN).to_f32().is_nan());
+        assert!(
+            Bf16::from_f32(f32::from_bits(0x7f80_0001)).to_f32().is_nan(),
+            "a NaN with low payload"
+        );
+        let mut v = 1e-30f32;
+        while v < 1e30 {
+            for x in [v, -v, v * 1.337, -v * 1.9] {
+                let r = Bf16::from_f32(x).to_f32();
+                assert!((r - x).abs() <= x.abs() / 256.0, "{x} -> {r}");
+            }
+            v *= 3.7;
+        }
+    }
+
+    #[test]
+    fn rounded_pyramids_round_every_value() {
+        let (c, h, w) = (16, 8, 12);
+        let chw: Vec<f32> = (0..c * h * w).map(|i| (i as f32 * 0.731).sin()).collect();
+        let mut p = FramePyramid::default();
+        p.fill(&chw, c, h, w).unwrap();
+        let mut r = FramePyramid::<Bf16>::default();
+        r.fill_rounded(&p);
+        for (level, rounded) in [(&p.level0, &r.level0), (&p.level1, &r.level1)] {
+            assert_eq!(
+                (rounded.height, rounded.width, rounded.channels),
+                (level.height, level.width, level.channels)
+            );
+            assert_eq!(rounded.data.len(), level.data.len());
+            assert!(
+                level
+                    .data
+                    .iter()
+                    .zip(&rounded.data)
+                    .all(|(&v, &b)| b == Bf16::from_f32(v))
+            );
+        }
+        assert_eq!(r.bytes() * 2, p.bytes());
     }
 
     #[test]

@@ -34,7 +34,7 @@ mod tracker;
 mod update;
 
 pub use config::{
-    CorrelationMode, FeatureBuffer, FlowThresholds, MotionModel, PRESETS, PatchSelection,
+    CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, MotionModel, PRESETS, PatchSelection,
     REFERENCE_FEATURE_WIDTH, RejectedFrames, TrackConfig,
 };
 pub use keyframes::ColouredPoint;

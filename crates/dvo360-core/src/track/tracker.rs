@@ -109,7 +109,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             initialized: false,
             encoded: FeatureMaps::default(),
             centres: Vec::new(),
-            features: FeatureRing::new(config.feature_slots(), dims, m),
+            features: FeatureRing::new(config.feature_slots(), dims, m, config.feature_precision),
             keyframes: Keyframes::new(m),
             graph: PatchGraph::new(dims.hidden),
             update: UpdateStage::default(),
