@@ -141,6 +141,9 @@ pub struct TrackConfig {
     pub seed: u64,
     /// Number format of the stored feature pyramids the correlation reads.
     pub feature_precision: FeaturePrecision,
+    /// The initial and the final iterations stop early once an update's mean correction `|delta|` (feature
+    /// pixels, over both axes of every edge) is below this; 0 always runs them all.
+    pub early_exit_delta: f64,
 }
 
 /// The preset names [`TrackConfig::preset`] accepts.
@@ -170,6 +173,7 @@ impl Default for TrackConfig {
             flow_thresholds: FlowThresholds::Scaled,
             seed: 0,
             feature_precision: FeaturePrecision::Bf16,
+            early_exit_delta: 0.0,
         }
     }
 }
@@ -259,6 +263,13 @@ impl TrackConfig {
                 "a finite number ≥ 0",
             );
         }
+        if !(self.early_exit_delta.is_finite() && self.early_exit_delta >= 0.0) {
+            return bad(
+                "early_exit_delta",
+                self.early_exit_delta.to_string(),
+                "a finite number ≥ 0",
+            );
+        }
         Ok(())
     }
 
@@ -321,18 +332,19 @@ mod tests {
         c.rejected_frames = RejectedFrames::Chain;
         c.flow_thresholds = FlowThresholds::Reference;
         c.feature_precision = FeaturePrecision::F32;
+        c.early_exit_delta = 0.125;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 21);
+        assert_eq!(names.len(), 22);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
         );
-        assert_eq!(names.last(), Some(&"feature_precision"));
+        assert_eq!(names.last(), Some(&"early_exit_delta"));
     }
 
     #[test]
@@ -437,7 +449,7 @@ mod tests {
              optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
              motion_damping, patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
-             rejected_frames, flow_thresholds, seed, feature_precision"
+             rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta"
         );
         assert!(c.set("patches_per_frame", "0").is_err());
         let e = c.set("seed", "-1").unwrap_err().to_string();
@@ -460,6 +472,13 @@ mod tests {
             TrackConfig::default(),
             "a failed set leaves the configuration as it was"
         );
+        for bad in ["-0.1", "inf", "NaN"] {
+            let e = c.set("early_exit_delta", bad).unwrap_err().to_string();
+            assert!(
+                e.contains("early_exit_delta") && e.contains("finite number"),
+                "{e}"
+            );
+        }
         c.set("keyframe_threshold", " 1e1 ").unwrap();
         c.set("seed", "+5").unwrap();
         assert_eq!((c.keyframe_threshold, c.seed), (10.0, 5));

@@ -182,3 +182,61 @@ fn gather_rounded_patch(map: &FeatureMap<Bf16>, column: usize, row: usize, out: 
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn maps(dims: ModelDims, height: usize, width: usize, seed: f32) -> FeatureMaps {
+        let wave = |n: usize| (0..n).map(|i| (i as f32 * 0.37 + seed).sin()).collect();
+        FeatureMaps {
+            height,
+            width,
+            fmap: wave(dims.fmap * height * width),
+            imap: wave(dims.imap * height * width),
+        }
+    }
+
+    #[test]
+    fn bfloat16_slots_keep_f32_patches_and_rounded_pyramids() {
+        let dims = ModelDims {
+            fmap: 16,
+            imap: 4,
+            hidden: 8,
+        };
+        let centres = [(3, 2), (5, 5)];
+        let mut exact = FeatureRing::new(3, dims, 2, FeaturePrecision::F32);
+        let mut half = FeatureRing::new(3, dims, 2, FeaturePrecision::Bf16);
+        for kf in 0..3 {
+            let encoded = maps(dims, 8, 12, kf as f32);
+            let a = exact.fill_pyramid(kf, &encoded).unwrap().clone();
+            let b = half.fill_pyramid(kf, &encoded).unwrap();
+            assert_eq!(&a, b, "patch selection reads the same f32 level 0");
+            exact.gather(kf, &encoded, &centres);
+            half.gather(kf, &encoded, &centres);
+        }
+        for kf in 0..3 {
+            for k in 0..2 {
+                assert_eq!(exact.patch(kf, k), half.patch(kf, k));
+                assert_eq!(exact.context(kf, k), half.context(kf, k));
+            }
+            let (PyramidRef::F32(f), PyramidRef::Bf16(b)) = (exact.pyramid(kf), half.pyramid(kf)) else {
+                panic!("each ring keeps its own precision");
+            };
+            let mut rounded = FramePyramid::<Bf16>::default();
+            rounded.fill_rounded(f);
+            assert_eq!(&rounded, b);
+        }
+        // Three bfloat16 slots and one f32 staging pyramid against three f32 slots.
+        assert!(half.bytes() < exact.bytes());
+        // Gathered again once another frame is staged, the patches come from the rounded slot.
+        let encoded = maps(dims, 8, 12, 1.0);
+        half.gather(1, &encoded, &centres);
+        let PyramidRef::Bf16(b) = half.pyramid(1) else {
+            panic!("bfloat16 ring");
+        };
+        let expect: Vec<f32> = b.level0.at(5, 5).iter().map(|v| v.to_f32()).collect();
+        assert_eq!(&half.patch(1, 1)[4 * 16..5 * 16], &expect[..]);
+        assert_ne!(half.patch(1, 1), exact.patch(1, 1));
+    }
+}

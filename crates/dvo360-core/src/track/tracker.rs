@@ -195,6 +195,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             self.initialized = true;
             for _ in 0..self.config.init_iterations {
                 self.iterate()?;
+                if self.update.settled(self.config.early_exit_delta) {
+                    break;
+                }
             }
         }
         Ok(FrameOutcome::Keyframe)
@@ -205,6 +208,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         if self.keyframes.len() > 1 {
             for _ in 0..self.config.final_iterations {
                 self.iterate()?;
+                if self.update.settled(self.config.early_exit_delta) {
+                    break;
+                }
             }
         }
         let t = Instant::now();

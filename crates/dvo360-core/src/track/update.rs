@@ -110,6 +110,19 @@ impl UpdateStage {
         }
     }
 
+    /// Whether the last update's mean correction, `|delta|` over both axes of every edge with finite outputs, is
+    /// below `threshold` (feature pixels); never with threshold 0 or no such edge.
+    pub(super) fn settled(&self, threshold: f64) -> bool {
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for d in self.outputs.delta.chunks_exact(2) {
+            if d.iter().all(|v| v.is_finite()) {
+                sum += f64::from(d[0].abs()) + f64::from(d[1].abs());
+                count += 2;
+            }
+        }
+        count > 0 && sum / (count as f64) < threshold
+    }
+
     /// Target pixel of each edge of the last update.
     pub(super) fn targets(&self) -> &[[f64; 2]] {
         &self.targets
@@ -144,4 +157,22 @@ fn check_outputs(outputs: &UpdateOutput, edges: usize, dims: ModelDims) -> Resul
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settled_compares_the_mean_correction_of_finite_edges() {
+        let mut stage = UpdateStage::default();
+        assert!(!stage.settled(1.0), "no edges, no verdict");
+        // Finite edges (0.1, −0.3) and (0.2, 0): mean |delta| 0.15; the edge with a NaN is left out.
+        stage.outputs.delta = vec![0.1, -0.3, f32::NAN, 5.0, 0.2, 0.0];
+        assert!(stage.settled(0.16));
+        assert!(!stage.settled(0.14));
+        assert!(!stage.settled(0.0), "threshold 0 never stops");
+        stage.outputs.delta = vec![f32::INFINITY, 0.0];
+        assert!(!stage.settled(1.0));
+    }
 }
