@@ -57,7 +57,7 @@ cases = sys.argv[6 + n_models:]
 cols = ["encoder", "patchify", "correlation", "update", "ba", "bookkeeping", "read"]
 print(f"| model | input | config | frames/s | total ms/frame | " + " | ".join(cols)
       + " | peak RSS [GB] | feature buffer [GB] | max edges | ATE % of path |")
-print("|" + "---|" * (len(cols) + 10))
+print("|" + "---|" * (len(cols) + 9))
 med = statistics.median
 for model in models:
     name = model.rstrip("/").split("/")[-1]
