@@ -109,7 +109,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             initialized: false,
             encoded: FeatureMaps::default(),
             centres: Vec::new(),
-            features: FeatureRing::new(config.feature_slots(), dims, m),
+            features: FeatureRing::new(config.feature_slots(), dims, m, config.feature_precision),
             keyframes: Keyframes::new(m),
             graph: PatchGraph::new(dims.hidden),
             update: UpdateStage::default(),
@@ -195,6 +195,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             self.initialized = true;
             for _ in 0..self.config.init_iterations {
                 self.iterate()?;
+                if self.update.settled(self.config.early_exit_delta) {
+                    break;
+                }
             }
         }
         Ok(FrameOutcome::Keyframe)
@@ -205,6 +208,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         if self.keyframes.len() > 1 {
             for _ in 0..self.config.final_iterations {
                 self.iterate()?;
+                if self.update.settled(self.config.early_exit_delta) {
+                    break;
+                }
             }
         }
         let t = Instant::now();
