@@ -42,7 +42,7 @@ for model in "${models[@]}"; do
         seq="$work/$size-$frames"
         for run in $(seq 1 "$runs"); do
             name="$(basename "$model")-$size-$config-$run"
-            "$bin" track "$seq/frames" --config "$config" --model "$model" "${overrides[@]}" --ba cpu --quiet \
+            "$bin" track "$seq/frames" --max-size none --config "$config" --model "$model" "${overrides[@]}" --ba cpu --quiet \
                 --gt "$seq/groundtruth.tum" --out "$out/$name.tum" --stats "$out/$name.json" > /dev/null 2>&1
         done
     done
