@@ -6,10 +6,12 @@
 //!   message, and where the networks come from ([`models`]).
 //! - [`AnyTracker`]: the tracker on either bundle-adjustment backend.
 //! - [`RunStats`]: the run statistics, one serde schema for `dvo360 track --stats` and `TrackResult.stats`.
+//! - [`health`]: the tracking health as a line per change of state and a CSV table per frame.
 //! - [`frame_rgb`]: a decoded [`dvo360_io::Frame`] as the tracker's input.
 
 pub mod backend;
 pub mod config;
+pub mod health;
 pub mod models;
 pub mod stats;
 mod tracker;

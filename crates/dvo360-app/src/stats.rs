@@ -4,7 +4,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use dvo360_core::eval::Evaluation;
-use dvo360_core::track::{Timings, TrackConfig, TrackStats};
+use dvo360_core::track::{Cause, HealthReport, HealthState, PoseSource, Timings, TrackConfig, TrackResult};
 use serde::{Serialize, Serializer};
 
 /// What the front end knows about a run besides the tracker's own counters.
@@ -45,8 +45,12 @@ pub struct RunStats {
     pub keyframes_culled: usize,
     /// Frames rejected by the motion probe before initialisation.
     pub frames_rejected_by_probe: usize,
+    /// Frames skipped as unusable from their pixels (black, saturated, without texture).
+    pub frames_skipped_unusable: usize,
     /// Frames whose newest keyframe's edges had a low mean confidence.
     pub low_confidence_frames: usize,
+    /// Frames per tracking state and pose source, and the spans of degraded and lost frames.
+    pub health: Health,
     /// Whether the initial optimisation ran.
     pub initialized: bool,
     /// Edges alive at the end.
@@ -76,6 +80,83 @@ pub struct RunStats {
     pub evaluation: Option<Evaluation>,
     /// Why the evaluation failed, if it did.
     pub evaluation_error: Option<String>,
+}
+
+/// The tracking health of a run.
+#[derive(Clone, Debug, Serialize)]
+pub struct Health {
+    /// Frames tracked well.
+    pub tracking: usize,
+    /// Frames registered poorly or recovering from a loss.
+    pub degraded: usize,
+    /// Frames not registered.
+    pub lost: usize,
+    /// Frames by where their pose comes from.
+    pub poses: PoseCounts,
+    /// Runs of consecutive degraded or lost frames, in order.
+    pub spans: Vec<SpanStats>,
+}
+
+/// Frames by pose source.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct PoseCounts {
+    /// Optimised (keyframes and culled keyframes).
+    pub tracked: usize,
+    /// Interpolated between posed frames.
+    pub interpolated: usize,
+    /// Extrapolated by the motion model.
+    pub extrapolated: usize,
+}
+
+/// A run of degraded or lost frames.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct SpanStats {
+    /// `degraded` or `lost`.
+    pub state: HealthState,
+    /// Its first frame (0-based).
+    pub first_frame: usize,
+    /// Its last frame.
+    pub last_frame: usize,
+    /// Frames in it.
+    pub frames: usize,
+    /// Timestamp of its first frame, seconds.
+    pub start_s: f64,
+    /// Timestamp of its last frame, seconds.
+    pub end_s: f64,
+    /// What caused it (`black`, `saturated`, `textureless`, `low_confidence`, `reprojection`,
+    /// `bundle_adjustment`), if a frame of it had a cause.
+    pub cause: Option<Cause>,
+}
+
+impl Health {
+    /// The health of `report`, whose frames were taken at `timestamps`.
+    #[must_use]
+    pub fn new(report: &HealthReport, timestamps: &[f64]) -> Self {
+        let at = |f: usize| timestamps.get(f).copied().unwrap_or(f64::NAN);
+        Self {
+            tracking: report.count(HealthState::Tracking),
+            degraded: report.count(HealthState::Degraded),
+            lost: report.count(HealthState::Lost),
+            poses: PoseCounts {
+                tracked: report.posed_by(PoseSource::Tracked),
+                interpolated: report.posed_by(PoseSource::Interpolated),
+                extrapolated: report.posed_by(PoseSource::Extrapolated),
+            },
+            spans: report
+                .spans
+                .iter()
+                .map(|s| SpanStats {
+                    state: s.state,
+                    first_frame: s.first,
+                    last_frame: s.last,
+                    frames: s.frames(),
+                    start_s: at(s.first),
+                    end_s: at(s.last),
+                    cause: s.cause,
+                })
+                .collect(),
+        }
+    }
 }
 
 /// Milliseconds spent in each module.
@@ -126,9 +207,11 @@ fn peak_memory() -> Option<u64> {
 }
 
 impl RunStats {
-    /// The statistics of `run` with `config`, from the tracker's `stats`; no evaluation yet.
+    /// The statistics of `run` with `config`, from the tracker's `result` (its counters, health and
+    /// timestamps); no evaluation yet.
     #[must_use]
-    pub fn new(run: &Run<'_>, config: &TrackConfig, stats: &TrackStats) -> Self {
+    pub fn new(run: &Run<'_>, config: &TrackConfig, result: &TrackResult) -> Self {
+        let stats = &result.stats;
         let wall = run.wall.as_secs_f64();
         Self {
             input: run.input.map(|p| p.display().to_string()),
@@ -140,7 +223,9 @@ impl RunStats {
             keyframes_accepted: stats.keyframes_accepted,
             keyframes_culled: stats.keyframes_culled,
             frames_rejected_by_probe: stats.frames_rejected,
+            frames_skipped_unusable: stats.frames_skipped,
             low_confidence_frames: stats.low_confidence_frames,
+            health: Health::new(&result.health, &result.trajectory.timestamps),
             initialized: stats.initialized,
             edges: stats.edges,
             max_edges: stats.max_edges,
@@ -185,9 +270,51 @@ mod tests {
             wall: Duration::from_secs(2),
             read: Some(Duration::from_millis(40)),
         };
-        let stats = TrackStats {
-            frames: 4,
-            ..TrackStats::default()
+        let mut monitor_input = HealthReport::default();
+        for (state, cause) in [
+            (HealthState::Tracking, None),
+            (HealthState::Lost, Some(Cause::Black)),
+            (HealthState::Lost, Some(Cause::Black)),
+            (HealthState::Degraded, None),
+        ] {
+            monitor_input.frames.push(dvo360_core::track::FrameHealth {
+                state,
+                cause,
+                pose: if cause.is_some() {
+                    PoseSource::Interpolated
+                } else {
+                    PoseSource::Tracked
+                },
+                ..Default::default()
+            });
+        }
+        monitor_input.spans = vec![
+            dvo360_core::track::Span {
+                state: HealthState::Lost,
+                first: 1,
+                last: 2,
+                cause: Some(Cause::Black),
+            },
+            dvo360_core::track::Span {
+                state: HealthState::Degraded,
+                first: 3,
+                last: 3,
+                cause: None,
+            },
+        ];
+        let stats = TrackResult {
+            trajectory: dvo360_core::trajectory::Trajectory::new(
+                vec![0.0, 0.5, 1.0, 1.5],
+                vec![dvo360_core::lie::Se3::identity(); 4],
+            )
+            .unwrap(),
+            stats: dvo360_core::track::TrackStats {
+                frames: 4,
+                frames_skipped: 2,
+                ..Default::default()
+            },
+            health: monitor_input,
+            ..TrackResult::default()
         };
         let value: serde_json::Value = serde_json::from_str(
             &RunStats::new(&run, &TrackConfig::default(), &stats)
@@ -206,7 +333,9 @@ mod tests {
             "keyframes_accepted",
             "keyframes_culled",
             "frames_rejected_by_probe",
+            "frames_skipped_unusable",
             "low_confidence_frames",
+            "health",
             "initialized",
             "edges",
             "max_edges",
@@ -231,6 +360,36 @@ mod tests {
         assert_eq!(value["timing_ms"]["read"], 40.0);
         assert_eq!(value["timing_ms_per_frame"]["read"], 10.0);
         assert!(value["evaluation"].is_null());
+        assert_eq!(value["frames_skipped_unusable"], 2);
+        let health = &value["health"];
+        assert_eq!(
+            (
+                health["tracking"].as_u64(),
+                health["degraded"].as_u64(),
+                health["lost"].as_u64()
+            ),
+            (Some(1), Some(1), Some(2))
+        );
+        assert_eq!(health["poses"]["interpolated"], 2);
+        assert_eq!(health["poses"]["tracked"], 2);
+        assert_eq!(health["poses"]["extrapolated"], 0);
+        let lost = &health["spans"][0];
+        assert_eq!(lost["state"], "lost");
+        assert_eq!(
+            (
+                lost["first_frame"].as_u64(),
+                lost["last_frame"].as_u64(),
+                lost["frames"].as_u64()
+            ),
+            (Some(1), Some(2), Some(2))
+        );
+        assert_eq!(
+            (lost["start_s"].as_f64(), lost["end_s"].as_f64()),
+            (Some(0.5), Some(1.0))
+        );
+        assert_eq!(lost["cause"], "black");
+        assert!(health["spans"][1]["cause"].is_null());
+        assert_eq!(health["spans"][1]["state"], "degraded");
 
         let pushed = Run {
             input: None,

@@ -2,7 +2,9 @@
 
 use dvo360_core::ba::CpuAssembly;
 use dvo360_core::net::FrameRgb;
-use dvo360_core::track::{FrameOutcome, TrackConfig, TrackResult, TrackStats, Tracker};
+use dvo360_core::track::{
+    FrameOutcome, HealthReport, TrackConfig, TrackResult, TrackStats, Tracker, Transition,
+};
 use dvo360_core::trajectory::Trajectory;
 use dvo360_gpu::GpuAssembly;
 use dvo360_onnx::OnnxNetworks;
@@ -60,6 +62,22 @@ impl AnyTracker {
     /// [`Tracker::trajectory`].
     pub fn trajectory(&self) -> dvo360_core::Result<Trajectory> {
         each!(self, t => t.trajectory())
+    }
+
+    /// [`Tracker::health`].
+    pub fn health(&self) -> dvo360_core::Result<HealthReport> {
+        each!(self, t => t.health())
+    }
+
+    /// [`Tracker::transition`].
+    #[must_use]
+    pub fn transition(&self) -> Option<Transition> {
+        each!(self, t => t.transition())
+    }
+
+    /// [`Tracker::partial_result`].
+    pub fn partial_result(&self) -> dvo360_core::Result<TrackResult> {
+        each!(self, t => t.partial_result())
     }
 
     /// [`Tracker::points`].

@@ -77,6 +77,18 @@ pub enum FlowThresholds {
     Reference,
 }
 
+/// What happens to a frame that its pixels show cannot be tracked: black, saturated or without texture
+/// (docs/pipeline.md §7.10).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnusableFrames {
+    /// Not encoded, not a keyframe, no patches in the bundle adjustment; posed between the frames around it.
+    #[default]
+    Skip,
+    /// The reference: tracked like any other frame.
+    Track,
+}
+
 /// Feature columns of the reference's training size (1024×512): where both [`FlowThresholds`] agree.
 pub const REFERENCE_FEATURE_WIDTH: usize = 256;
 
@@ -127,6 +139,8 @@ pub struct TrackConfig {
     pub flow_thresholds: FlowThresholds,
     /// Seed of patch selection and initial depths.
     pub seed: u64,
+    /// Frames that cannot be tracked (black, saturated, without texture).
+    pub unusable_frames: UnusableFrames,
 }
 
 /// The preset names [`TrackConfig::preset`] accepts.
@@ -155,6 +169,7 @@ impl Default for TrackConfig {
             rejected_frames: RejectedFrames::Interpolate,
             flow_thresholds: FlowThresholds::Scaled,
             seed: 0,
+            unusable_frames: UnusableFrames::Skip,
         }
     }
 }
@@ -305,18 +320,19 @@ mod tests {
         c.feature_buffer = FeatureBuffer::Reference;
         c.rejected_frames = RejectedFrames::Chain;
         c.flow_thresholds = FlowThresholds::Reference;
+        c.unusable_frames = UnusableFrames::Track;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 20);
+        assert_eq!(names.len(), 21);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
         );
-        assert_eq!(names.last(), Some(&"seed"));
+        assert_eq!(names.last(), Some(&"unusable_frames"));
     }
 
     #[test]
@@ -337,7 +353,7 @@ mod tests {
 
     #[test]
     fn every_choice_reads_back_its_own_name_in_any_case() {
-        let choices: [(&str, &[&str], &str); 7] = [
+        let choices: [(&str, &[&str], &str); 8] = [
             (
                 "motion_model",
                 &["damped_linear", "constant"],
@@ -365,6 +381,7 @@ mod tests {
                 "interpolate or chain",
             ),
             ("flow_thresholds", &["scaled", "reference"], "scaled or reference"),
+            ("unusable_frames", &["skip", "track"], "skip or track"),
         ];
         for (field, names, expected) in choices {
             let mut seen = Vec::new();
@@ -420,7 +437,7 @@ mod tests {
              optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
              motion_damping, patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
-             rejected_frames, flow_thresholds, seed"
+             rejected_frames, flow_thresholds, seed, unusable_frames"
         );
         assert!(c.set("patches_per_frame", "0").is_err());
         let e = c.set("seed", "-1").unwrap_err().to_string();

@@ -15,7 +15,11 @@
 //! [`CorrelationMode::Reference`] zero-pads the correlation at the seam and
 //! [`crate::ba::ResidualMode::Reference`] leaves residuals (and flow magnitudes) unwrapped and
 //! [`RejectedFrames::Chain`] gives frames rejected by the motion probe the previous frame's pose and
-//! [`FlowThresholds::Reference`] reads the keyframe and probe thresholds in feature pixels at any input size.
+//! [`FlowThresholds::Reference`] reads the keyframe and probe thresholds in feature pixels at any input size and
+//! [`UnusableFrames::Track`] tracks black, saturated and textureless frames like any other.
+//!
+//! [`health`](HealthReport) gives every frame a state (`tracking`, `degraded`, `lost`) from its pixels and its
+//! registration.
 
 mod config;
 mod config_serde;
@@ -24,6 +28,7 @@ pub mod correlation;
 mod feature_buffer;
 pub mod features;
 pub mod graph;
+mod health;
 mod keyframes;
 mod motion;
 mod optimize;
@@ -35,7 +40,12 @@ mod update;
 
 pub use config::{
     CorrelationMode, FeatureBuffer, FlowThresholds, MotionModel, PRESETS, PatchSelection,
-    REFERENCE_FEATURE_WIDTH, RejectedFrames, TrackConfig,
+    REFERENCE_FEATURE_WIDTH, RejectedFrames, TrackConfig, UnusableFrames,
+};
+pub use health::{
+    BLACK_LUMA, Cause, FrameHealth, HealthReport, HealthState, ImageStats, LOST_AFTER, PoseSource,
+    RECOVER_AFTER, Registration, SATURATED_LUMA, Span, TEXTURE_MIN, Transition, UNUSABLE_SHARE,
+    VALID_REPROJECTION_MIN,
 };
 pub use keyframes::ColouredPoint;
 pub use stats::{LOW_CONFIDENCE, Timings, TrackStats};

@@ -11,10 +11,11 @@ use crate::ba::ResidualMode;
 use crate::camera::{FEATURE_STRIDE, Intrinsics, RangeGuard};
 use crate::lie::Se3;
 
-/// The predicted pose of the next keyframe from the live ones: the identity for the first two, then the
-/// configuration's motion model; the last pose if the prediction is not finite.
+/// The predicted pose of the next keyframe from the live ones, `steps` frames after the newest (more than one
+/// when frames were skipped): the identity for the first two, then the configuration's motion model, its
+/// damped step taken `steps` times; the last pose if the prediction is not finite.
 #[must_use]
-pub(super) fn predict(poses: &[Se3], config: &TrackConfig) -> Se3 {
+pub(super) fn predict(poses: &[Se3], config: &TrackConfig, steps: usize) -> Se3 {
     let n = poses.len();
     if n <= 1 {
         return Se3::identity();
@@ -22,7 +23,12 @@ pub(super) fn predict(poses: &[Se3], config: &TrackConfig) -> Se3 {
     let (p1, p2) = (poses[n - 1], poses[n - 2]);
     let predicted = match config.motion_model {
         MotionModel::Constant => p1,
-        MotionModel::DampedLinear => Se3::exp(&((p1 * p2.inverse()).log() * config.motion_damping)) * p1,
+        MotionModel::DampedLinear if steps <= 1 => {
+            Se3::exp(&((p1 * p2.inverse()).log() * config.motion_damping)) * p1
+        }
+        MotionModel::DampedLinear => {
+            Se3::exp(&((p1 * p2.inverse()).log() * (config.motion_damping * steps as f64))) * p1
+        }
     };
     if predicted.to_array().iter().all(|v| v.is_finite()) {
         predicted
@@ -128,13 +134,13 @@ mod tests {
             motion_damping: 0.5,
             ..TrackConfig::default()
         };
-        assert_eq!(predict(&[], &config), Se3::identity());
+        assert_eq!(predict(&[], &config, 1), Se3::identity());
         let step = Se3::exp(&nalgebra::Vector6::new(0.2, 0.0, 0.0, 0.0, 0.0, 0.0));
         let poses = [Se3::identity(), step];
-        let predicted = predict(&poses, &config);
+        let predicted = predict(&poses, &config, 1);
         let half = Se3::exp(&nalgebra::Vector6::new(0.3, 0.0, 0.0, 0.0, 0.0, 0.0));
         assert!((predicted.translation - half.translation).norm() < 1e-12);
         config.motion_model = MotionModel::Constant;
-        assert_eq!(predict(&poses, &config), step);
+        assert_eq!(predict(&poses, &config, 1), step);
     }
 }

@@ -1,8 +1,10 @@
 //! A pose for every frame (docs/pipeline.md §7.9): keyframes carry their own, a culled keyframe hangs off the keyframe
 //! before it, a frame rejected by the motion probe is chained to the frame before it or placed on the geodesic
-//! between its neighbours ([`RejectedFrames`]).
+//! between its neighbours ([`RejectedFrames`]); a frame skipped as unusable (§7.10) is placed on the geodesic
+//! between the posed frames around it, or extrapolated by the motion model when none follows.
 
-use super::config::RejectedFrames;
+use super::config::{MotionModel, RejectedFrames, TrackConfig};
+use super::health::PoseSource;
 use crate::Result;
 use crate::lie::Se3;
 use crate::trajectory::Trajectory;
@@ -14,6 +16,8 @@ enum Link {
     None,
     /// Rejected by the motion probe.
     Probe,
+    /// Skipped as unusable from its pixels.
+    Skipped,
     /// A culled keyframe: `cam_self_from_cam_anchor` relative to frame `anchor`.
     Relative(usize, Se3),
 }
@@ -48,18 +52,25 @@ impl FramePoses {
         self.links[frame] = Link::Probe;
     }
 
+    /// Frame `frame` was skipped as unusable.
+    pub(super) fn skip(&mut self, frame: usize) {
+        self.links[frame] = Link::Skipped;
+    }
+
     /// Frame `frame` (a culled keyframe) is posed as `cam_frame_from_cam_anchor` · frame `anchor`.
     pub(super) fn link(&mut self, frame: usize, anchor: usize, cam_frame_from_cam_anchor: Se3) {
         self.links[frame] = Link::Relative(anchor, cam_frame_from_cam_anchor);
     }
 
-    /// The trajectory of every frame, given the live keyframes' frame numbers and poses (`cam_from_world`).
+    /// The trajectory of every frame, given the live keyframes' frame numbers and poses (`cam_from_world`),
+    /// and where each frame's pose came from.
     pub(super) fn trajectory(
         &self,
         keyframe_frames: &[usize],
         keyframe_poses: &[Se3],
-        rejected: RejectedFrames,
-    ) -> Result<Trajectory> {
+        config: &TrackConfig,
+    ) -> Result<(Trajectory, Vec<PoseSource>)> {
+        let rejected = config.rejected_frames;
         let frames = self.timestamps.len();
         let mut keyframe_of = vec![None; frames];
         for (kf, &f) in keyframe_frames.iter().enumerate() {
@@ -75,46 +86,116 @@ impl FramePoses {
             };
             cam_from_world.push(pose);
         }
-        if rejected == RejectedFrames::Interpolate {
-            // Frames with a pose of their own: live keyframes and culled ones.
-            let posed: Vec<bool> = keyframe_of
-                .iter()
-                .zip(&self.links)
-                .map(|(kf, link)| kf.is_some() || matches!(link, Link::Relative(..)))
-                .collect();
-            self.interpolate_rejected(&posed, &mut cam_from_world);
-        }
+        // Frames with a pose of their own: live keyframes and culled ones, and with `chain` the probe-rejected
+        // frames, which keep the pose of the frame before.
+        let posed: Vec<bool> = keyframe_of
+            .iter()
+            .zip(&self.links)
+            .map(|(kf, link)| match link {
+                _ if kf.is_some() => true,
+                Link::Relative(..) => true,
+                Link::Probe => rejected == RejectedFrames::Chain,
+                Link::None | Link::Skipped => false,
+            })
+            .collect();
+        let mut sources: Vec<PoseSource> = posed
+            .iter()
+            .zip(&self.links)
+            .map(|(&posed, link)| match link {
+                Link::Probe if !posed => PoseSource::Interpolated,
+                Link::Skipped => PoseSource::Interpolated,
+                _ => PoseSource::Tracked,
+            })
+            .collect();
+        self.place_unposed(&posed, config, &mut cam_from_world, &mut sources);
         let poses = cam_from_world.iter().map(Se3::inverse).collect();
-        Trajectory::new(self.timestamps.clone(), poses)
+        Ok((Trajectory::new(self.timestamps.clone(), poses)?, sources))
     }
 
-    /// Places each run of probe-rejected frames on the geodesic between the frames around it, by timestamp.
-    /// A run that no posed frame follows (the stream ended, or the next push failed) keeps the last pose.
-    fn interpolate_rejected(&self, posed: &[bool], cam_from_world: &mut [Se3]) {
+    /// Places each run of frames without a pose of their own (probe-rejected with `interpolate`, skipped) on the
+    /// geodesic between the posed frames around it, by timestamp. A run that no posed frame follows keeps the
+    /// last pose (probe-rejected frames, or the candidate of a failed push) or, from its first skipped frame
+    /// on, is extrapolated by the motion model; a run before the first posed frame takes that frame's pose.
+    fn place_unposed(
+        &self,
+        posed: &[bool],
+        config: &TrackConfig,
+        cam_from_world: &mut [Se3],
+        sources: &mut [PoseSource],
+    ) {
         let frames = cam_from_world.len();
+        let unposed = |f: usize| matches!(self.links[f], Link::Probe | Link::Skipped) && !posed[f];
         let mut f = 0;
         while f < frames {
-            if self.links[f] != Link::Probe || f == 0 {
+            if !unposed(f) {
                 f += 1;
                 continue;
             }
-            let start = f - 1;
             let mut end = f;
-            while end < frames && self.links[end] == Link::Probe {
+            while end < frames && unposed(end) {
                 end += 1;
             }
-            if end < frames && posed[end] {
-                let (a, b) = (cam_from_world[start], cam_from_world[end]);
-                let step = (b * a.inverse()).log();
-                let (ta, tb) = (self.timestamps[start], self.timestamps[end]);
-                for (pose, &t) in cam_from_world[start + 1..end]
-                    .iter_mut()
-                    .zip(&self.timestamps[start + 1..end])
-                {
-                    *pose = Se3::exp(&(step * ((t - ta) / (tb - ta)))) * a;
+            let follows = end < frames && posed[end];
+            match (f.checked_sub(1), follows) {
+                (Some(start), true) => {
+                    let (a, b) = (cam_from_world[start], cam_from_world[end]);
+                    let step = (b * a.inverse()).log();
+                    let (ta, tb) = (self.timestamps[start], self.timestamps[end]);
+                    for (pose, &t) in cam_from_world[f..end].iter_mut().zip(&self.timestamps[f..end]) {
+                        *pose = Se3::exp(&(step * ((t - ta) / (tb - ta)))) * a;
+                    }
                 }
+                (None, true) => {
+                    let first = cam_from_world[end];
+                    cam_from_world[f..end].fill(first);
+                    sources[f..end].fill(PoseSource::Extrapolated);
+                }
+                (Some(start), false) => {
+                    let skipped = (f..end).find(|&g| self.links[g] == Link::Skipped);
+                    if let Some(from) = skipped {
+                        self.extrapolate(start, from..end, config, cam_from_world);
+                        sources[from..end].fill(PoseSource::Extrapolated);
+                    }
+                    sources[f..skipped.unwrap_or(end)].fill(PoseSource::Tracked);
+                }
+                // Nothing posed at all: the identity poses stay.
+                (None, false) => sources[f..end].fill(PoseSource::Extrapolated),
             }
             f = end;
+        }
+    }
+
+    /// Poses of the frames `run` after the last posed frame `last` by the motion model: with
+    /// [`MotionModel::DampedLinear`] the motion from the posed frame before `last` to `last`, damped, continued
+    /// in proportion to the time since `last`; with [`MotionModel::Constant`] the pose of `last`.
+    fn extrapolate(
+        &self,
+        last: usize,
+        run: std::ops::Range<usize>,
+        config: &TrackConfig,
+        cam_from_world: &mut [Se3],
+    ) {
+        let p1 = cam_from_world[last];
+        let before = (0..last).rev().find(|&g| !matches!(self.links[g], Link::Skipped));
+        let velocity = match (config.motion_model, before) {
+            (MotionModel::DampedLinear, Some(b)) if self.timestamps[last] > self.timestamps[b] => {
+                let step = (p1 * cam_from_world[b].inverse()).log();
+                Some(step * (config.motion_damping / (self.timestamps[last] - self.timestamps[b])))
+            }
+            _ => None,
+        };
+        for g in run {
+            cam_from_world[g] = match velocity {
+                Some(v) => {
+                    let pose = Se3::exp(&(v * (self.timestamps[g] - self.timestamps[last]))) * p1;
+                    if pose.to_array().iter().all(|x| x.is_finite()) {
+                        pose
+                    } else {
+                        p1
+                    }
+                }
+                None => p1,
+            };
         }
     }
 }
@@ -124,45 +205,130 @@ mod tests {
     use super::*;
     use nalgebra::Vector6;
 
-    #[test]
-    fn rejected_frames_are_interpolated_or_chained() {
+    fn config(rejected: RejectedFrames) -> TrackConfig {
+        TrackConfig {
+            rejected_frames: rejected,
+            ..TrackConfig::default()
+        }
+    }
+
+    fn shifted(x: f64) -> Se3 {
+        Se3::exp(&Vector6::new(x, 0.0, 0.0, 0.0, 0.0, 0.0))
+    }
+
+    /// The x translation of frame `f`'s `cam_from_world`.
+    fn inverse_x(t: &Trajectory, f: usize) -> f64 {
+        t.poses[f].inverse().translation.x
+    }
+
+    fn frames(n: u32) -> FramePoses {
         let mut poses = FramePoses::default();
-        for t in 0..4 {
+        for t in 0..n {
             poses.push(f64::from(t));
         }
+        poses
+    }
+
+    #[test]
+    fn rejected_frames_are_interpolated_or_chained() {
+        let mut poses = frames(4);
         poses.reject(1);
         poses.reject(2);
-        let far = Se3::exp(&Vector6::new(3.0, 0.0, 0.0, 0.0, 0.0, 0.0));
-        let keyframes = [Se3::identity(), far];
-        let inverse_x = |t: &Trajectory, f: usize| t.poses[f].inverse().translation.x;
+        let keyframes = [Se3::identity(), shifted(3.0)];
 
-        let chained = poses
-            .trajectory(&[0, 3], &keyframes, RejectedFrames::Chain)
+        let (chained, sources) = poses
+            .trajectory(&[0, 3], &keyframes, &config(RejectedFrames::Chain))
             .unwrap();
         assert_eq!(inverse_x(&chained, 1), 0.0);
         assert_eq!(inverse_x(&chained, 2), 0.0);
+        assert_eq!(sources, [PoseSource::Tracked; 4]);
 
-        let interpolated = poses
-            .trajectory(&[0, 3], &keyframes, RejectedFrames::Interpolate)
+        let (interpolated, sources) = poses
+            .trajectory(&[0, 3], &keyframes, &config(RejectedFrames::Interpolate))
             .unwrap();
         assert!((inverse_x(&interpolated, 1) - 1.0).abs() < 1e-12);
         assert!((inverse_x(&interpolated, 2) - 2.0).abs() < 1e-12);
         assert!((inverse_x(&interpolated, 3) - 3.0).abs() < 1e-12);
+        assert_eq!(sources[1..3], [PoseSource::Interpolated; 2]);
+        assert_eq!(
+            (sources[0], sources[3]),
+            (PoseSource::Tracked, PoseSource::Tracked)
+        );
     }
 
     #[test]
     fn a_culled_keyframe_follows_its_anchor() {
-        let mut poses = FramePoses::default();
-        for t in 0..3 {
-            poses.push(f64::from(t));
-        }
+        let mut poses = frames(3);
         let step = Se3::exp(&Vector6::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0));
         poses.link(1, 0, step);
         let keyframes = [step, Se3::identity()];
-        let trajectory = poses
-            .trajectory(&[0, 2], &keyframes, RejectedFrames::Interpolate)
+        let (trajectory, _) = poses
+            .trajectory(&[0, 2], &keyframes, &config(RejectedFrames::Interpolate))
             .unwrap();
         let y = trajectory.poses[1].inverse().translation.y;
         assert!((y - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn skipped_frames_are_interpolated_even_when_rejected_frames_chain() {
+        // Keyframes at frames 0, 1 and 5 (x = 0, 1, 5); frames 2–4 skipped.
+        let mut poses = frames(6);
+        for f in 2..5 {
+            poses.skip(f);
+        }
+        let keyframes = [shifted(0.0), shifted(1.0), shifted(5.0)];
+        for rejected in [RejectedFrames::Chain, RejectedFrames::Interpolate] {
+            let (t, sources) = poses
+                .trajectory(&[0, 1, 5], &keyframes, &config(rejected))
+                .unwrap();
+            for f in 2..5 {
+                assert!(
+                    (inverse_x(&t, f) - f as f64).abs() < 1e-12,
+                    "{rejected:?} frame {f}"
+                );
+                assert_eq!(sources[f], PoseSource::Interpolated);
+            }
+            assert_eq!(sources[5], PoseSource::Tracked);
+        }
+    }
+
+    #[test]
+    fn trailing_skipped_frames_are_extrapolated_and_leading_ones_copy_the_first_pose() {
+        // Frames 0 and 5 skipped, keyframes at 1, 2, 3 moving +1 in x a frame, frame 4 probe-rejected (chained).
+        let mut poses = frames(6);
+        poses.skip(0);
+        poses.reject(4);
+        poses.skip(5);
+        let keyframes = [shifted(1.0), shifted(2.0), shifted(3.0)];
+        let mut c = config(RejectedFrames::Chain);
+        let (t, sources) = poses.trajectory(&[1, 2, 3], &keyframes, &c).unwrap();
+        assert!((inverse_x(&t, 0) - 1.0).abs() < 1e-12);
+        assert!((inverse_x(&t, 4) - 3.0).abs() < 1e-12, "chained to frame 3");
+        // The damped motion of 3 → 4 (no motion: frame 4 is chained) continues: x stays 3.
+        assert!((inverse_x(&t, 5) - 3.0).abs() < 1e-12);
+        assert_eq!(
+            sources,
+            [
+                PoseSource::Extrapolated,
+                PoseSource::Tracked,
+                PoseSource::Tracked,
+                PoseSource::Tracked,
+                PoseSource::Tracked,
+                PoseSource::Extrapolated
+            ]
+        );
+        // With the frames after keyframe 3 all skipped, the damped velocity (0.5 a second) carries them on.
+        let mut poses = frames(6);
+        poses.skip(0);
+        poses.skip(4);
+        poses.skip(5);
+        c.motion_damping = 0.5;
+        let (t, sources) = poses.trajectory(&[1, 2, 3], &keyframes, &c).unwrap();
+        assert!((inverse_x(&t, 4) - 3.5).abs() < 1e-9, "{}", inverse_x(&t, 4));
+        assert!((inverse_x(&t, 5) - 4.0).abs() < 1e-9, "{}", inverse_x(&t, 5));
+        assert_eq!(sources[4..], [PoseSource::Extrapolated; 2]);
+        c.motion_model = MotionModel::Constant;
+        let (t, _) = poses.trajectory(&[1, 2, 3], &keyframes, &c).unwrap();
+        assert!((inverse_x(&t, 5) - 3.0).abs() < 1e-12);
     }
 }

@@ -50,6 +50,8 @@ pub struct TrackStats {
     pub keyframes_culled: usize,
     /// Frames rejected by the motion probe before initialisation.
     pub frames_rejected: usize,
+    /// Frames skipped as unusable from their pixels (black, saturated, without texture).
+    pub frames_skipped: usize,
     /// Edges alive now.
     pub edges: usize,
     /// The most edges any update saw.

@@ -13,6 +13,7 @@
 //! | update | [`super::update`] | reprojections, correlation, targets and weights |
 //! | optimize | [`super::optimize`] | the bundle adjuster, the rollback copy |
 //! | poses | [`super::poses`] | timestamps and links of every frame |
+//! | health | [`super::health`] | image statistics, registration and state of every frame |
 //! | stats | [`super::stats`] | counters and timings |
 
 use std::time::Instant;
@@ -20,9 +21,10 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
-use super::config::{PatchSelection, TrackConfig};
+use super::config::{PatchSelection, TrackConfig, UnusableFrames};
 use super::feature_buffer::FeatureRing;
 use super::graph::PatchGraph;
+use super::health::{Cause, HealthMonitor, HealthReport, ImageStats, Registration, Transition};
 use super::keyframes::{ColouredPoint, Keyframes};
 use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
@@ -43,6 +45,9 @@ pub enum FrameOutcome {
     Rejected,
     /// Accepted as a keyframe.
     Keyframe,
+    /// Unusable from its pixels (black, saturated, without texture): not tracked, posed between the frames
+    /// around it ([`UnusableFrames::Skip`]).
+    Skipped,
 }
 
 /// The result of a run: a pose for every frame and the patch points.
@@ -54,6 +59,8 @@ pub struct TrackResult {
     pub points: Vec<ColouredPoint>,
     /// Counters and timings.
     pub stats: TrackStats,
+    /// The state of every frame and the spans of degraded and lost frames.
+    pub health: HealthReport,
 }
 
 /// The odometry loop. Push frames with [`Tracker::push`], then call [`Tracker::finish`].
@@ -82,6 +89,11 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     update: UpdateStage,
     optimizer: Optimizer<A>,
     poses: FramePoses,
+    health: HealthMonitor,
+    /// Frames skipped since the newest keyframe was accepted.
+    skipped_since_keyframe: usize,
+    /// Whether a bundle adjustment of the frame being pushed failed or was rolled back.
+    ba_failed: bool,
     stats: TrackStats,
 }
 
@@ -115,6 +127,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             update: UpdateStage::default(),
             optimizer: Optimizer::new(assembly),
             poses: FramePoses::default(),
+            health: HealthMonitor::default(),
+            skipped_since_keyframe: 0,
+            ba_failed: false,
             stats: TrackStats::default(),
             config,
         })
@@ -152,6 +167,60 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// Processes one frame taken at `timestamp` seconds (strictly after the previous frame's).
     pub fn push(&mut self, image: FrameRgb<'_>, timestamp: f64) -> Result<FrameOutcome> {
         self.check_frame(&image, timestamp)?;
+        self.pad_health();
+        let t = Instant::now();
+        let pixels = ImageStats::measure(image.data, image.height, image.width);
+        let unusable = pixels.unusable();
+        self.stats.timings.bookkeeping += t.elapsed();
+        if unusable.is_some() && self.config.unusable_frames == UnusableFrames::Skip {
+            let frame = self.poses.push(timestamp);
+            self.poses.skip(frame);
+            self.stats.frames += 1;
+            self.stats.frames_skipped += 1;
+            self.skipped_since_keyframe += 1;
+            self.health.record(pixels, unusable, None);
+            return Ok(FrameOutcome::Skipped);
+        }
+        self.ba_failed = false;
+        let outcome = self.track(image, timestamp)?;
+        let registration =
+            (outcome == FrameOutcome::Keyframe && self.initialized).then(|| self.registration());
+        let cause = unusable.or_else(|| registration.and_then(|r| r.poor()));
+        self.health.record(pixels, cause, registration);
+        Ok(outcome)
+    }
+
+    /// The change of tracking state the last pushed frame made, if it made one: where a span of degraded or
+    /// lost frames starts or ends.
+    #[must_use]
+    pub fn transition(&self) -> Option<Transition> {
+        self.health.transition()
+    }
+
+    /// Records the frames of failed pushes (which have a pose but no health yet) as lost.
+    fn pad_health(&mut self) {
+        let image = ImageStats::default();
+        while self.health.frames().len() < self.poses.len() {
+            self.health.record(image, Some(Cause::Reprojection), None);
+        }
+    }
+
+    /// How the newest keyframe registered in the last update.
+    fn registration(&self) -> Registration {
+        let newest = self.keyframes.len().saturating_sub(1);
+        let valid = self.update.valid(self.encoded.height);
+        Registration::measure(
+            self.graph.edges(),
+            self.update.weights(),
+            self.update.deltas(),
+            &valid,
+            newest,
+            self.ba_failed,
+        )
+    }
+
+    /// The pipeline for a frame that can be tracked.
+    fn track(&mut self, image: FrameRgb<'_>, timestamp: f64) -> Result<FrameOutcome> {
         // The candidate keyframe.
         let n = self.keyframes.len();
 
@@ -166,7 +235,11 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let t = Instant::now();
         let frame = self.poses.push(timestamp);
         self.stats.frames += 1;
-        let predicted = motion::predict(self.keyframes.poses(), &self.config);
+        let predicted = motion::predict(
+            self.keyframes.poses(),
+            &self.config,
+            self.skipped_since_keyframe + 1,
+        );
         self.keyframes.open_candidate(frame, predicted);
         self.keyframes.init_depths(n, self.initialized, &mut self.rng);
         self.stats.timings.bookkeeping += t.elapsed();
@@ -181,6 +254,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
 
         let t = Instant::now();
         self.keyframes.accept();
+        self.skipped_since_keyframe = 0;
         self.stats.keyframes_accepted += 1;
         self.connect(n + 1);
         self.stats.timings.bookkeeping += t.elapsed();
@@ -208,13 +282,14 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             }
         }
         let t = Instant::now();
-        let trajectory = self.trajectory()?;
+        let (trajectory, health) = self.resolve()?;
         let points = self.points();
         self.stats.timings.bookkeeping += t.elapsed();
         Ok(TrackResult {
             trajectory,
             points,
             stats: self.stats(),
+            health,
         })
     }
 
@@ -228,11 +303,47 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
 
     /// The poses so far, as [`Tracker::finish`] would return them without the final iterations.
     pub fn trajectory(&self) -> Result<Trajectory> {
-        self.poses.trajectory(
-            self.keyframes.frames(),
-            self.keyframes.poses(),
-            self.config.rejected_frames,
-        )
+        Ok(self.resolve()?.0)
+    }
+
+    /// The health of every frame so far, with where each frame's pose comes from as
+    /// [`Tracker::trajectory`] poses it.
+    pub fn health(&self) -> Result<HealthReport> {
+        Ok(self.resolve()?.1)
+    }
+
+    /// The result so far without the final iterations: what a front end saves when a run stops early.
+    pub fn partial_result(&self) -> Result<TrackResult> {
+        let (trajectory, health) = self.resolve()?;
+        Ok(TrackResult {
+            trajectory,
+            points: self.points(),
+            stats: self.stats(),
+            health,
+        })
+    }
+
+    /// The trajectory so far and the health of every frame, with its pose source.
+    fn resolve(&self) -> Result<(Trajectory, HealthReport)> {
+        let (trajectory, sources) =
+            self.poses
+                .trajectory(self.keyframes.frames(), self.keyframes.poses(), &self.config)?;
+        let mut frames = self.health.frames().to_vec();
+        frames.resize(
+            sources.len(),
+            super::health::FrameHealth {
+                state: super::health::HealthState::Lost,
+                ..Default::default()
+            },
+        );
+        for (health, source) in frames.iter_mut().zip(sources) {
+            health.pose = source;
+        }
+        let report = HealthReport {
+            frames,
+            spans: self.health.spans().to_vec(),
+        };
+        Ok((trajectory, report))
     }
 
     fn check_frame(&mut self, image: &FrameRgb<'_>, timestamp: f64) -> Result<()> {
@@ -410,8 +521,14 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         match optimized {
             Optimized::Kept {
                 cholesky_failed: true,
-            } => self.stats.ba_cholesky_failures += 1,
-            Optimized::RolledBack => self.stats.ba_rollbacks += 1,
+            } => {
+                self.stats.ba_cholesky_failures += 1;
+                self.ba_failed = true;
+            }
+            Optimized::RolledBack => {
+                self.stats.ba_rollbacks += 1;
+                self.ba_failed = true;
+            }
             Optimized::Kept { .. } | Optimized::Skipped => {}
         }
         self.stats.timings.bundle_adjustment += t.elapsed();

@@ -110,6 +110,24 @@ impl UpdateStage {
         }
     }
 
+    /// The update operator's `(x, y)` corrections of the last update, two per edge.
+    pub(super) fn deltas(&self) -> &[f32] {
+        &self.outputs.delta
+    }
+
+    /// Whether each edge's patch-centre reprojection in the last update is finite and inside a feature map of
+    /// `height` rows (columns wrap around the seam).
+    pub(super) fn valid(&self, height: usize) -> Vec<bool> {
+        let centre = PATCH_PIXELS / 2;
+        self.coords
+            .iter()
+            .map(|coords| {
+                let [x, y] = coords[centre];
+                x.is_finite() && y.is_finite() && y >= 0.0 && y <= height as f32 - 1.0
+            })
+            .collect()
+    }
+
     /// Target pixel of each edge of the last update.
     pub(super) fn targets(&self) -> &[[f64; 2]] {
         &self.targets
