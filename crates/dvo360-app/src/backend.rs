@@ -77,7 +77,10 @@ impl Backend {
         match choice {
             BaChoice::Cpu => Ok(Self::Cpu),
             BaChoice::Gpu => Ok(Self::Gpu(Arc::new(GpuContext::new(AdapterChoice::Any)?))),
-            BaChoice::Auto => match GpuContext::new(AdapterChoice::Hardware) {
+            // Probing for a hardware adapter is not something the user asked for: what the Vulkan loader and
+            // its drivers print meanwhile (on a headless machine `XDG_RUNTIME_DIR is invalid or not set`) is
+            // kept from them; the fall-back message says what was found.
+            BaChoice::Auto => match without_stderr(|| GpuContext::new(AdapterChoice::Hardware)) {
                 Ok(context) => Ok(Self::Gpu(Arc::new(context))),
                 Err(error) => {
                     fallback(&fallback_message(&error));
@@ -95,6 +98,24 @@ impl Backend {
             Self::Gpu(_) => "gpu",
         }
     }
+}
+
+/// Runs `f` with the process's standard error (file descriptor 2) sent to `/dev/null`, and restores it. If
+/// the redirection cannot be made, `f` runs with standard error as it is. Other threads writing to standard
+/// error meanwhile are silenced too.
+pub fn without_stderr<T>(f: impl FnOnce() -> T) -> T {
+    let saved = nix::unistd::dup(std::io::stderr());
+    let null = std::fs::OpenOptions::new().write(true).open("/dev/null");
+    let (Ok(saved), Ok(null)) = (saved, null) else {
+        return f();
+    };
+    if nix::unistd::dup2_stderr(&null).is_err() {
+        return f();
+    }
+    let out = f();
+    // Restoring cannot fail for a descriptor that was just duplicated; if it did, stderr would stay silent.
+    let _ = nix::unistd::dup2_stderr(&saved);
+    out
 }
 
 #[cfg(test)]

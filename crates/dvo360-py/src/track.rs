@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use dvo360_app::{AnyTracker, DEFAULT_CONFIG, Run, RunStats};
 use dvo360_core::net::FrameRgb;
-use dvo360_core::track::{FrameOutcome, TrackConfig, TrackStats};
+use dvo360_core::track::{FrameOutcome, TrackConfig};
 use dvo360_core::trajectory::{Trajectory, tum};
 use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
 use numpy::{PyArray1, PyArray2};
@@ -65,9 +65,7 @@ impl TrackResult {
 
 /// What a finished or partial run hands to Python.
 struct Outcome {
-    trajectory: Trajectory,
-    points: Vec<([f64; 3], [u8; 3])>,
-    stats: TrackStats,
+    result: dvo360_core::track::TrackResult,
     config: TrackConfig,
     backend: &'static str,
     model: PathBuf,
@@ -83,9 +81,7 @@ impl Outcome {
         let backend = tracker.backend();
         let result = tracker.finish().map_err(error::core)?;
         Ok(Self {
-            trajectory: result.trajectory,
-            points: result.points,
-            stats: result.stats,
+            result,
             config,
             backend,
             model,
@@ -95,8 +91,8 @@ impl Outcome {
     }
 
     fn into_result(self, py: Python<'_>, input: Option<&Path>) -> PyResult<TrackResult> {
-        let (timestamps, poses) = arrays::trajectory(py, &self.trajectory)?;
-        let (points, colors) = arrays::points(py, &self.points)?;
+        let (timestamps, poses) = arrays::trajectory(py, &self.result.trajectory)?;
+        let (points, colors) = arrays::points(py, &self.result.points)?;
         let run = Run {
             input,
             model: &self.model,
@@ -104,7 +100,7 @@ impl Outcome {
             wall: self.wall,
             read: self.read,
         };
-        let json = RunStats::new(&run, &self.config, &self.stats)
+        let json = RunStats::new(&run, &self.config, &self.result)
             .to_json()
             .map_err(|e| PyRuntimeError::new_err(format!("formatting the statistics: {e}")))?;
         let stats = py
@@ -117,7 +113,7 @@ impl Outcome {
             points: points.unbind(),
             colors: colors.unbind(),
             stats: stats.unbind(),
-            trajectory: self.trajectory,
+            trajectory: self.result.trajectory,
         })
     }
 }
@@ -260,7 +256,8 @@ impl Odometry {
     }
 
     /// Tracks one RGB frame `[H, W, 3]` `uint8` taken at `timestamp` seconds (after the previous one's).
-    /// Returns whether it became a keyframe (`False`: rejected by the motion probe before initialisation).
+    /// Returns whether it became a keyframe (`False`: rejected by the motion probe before initialisation, or
+    /// skipped as unusable: black, saturated or without texture).
     fn push(&self, py: Python<'_>, image: &Bound<'_, PyAny>, timestamp: f64) -> PyResult<bool> {
         let (width, height, data) = arrays::image(image)?;
         self.with_tracker(py, |tracker| {

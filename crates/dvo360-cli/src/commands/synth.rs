@@ -12,6 +12,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use dvo360_core::trajectory::{Trajectory, tum};
 use dvo360_io::{VideoCodec, VideoWriter};
+use dvo360_synth::faults::{Fault, Injector};
 use dvo360_synth::render::{
     Exposure, Frame, Motion, MotionBlur, MotionKind, ProceduralMotion, RenderSettings, Renderer,
     SampledMotion, Scene, SceneKind,
@@ -54,6 +55,11 @@ pub struct SynthArgs {
     /// Also encode the frames as a video at --fps (H.264 when this FFmpeg has it, else MPEG-4 part 2).
     #[arg(long, value_name = "OUT.mp4")]
     video: Option<PathBuf>,
+    /// Inject a fault into rendered frames START.. START+FRAMES-1: black, saturated, drop (left out), spin
+    /// (180° over FRAMES frames), noise, frozen (the frame before repeated); repeatable. The frames touched are
+    /// listed in faults.json, numbered as written.
+    #[arg(long = "fault", value_name = "KIND:START:FRAMES")]
+    faults: Vec<Fault>,
 }
 
 /// Where the camera's poses come from.
@@ -112,6 +118,7 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
     let started = Instant::now();
     let mut timestamps = Vec::with_capacity(frames);
     let mut poses = Vec::with_capacity(frames);
+    let mut faulted = Vec::new();
     // Encoding and writing one frame overlaps with rendering the next.
     let (sender, receiver) = mpsc::sync_channel::<(usize, Frame)>(2);
     let codec = std::thread::scope(|scope| -> Result<Option<VideoCodec>> {
@@ -135,8 +142,17 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
                 .transpose()
                 .map_err(anyhow::Error::from)
         });
-        for index in 0..frames {
-            let frame = renderer.render_frame(&scene, source.motion(), index);
+        let mut injector = Injector::new(args.faults.clone(), args.seed);
+        for rendered in 0..frames {
+            let frame = renderer.render_frame(&scene, source.motion(), rendered);
+            // A dropped frame is not written; the frames after it are numbered on.
+            let Some(frame) = injector.apply(rendered, frame) else {
+                continue;
+            };
+            let index = timestamps.len();
+            if args.faults.iter().any(|f| f.touches(rendered)) {
+                faulted.push(index);
+            }
             timestamps.push(frame.time);
             poses.push(frame.world_from_cam);
             if sender.send((index, frame)).is_err() {
@@ -148,6 +164,11 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
             .join()
             .map_err(|_| anyhow::anyhow!("the frame writer stopped unexpectedly"))?
     })?;
+    let rendered = frames;
+    let frames = timestamps.len();
+    if !args.faults.is_empty() {
+        write_faults(&args.out, &args.faults, &faulted, rendered, frames)?;
+    }
     let trajectory = Trajectory::new(timestamps, poses)?;
     let gt_path = args.out.join("groundtruth.tum");
     let mut gt = BufWriter::new(
@@ -173,6 +194,51 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
         println!("wrote the video {} ({})", path.display(), codec.encoder_name());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `faults.json`: the faults injected, and the written frames they touched (a drop touches the frame after
+/// the jump).
+fn write_faults(
+    out: &Path,
+    faults: &[Fault],
+    faulted: &[usize],
+    rendered: usize,
+    written: usize,
+) -> Result<()> {
+    #[derive(Serialize)]
+    struct Faults {
+        faults: Vec<String>,
+        rendered_frames: usize,
+        written_frames: usize,
+        faulted_frames: Vec<usize>,
+    }
+    let mut faulted = faulted.to_vec();
+    for fault in faults
+        .iter()
+        .filter(|f| f.kind == dvo360_synth::faults::FaultKind::Drop)
+    {
+        // The frames before the drop are numbered as rendered.
+        let dropped_before: usize = faults
+            .iter()
+            .filter(|d| d.kind == dvo360_synth::faults::FaultKind::Drop && d.start < fault.start)
+            .map(|d| d.frames)
+            .sum();
+        let after = fault.start.saturating_sub(dropped_before);
+        if after < written {
+            faulted.push(after);
+        }
+    }
+    faulted.sort_unstable();
+    faulted.dedup();
+    let faults = Faults {
+        faults: faults.iter().map(Fault::to_string).collect(),
+        rendered_frames: rendered,
+        written_frames: written,
+        faulted_frames: faulted,
+    };
+    let path = out.join("faults.json");
+    let text = serde_json::to_string_pretty(&faults).context("cannot write faults.json")?;
+    fs::write(&path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// `WxH` with width twice the height, both positive multiples of 16.

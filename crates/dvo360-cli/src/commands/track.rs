@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use dvo360_app::{AnyTracker, BaChoice, Backend, Run as RunInfo, RunStats};
 use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
-use dvo360_core::track::{TrackConfig, TrackResult};
+use dvo360_core::track::{HealthState, PoseSource, TrackConfig, TrackResult};
 use dvo360_core::trajectory::{Trajectory, kitti, tum};
 use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
 use dvo360_onnx::ExecutionProvider;
@@ -66,9 +66,13 @@ pub struct TrackArgs {
     /// Ground truth (TUM, or EuRoC CSV): print ATE/RPE and overlay it on the plot.
     #[arg(long, value_name = "FILE")]
     gt: Option<PathBuf>,
-    /// Write run statistics (configuration, timings, counters, evaluation) as JSON.
+    /// Write run statistics (configuration, timings, counters, tracking health, evaluation) as JSON.
     #[arg(long, value_name = "FILE.json")]
     stats: Option<PathBuf>,
+    /// Write a CSV table with a row per frame: timestamp, tracking state, pose source, cause, registration
+    /// and image statistics.
+    #[arg(long, value_name = "FILE.csv")]
+    frames_csv: Option<PathBuf>,
     /// Bundle-adjustment assembly: the CPU, the GPU (any adapter, CPU adapters included), or the GPU when a
     /// hardware adapter exists.
     #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
@@ -108,6 +112,7 @@ impl From<BaBackend> for BaChoice {
 /// Tracks the input and writes the outputs.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let config = load_config(&args.config, &args.overrides)?;
+    check_outputs(args)?;
     let roots = dvo360_onnx::locate::search_roots();
     let model_dir = dvo360_app::models::model_dir(args.model.as_deref(), &roots)
         .context("finding the default model (pass --model DIR)")?;
@@ -157,6 +162,78 @@ pub fn load_config(config: &str, overrides: &[String]) -> Result<TrackConfig> {
     Ok(out)
 }
 
+/// Checks every output path before the first frame, so that a typo does not cost a run: each names a file
+/// (not a folder) in an existing folder where a file can be created, and no two name the same file.
+pub fn check_outputs(args: &TrackArgs) -> Result<()> {
+    let outputs: Vec<(&str, &Path)> = [
+        ("--out", Some(args.out.as_path())),
+        ("--kitti", args.kitti.as_deref()),
+        ("--ply", args.ply.as_deref()),
+        ("--plot", args.plot.as_deref()),
+        ("--stats", args.stats.as_deref()),
+        ("--frames-csv", args.frames_csv.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(flag, path)| path.map(|p| (flag, p)))
+    .collect();
+    for (i, &(flag, path)) in outputs.iter().enumerate() {
+        check_output(flag, path)?;
+        if let Some((other, _)) = outputs[..i].iter().find(|(_, p)| same_file(p, path)) {
+            bail!(
+                "{flag} {}: {other} names the same file; expected a file of its own",
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Whether two output paths name the same file (compared through their existing folders).
+fn same_file(a: &Path, b: &Path) -> bool {
+    let canonical = |p: &Path| {
+        let folder = parent_folder(p);
+        folder
+            .canonicalize()
+            .ok()
+            .map(|f| f.join(p.file_name().unwrap_or_default()))
+    };
+    a == b || matches!((canonical(a), canonical(b)), (Some(x), Some(y)) if x == y)
+}
+
+/// The folder an output file goes to (`.` for a bare file name).
+fn parent_folder(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
+/// Checks that `path` (the value of `flag`) can be written, without leaving a file behind.
+fn check_output(flag: &str, path: &Path) -> Result<()> {
+    let shown = path.display();
+    if path.is_dir() || path.as_os_str().is_empty() || path.file_name().is_none() {
+        bail!("{flag} {shown}: is a folder; expected a file name");
+    }
+    let folder = parent_folder(path);
+    if !folder.is_dir() {
+        bail!(
+            "{flag} {shown}: the folder {} does not exist; expected an existing folder",
+            folder.display()
+        );
+    }
+    let existed = path.exists();
+    // Opening for appending neither truncates an existing file nor writes to it.
+    std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+        .with_context(|| format!("{flag} {shown}: cannot be written"))?;
+    if !existed {
+        std::fs::remove_file(path).with_context(|| format!("{flag} {shown}: cannot be written"))?;
+    }
+    Ok(())
+}
+
 struct Run<'a> {
     args: &'a TrackArgs,
     model_dir: &'a Path,
@@ -201,6 +278,10 @@ impl Run<'_> {
                     anyhow::Error::new(error).context(dvo360_app::frame_context(&input, &frame)),
                 );
             }
+            if let Some(transition) = tracker.transition() {
+                let line = dvo360_app::health::transition_message(&transition, frame.timestamp_secs);
+                progress.line(&format!("dvo360: {line}"));
+            }
             progress.tick(tracker.frames());
         };
         progress.finish();
@@ -213,15 +294,14 @@ impl Run<'_> {
         }
         let config = tracker.config().clone();
         let backend = tracker.backend();
-        let result = match &ending {
+        let result: TrackResult = match &ending {
             Ending::Complete => tracker.finish()?,
             // Partial: the poses so far without the final iterations.
-            _ => TrackResult {
-                trajectory: tracker.trajectory()?,
-                points: Vec::new(),
-                stats: tracker.stats(),
-            },
+            _ => tracker.partial_result()?,
         };
+        if let Some(line) = dvo360_app::health::open_span_message(&result.health) {
+            eprintln!("dvo360: {line}");
+        }
         let wall = started.elapsed();
         let info = RunInfo {
             input: Some(&self.args.input),
@@ -230,7 +310,7 @@ impl Run<'_> {
             wall,
             read: Some(read_time),
         };
-        let evaluation = self.write_outputs(&RunStats::new(&info, &config, &result.stats), &result)?;
+        let evaluation = self.write_outputs(&RunStats::new(&info, &config, &result), &result)?;
         self.report(&result, wall, evaluation.as_ref());
         Ok(match ending {
             Ending::Complete => ExitCode::SUCCESS,
@@ -259,6 +339,10 @@ impl Run<'_> {
         }
         if let Some(path) = &args.ply {
             ply::write_ply(path, &result.points)?;
+        }
+        if let Some(path) = &args.frames_csv {
+            let table = dvo360_app::health::frames_csv(&result.health, &result.trajectory.timestamps);
+            write_text(path, &table)?;
         }
         // A failed evaluation (e.g. an estimate that never moved cannot be aligned) still leaves the plot and
         // the statistics, with the reason; the error is returned after them.
@@ -329,6 +413,16 @@ impl Run<'_> {
             s.keyframes_culled,
             s.low_confidence_frames
         );
+        let h = &result.health;
+        println!(
+            "health: {} tracking, {} degraded, {} lost frames ({} skipped as unusable); {} poses interpolated, {} extrapolated",
+            h.count(HealthState::Tracking),
+            h.count(HealthState::Degraded),
+            h.count(HealthState::Lost),
+            s.frames_skipped,
+            h.posed_by(PoseSource::Interpolated),
+            h.posed_by(PoseSource::Extrapolated)
+        );
         println!("trajectory: {}", self.args.out.display());
         if let (Some(e), Some(reference)) = (evaluation, self.reference) {
             let length = path_length(reference);
@@ -381,6 +475,14 @@ impl Progress {
             bar
         });
         Self { bar }
+    }
+
+    /// Prints `line` on stderr above the progress display.
+    fn line(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.suspend(|| eprintln!("{line}")),
+            None => eprintln!("{line}"),
+        }
     }
 
     fn tick(&mut self, frames: usize) {
