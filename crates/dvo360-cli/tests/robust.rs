@@ -1,0 +1,422 @@
+//! How `dvo360 track` copes with frames it cannot use and with bad outputs: faults injected by
+//! `dvo360 synth --fault` into the 64-frame room walk of the other tests (512×256, seed 21), the tracking
+//! health in `--stats`, `--frames-csv` and on stderr, output paths checked before the first frame, a video
+//! cut short, and what the GPU probe prints on a headless machine.
+//!
+//! Every run uses the training-free classic model with `fast` and the CPU bundle adjustment, so the numbers do
+//! not depend on the default model. The accuracy bound of a faulted run is the clean run's ATE (over the same
+//! frames, those no fault touched) times 1.5, plus 0.002 m for the rounding of other CPUs (the clean ATE is
+//! about 0.005 m on a 2.2 m path).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use dvo360_core::eval::{EvalOptions, evaluate};
+use dvo360_core::trajectory::{Trajectory, tum};
+
+fn dvo360() -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_dvo360"));
+    command.env_remove("DVO360_MODELS");
+    command
+}
+
+fn classic() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/classic")
+}
+
+fn run(command: &mut Command) -> Output {
+    let output = command.output().expect("dvo360 runs");
+    eprintln!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    output
+}
+
+fn scratch(label: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dvo360-cli-robust-{}-{label}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn read(path: &Path) -> Trajectory {
+    tum::parse(
+        &std::fs::read_to_string(path).unwrap(),
+        &path.display().to_string(),
+    )
+    .unwrap()
+}
+
+/// Renders the walk into `dir`, with `faults` (`KIND:START:FRAMES`).
+fn synth(dir: &Path, faults: &[&str], video: bool) {
+    let mut command = dvo360();
+    command.arg("synth").arg(dir).args([
+        "--scene", "room", "--frames", "64", "--seed", "21", "--size", "512x256",
+    ]);
+    for fault in faults {
+        command.args(["--fault", fault]);
+    }
+    if video {
+        command.arg("--video").arg(dir.join("walk.mp4"));
+    }
+    assert!(run(&mut command).status.success());
+}
+
+/// What one tracking run left.
+struct Tracked {
+    output: Output,
+    trajectory: Trajectory,
+    stats: serde_json::Value,
+    csv: String,
+}
+
+/// Tracks `input` with the classic model, `fast`, the CPU bundle adjustment; outputs into `out`.
+fn track(input: &Path, out: &Path, extra: &[&str]) -> Tracked {
+    let output = run(dvo360()
+        .arg("track")
+        .arg(input)
+        .args(["--config", "fast", "--ba", "cpu", "--quiet"])
+        .args(extra)
+        .arg("--model")
+        .arg(classic())
+        .arg("--out")
+        .arg(out.join("est.tum"))
+        .arg("--stats")
+        .arg(out.join("stats.json"))
+        .arg("--frames-csv")
+        .arg(out.join("frames.csv")));
+    let stats = std::fs::read_to_string(out.join("stats.json"))
+        .map(|t| serde_json::from_str(&t).unwrap())
+        .unwrap_or(serde_json::Value::Null);
+    Tracked {
+        trajectory: read(&out.join("est.tum")),
+        csv: std::fs::read_to_string(out.join("frames.csv")).unwrap_or_default(),
+        stats,
+        output,
+    }
+}
+
+/// The clean walk and its ground truth, tracked once for every test of this binary.
+fn clean() -> &'static (PathBuf, Trajectory) {
+    static CLEAN: OnceLock<(PathBuf, Trajectory)> = OnceLock::new();
+    CLEAN.get_or_init(|| {
+        let dir = scratch("clean");
+        synth(&dir, &[], true);
+        let tracked = track(&dir.join("frames"), &dir, &[]);
+        assert!(tracked.output.status.success());
+        (dir, tracked.trajectory)
+    })
+}
+
+/// ATE rmse (Sim(3)) of `estimate` against `truth` over the frames of `truth` not in `excluded`.
+fn ate_outside(truth: &Trajectory, estimate: &Trajectory, excluded: &[usize]) -> f64 {
+    let kept: Vec<usize> = (0..truth.len()).filter(|i| !excluded.contains(i)).collect();
+    let reference = Trajectory::new(
+        kept.iter().map(|&i| truth.timestamps[i]).collect(),
+        kept.iter().map(|&i| truth.poses[i]).collect(),
+    )
+    .unwrap();
+    evaluate(&reference, estimate, &EvalOptions::default())
+        .unwrap()
+        .ate
+        .rmse
+}
+
+/// The written frames a fault touched, from `faults.json`.
+fn faulted(dir: &Path) -> Vec<usize> {
+    let faults: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("faults.json")).unwrap()).unwrap();
+    faults["faulted_frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap() as usize)
+        .collect()
+}
+
+/// The rows of the per-frame table, split into fields, without the header.
+fn rows(csv: &str) -> Vec<Vec<String>> {
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some(dvo360_app::health::FRAMES_CSV_HEADER), "{csv}");
+    lines.map(|l| l.split(',').map(str::to_owned).collect()).collect()
+}
+
+/// Tracks the walk with `fault`, checks what every faulted run must give, and returns the run, the ground
+/// truth, the faulted frames and the ATE outside them against the clean run's over the same frames.
+fn faulted_run(label: &str, fault: &str) -> (Tracked, Vec<usize>, f64, f64) {
+    let (clean_dir, clean_estimate) = clean();
+    let dir = scratch(label);
+    synth(&dir, &[fault], false);
+    let rendered_truth = read(&dir.join("groundtruth.tum"));
+    let faulted = faulted(&dir);
+    let tracked = track(&dir.join("frames"), &dir, &[]);
+    assert!(tracked.output.status.success(), "{fault}");
+    // Every frame has a finite pose and a state. An image folder is timed by --fps, so after a drop the
+    // frames are compared with the ground truth by number.
+    assert_eq!(tracked.trajectory.len(), rendered_truth.len(), "{fault}");
+    let truth = Trajectory::new(
+        tracked.trajectory.timestamps.clone(),
+        rendered_truth.poses.clone(),
+    )
+    .unwrap();
+    assert!(
+        tracked
+            .trajectory
+            .poses
+            .iter()
+            .all(|p| p.to_array().iter().all(|v| v.is_finite())),
+        "{fault}: a pose is not finite"
+    );
+    let rows = rows(&tracked.csv);
+    assert_eq!(rows.len(), truth.len(), "{fault}");
+    for (i, row) in rows.iter().enumerate() {
+        assert_eq!(row[0], i.to_string());
+        assert!(
+            ["tracking", "degraded", "lost"].contains(&row[2].as_str()),
+            "{row:?}"
+        );
+    }
+    // The clean run, evaluated over the frames the faulted run kept (a drop keeps fewer, at the same times).
+    let clean_truth = read(&clean_dir.join("groundtruth.tum"));
+    let faulted_times: Vec<f64> = faulted.iter().map(|&i| rendered_truth.timestamps[i]).collect();
+    let clean_excluded: Vec<usize> = (0..clean_truth.len())
+        .filter(|&i| {
+            let t = clean_truth.timestamps[i];
+            faulted_times.contains(&t) || !rendered_truth.timestamps.contains(&t)
+        })
+        .collect();
+    let clean_ate = ate_outside(&clean_truth, clean_estimate, &clean_excluded);
+    let ate = ate_outside(&truth, &tracked.trajectory, &faulted);
+    eprintln!("{fault}: ATE outside the fault {ate:.4} m, clean {clean_ate:.4} m");
+    (tracked, faulted, ate, clean_ate)
+}
+
+fn assert_within_bound(fault: &str, ate: f64, clean_ate: f64) {
+    assert!(
+        ate <= 1.5 * clean_ate + 0.002,
+        "{fault}: ATE outside the fault {ate} m against {clean_ate} m clean"
+    );
+}
+
+/// The run lost tracking exactly over `frames`, skipped them as `cause` and interpolated their poses.
+fn assert_lost_over(tracked: &Tracked, frames: &[usize], cause: &str) {
+    let spans = tracked.stats["health"]["spans"].as_array().unwrap();
+    let lost: Vec<&serde_json::Value> = spans.iter().filter(|s| s["state"] == "lost").collect();
+    assert_eq!(lost.len(), 1, "{spans:?}");
+    let (first, last) = (*frames.first().unwrap(), *frames.last().unwrap());
+    assert_eq!(lost[0]["first_frame"], first, "{spans:?}");
+    assert_eq!(lost[0]["last_frame"], last, "{spans:?}");
+    assert_eq!(lost[0]["cause"], cause);
+    assert_eq!(tracked.stats["frames_skipped_unusable"], frames.len());
+    assert_eq!(tracked.stats["health"]["lost"], frames.len());
+    let rows = rows(&tracked.csv);
+    for &f in frames {
+        assert_eq!(rows[f][2..5], ["lost", "interpolated", cause], "frame {f}");
+    }
+    let stderr = String::from_utf8_lossy(&tracked.output.stderr);
+    assert!(
+        stderr.contains(&format!("frame {first} (t = ")) && stderr.contains("tracking lost"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(&format!(
+            "lost from frame {first} to {last} ({} frames), now",
+            frames.len()
+        )),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn black_frames_are_skipped_reported_and_leave_the_rest_of_the_walk_as_it_was() {
+    let (tracked, frames, ate, clean_ate) = faulted_run("black", "black:22:15");
+    assert_eq!(frames, (22..37).collect::<Vec<_>>());
+    assert_lost_over(&tracked, &frames, "black");
+    assert_within_bound("black", ate, clean_ate);
+}
+
+#[test]
+fn saturated_frames_are_skipped_and_reported() {
+    let (tracked, frames, ate, clean_ate) = faulted_run("saturated", "saturated:30:8");
+    assert_lost_over(&tracked, &frames, "saturated");
+    assert_within_bound("saturated", ate, clean_ate);
+}
+
+#[test]
+fn a_clean_walk_is_tracking_throughout() {
+    let (dir, _) = clean();
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("stats.json")).unwrap()).unwrap();
+    let health = &stats["health"];
+    assert_eq!(health["tracking"], 64, "{health}");
+    assert_eq!(health["spans"].as_array().unwrap().len(), 0, "{health}");
+    assert_eq!(stats["frames_skipped_unusable"], 0);
+    assert_eq!(health["poses"]["extrapolated"], 0);
+}
+
+#[test]
+fn a_trailing_run_of_black_frames_is_extrapolated_and_reported_as_open() {
+    let dir = scratch("trailing");
+    synth(&dir, &["black:56:8"], false);
+    let tracked = track(&dir.join("frames"), &dir, &[]);
+    assert!(tracked.output.status.success());
+    assert_eq!(tracked.trajectory.len(), 64);
+    let rows = rows(&tracked.csv);
+    for row in &rows[56..] {
+        assert_eq!(row[2..5], ["lost", "extrapolated", "black"], "{row:?}");
+    }
+    assert_eq!(tracked.stats["health"]["poses"]["extrapolated"], 8);
+    let stderr = String::from_utf8_lossy(&tracked.output.stderr);
+    assert!(
+        stderr.contains("lost from frame 56 to 63 (8 frames) at the end of the input"),
+        "{stderr}"
+    );
+    // The extrapolated poses continue the walk: they stay within 0.2 m of the truth after alignment.
+    let truth = read(&dir.join("groundtruth.tum"));
+    let ate = ate_outside(&truth, &tracked.trajectory, &[]);
+    assert!(ate < 0.2, "ATE {ate} m with the extrapolated tail");
+}
+
+#[test]
+fn a_jump_and_a_frozen_picture_leave_the_rest_of_the_walk_as_it_was() {
+    // Six frames left out (the folder's frames are timed by --fps, so the tracker sees one large step), and
+    // the picture frozen for six frames while the camera walks on.
+    for (label, fault) in [("drop", "drop:30:6"), ("frozen", "frozen:30:6")] {
+        let (tracked, frames, ate, clean_ate) = faulted_run(label, fault);
+        assert!(!frames.is_empty(), "{fault}");
+        assert_eq!(tracked.stats["frames"], tracked.trajectory.len());
+        assert_within_bound(fault, ate, clean_ate);
+    }
+}
+
+#[test]
+fn noise_and_a_spin_leave_every_frame_posed_with_a_state() {
+    // Frames that can be encoded but not matched: the checks of `faulted_run` (a finite pose and a state for
+    // every frame). Without relocalisation their ATE is not within the bound (0.15 m and 0.56 m here).
+    for (label, fault) in [("noise", "noise:30:3"), ("spin", "spin:30:3")] {
+        let (tracked, frames, _, _) = faulted_run(label, fault);
+        assert!(!frames.is_empty(), "{fault}");
+        assert_eq!(tracked.stats["frames"], tracked.trajectory.len());
+    }
+}
+
+#[test]
+fn unusable_frames_can_be_tracked_as_the_reference_does() {
+    let dir = scratch("track-unusable");
+    synth(&dir, &["black:40:4"], false);
+    let tracked = track(&dir.join("frames"), &dir, &["--set", "unusable_frames=track"]);
+    assert!(tracked.output.status.success());
+    assert_eq!(tracked.stats["frames_skipped_unusable"], 0);
+    assert_eq!(tracked.stats["config"]["unusable_frames"], "track");
+    // Still reported as lost, from their pixels, but posed as keyframes.
+    let rows = rows(&tracked.csv);
+    for row in &rows[40..44] {
+        assert_eq!(row[2..5], ["lost", "tracked", "black"], "{row:?}");
+    }
+}
+
+#[test]
+fn output_paths_are_checked_before_the_first_frame() {
+    let (dir, _) = clean();
+    let out = scratch("outputs");
+    let frames = dir.join("frames");
+    let fails_with = |args: &[&std::ffi::OsStr], needles: &[&str]| {
+        let output = run(dvo360()
+            .arg("track")
+            .arg(&frames)
+            .args(["--ba", "cpu", "--quiet"])
+            .args(args));
+        assert_eq!(output.status.code(), Some(1), "{args:?}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        for needle in needles {
+            assert!(
+                stderr.contains(needle),
+                "{args:?}: `{needle}` missing from {stderr}"
+            );
+        }
+        // Nothing was tracked.
+        assert!(!stderr.contains("tracked"), "{stderr}");
+    };
+    let missing = out.join("no-such-folder");
+    let est = out.join("est.tum");
+    for flag in ["--out", "--stats", "--plot", "--ply", "--kitti", "--frames-csv"] {
+        let path = missing.join("file");
+        let mut args = vec![std::ffi::OsStr::new(flag), path.as_os_str()];
+        if flag != "--out" {
+            args.extend([std::ffi::OsStr::new("--out"), est.as_os_str()]);
+        }
+        fails_with(&args, &[flag, &missing.display().to_string(), "does not exist"]);
+    }
+    fails_with(
+        &[std::ffi::OsStr::new("--out"), out.as_os_str()],
+        &["--out", "is a folder"],
+    );
+    fails_with(
+        &[
+            std::ffi::OsStr::new("--out"),
+            est.as_os_str(),
+            std::ffi::OsStr::new("--kitti"),
+            est.as_os_str(),
+        ],
+        &["--kitti", "--out names the same file"],
+    );
+    // The checks leave no file behind.
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
+}
+
+#[test]
+fn a_video_cut_short_keeps_the_frames_before_the_damage() {
+    let (dir, _) = clean();
+    let out = scratch("cut");
+    let bytes = std::fs::read(dir.join("walk.mp4")).unwrap();
+    let cut = out.join("cut.mp4");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let output = run(dvo360()
+        .arg("track")
+        .arg(&cut)
+        .args(["--config", "fast", "--size", "512x256", "--ba", "cpu", "--quiet"])
+        .arg("--model")
+        .arg(classic())
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert_eq!(output.status.code(), Some(3));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("truncated") && stderr.contains("cut.mp4"),
+        "{stderr}"
+    );
+    let posed = read(&out.join("est.tum")).len();
+    assert!(posed > 10 && posed < 64, "{posed} frames posed");
+}
+
+#[test]
+fn the_gpu_probe_of_ba_auto_prints_nothing_on_a_headless_machine() {
+    let (dir, _) = clean();
+    let out = scratch("headless");
+    let frames = out.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in 0..10 {
+        let name = format!("{i:06}.png");
+        std::fs::copy(dir.join("frames").join(&name), frames.join(&name)).unwrap();
+    }
+    let track = |ba: &str| {
+        run(dvo360()
+            .arg("track")
+            .arg(&frames)
+            .args(["--config", "fast", "--quiet", "--ba", ba])
+            .arg("--model")
+            .arg(classic())
+            .arg("--out")
+            .arg(out.join("est.tum"))
+            .env_remove("XDG_RUNTIME_DIR"))
+    };
+    let auto = track("auto");
+    assert!(auto.status.success());
+    let stderr = String::from_utf8_lossy(&auto.stderr);
+    assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
+}
