@@ -140,6 +140,9 @@ mod tests {
         let predicted = predict(&poses, &config, 1);
         let half = Se3::exp(&nalgebra::Vector6::new(0.3, 0.0, 0.0, 0.0, 0.0, 0.0));
         assert!((predicted.translation - half.translation).norm() < 1e-12);
+        // Two frames skipped since the newest keyframe: the damped step three times.
+        let after_gap = predict(&poses, &config, 3);
+        assert!((after_gap.translation.x - 0.5).abs() < 1e-12, "{after_gap:?}");
         config.motion_model = MotionModel::Constant;
         assert_eq!(predict(&poses, &config, 1), step);
     }

@@ -7,6 +7,7 @@
 
 mod ba;
 mod ba_backend;
+mod fuzz;
 mod network_errors;
 mod track;
 

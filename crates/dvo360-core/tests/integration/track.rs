@@ -8,7 +8,10 @@ use dvo360_core::eval::{EvalOptions, evaluate};
 use dvo360_core::lie::Se3;
 use dvo360_core::net::{CORR_DIM, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
 use dvo360_core::track::correlation::{WINDOW, corr_index};
-use dvo360_core::track::{FeatureBuffer, FlowThresholds, FrameOutcome, RejectedFrames, TrackConfig, Tracker};
+use dvo360_core::track::{
+    Cause, FeatureBuffer, FlowThresholds, FrameOutcome, HealthState, PoseSource, RejectedFrames, TrackConfig,
+    Tracker,
+};
 use dvo360_core::trajectory::Trajectory;
 use dvo360_synth::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
 
@@ -273,6 +276,68 @@ fn a_stretch_of_black_frames_yields_finite_poses() {
     assert!(result.stats.initialized, "{:?}", result.stats);
     assert!(all_finite(&result));
     assert!(result.stats.low_confidence_frames > 0, "{:?}", result.stats);
+}
+
+#[test]
+fn black_pixels_are_skipped_lost_and_interpolated_without_bending_the_walk() {
+    let clean = render(SceneKind::Room, 11, 90, 512);
+    let mut sequence = render(SceneKind::Room, 11, 90, 512);
+    for frame in &mut sequence.frames[50..62] {
+        frame.fill(0);
+    }
+    let config = TrackConfig::preset("fast").unwrap();
+    let (outcomes, result) = track_with_outcomes(&sequence, config.clone(), MatchingNetwork::default());
+    assert!(
+        outcomes[50..62].iter().all(|&o| o == FrameOutcome::Skipped),
+        "{outcomes:?}"
+    );
+    assert!(!outcomes[..50].contains(&FrameOutcome::Skipped));
+    assert!(!outcomes[62..].contains(&FrameOutcome::Skipped));
+    assert_eq!(result.stats.frames_skipped, 12);
+    assert_eq!(result.trajectory.len(), 90);
+    assert!(all_finite(&result));
+    let health = &result.health;
+    assert_eq!(health.frames.len(), 90);
+    let lost: Vec<_> = health
+        .spans
+        .iter()
+        .filter(|s| s.state == HealthState::Lost)
+        .collect();
+    assert_eq!(lost.len(), 1, "{:?}", health.spans);
+    assert_eq!(
+        (lost[0].first, lost[0].last, lost[0].cause),
+        (50, 61, Some(Cause::Black))
+    );
+    for f in 50..62 {
+        assert_eq!(health.frames[f].pose, PoseSource::Interpolated, "frame {f}");
+    }
+    assert_eq!(
+        health.frames[62].state,
+        HealthState::Degraded,
+        "the first frame after a loss"
+    );
+    // Over the frames outside the fault, the ATE stays within 1.5 times the clean run's (plus 2 mm).
+    let outside = |t: &Trajectory| {
+        let kept: Vec<usize> = (0..90).filter(|f| !(50..62).contains(f)).collect();
+        Trajectory::new(
+            kept.iter().map(|&f| t.timestamps[f]).collect(),
+            kept.iter().map(|&f| t.poses[f]).collect(),
+        )
+        .unwrap()
+    };
+    let reference = outside(&sequence.ground_truth);
+    let clean_result = track(&clean, config, MatchingNetwork::default());
+    let ate = |r: &dvo360_core::track::TrackResult| {
+        evaluate(&reference, &r.trajectory, &EvalOptions::default())
+            .unwrap()
+            .ate
+            .rmse
+    };
+    let (faulted, clean) = (ate(&result), ate(&clean_result));
+    assert!(
+        faulted <= 1.5 * clean + 0.002,
+        "ATE {faulted} m against {clean} m clean"
+    );
 }
 
 #[test]
