@@ -352,7 +352,12 @@ mod tests {
             let columns = [0, 0, 21, 43, 64, 64, 64][i];
             let expected = std::f64::consts::TAU * f64::from(columns) / 128.0;
             assert!(turned.fixed_rows::<3>(0).norm() < 1e-12);
-            assert!((turned[4] - expected).abs() < 1e-9, "frame {i}: {turned:?}");
+            // The angle about y, modulo a full turn (180° may come back as −180°).
+            let off = (turned[4] - expected).rem_euclid(std::f64::consts::TAU);
+            assert!(
+                off.min(std::f64::consts::TAU - off) < 1e-9,
+                "frame {i}: {turned:?}"
+            );
             if columns == 0 {
                 assert_eq!(spun, clean);
                 continue;

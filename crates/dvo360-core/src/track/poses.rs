@@ -281,12 +281,12 @@ mod tests {
             let (t, sources) = poses
                 .trajectory(&[0, 1, 5], &keyframes, &config(rejected))
                 .unwrap();
-            for f in 2..5 {
+            for (f, source) in sources.iter().enumerate().take(5).skip(2) {
                 assert!(
                     (inverse_x(&t, f) - f as f64).abs() < 1e-12,
                     "{rejected:?} frame {f}"
                 );
-                assert_eq!(sources[f], PoseSource::Interpolated);
+                assert_eq!(*source, PoseSource::Interpolated);
             }
             assert_eq!(sources[5], PoseSource::Tracked);
         }
