@@ -18,7 +18,7 @@ pub const SATURATED_LUMA: f64 = 240.0;
 /// A frame is black (or saturated) when at least this share of its samples are.
 pub const UNUSABLE_SHARE: f64 = 0.95;
 /// A frame whose texture (mean absolute luma difference between neighbouring samples) is below this has
-/// nothing to track. Rendered scenes and natural 360° images are at 5 to 40.
+/// nothing to track. The rendered scenes (room, street, forest) are at 10 to 16.
 pub const TEXTURE_MIN: f64 = 1.0;
 /// Spacing of the samples in pixels: the stride of the feature grid.
 const SAMPLE_STRIDE: usize = 4;
