@@ -34,7 +34,8 @@ impl Networks for FailingNetwork {
 #[test]
 fn a_failing_network_reaches_the_caller_with_its_cause() {
     let mut tracker = Tracker::new(TrackConfig::default(), FailingNetwork).unwrap();
-    let data = vec![0u8; 64 * 32 * 3];
+    // Textured, so that the frame is not skipped as unusable before the networks see it.
+    let data: Vec<u8> = (0..64 * 32 * 3).map(|i| (i * 37 % 251) as u8).collect();
     let frame = FrameRgb {
         width: 64,
         height: 32,

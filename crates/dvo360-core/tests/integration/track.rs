@@ -542,7 +542,8 @@ fn an_encoder_that_breaks_its_widths_is_an_error() {
         ..MatchingNetwork::default()
     };
     let mut tracker = Tracker::new(TrackConfig::default(), network).unwrap();
-    let data = vec![0u8; 64 * 32 * 3];
+    // Textured, so that the frame is not skipped as unusable before the networks see it.
+    let data: Vec<u8> = (0..64 * 32 * 3).map(|i| (i * 37 % 251) as u8).collect();
     let frame = FrameRgb {
         height: 32,
         width: 64,
