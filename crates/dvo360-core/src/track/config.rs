@@ -89,6 +89,18 @@ pub enum FeaturePrecision {
     Bf16,
 }
 
+/// What happens to a frame that its pixels show cannot be tracked: black, saturated or without texture
+/// (docs/pipeline.md §7.10).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnusableFrames {
+    /// Not encoded, not a keyframe, no patches in the bundle adjustment; posed between the frames around it.
+    #[default]
+    Skip,
+    /// The reference: tracked like any other frame.
+    Track,
+}
+
 /// Feature columns of the reference's training size (1024×512): where both [`FlowThresholds`] agree.
 pub const REFERENCE_FEATURE_WIDTH: usize = 256;
 
@@ -144,6 +156,8 @@ pub struct TrackConfig {
     /// The initial and the final iterations stop early once an update's mean correction `|delta|` (feature
     /// pixels, over both axes of every edge) is below this; 0 always runs them all.
     pub early_exit_delta: f64,
+    /// Frames that cannot be tracked (black, saturated, without texture).
+    pub unusable_frames: UnusableFrames,
 }
 
 /// The preset names [`TrackConfig::preset`] accepts.
@@ -174,6 +188,7 @@ impl Default for TrackConfig {
             seed: 0,
             feature_precision: FeaturePrecision::Bf16,
             early_exit_delta: 0.0,
+            unusable_frames: UnusableFrames::Skip,
         }
     }
 }
@@ -333,18 +348,19 @@ mod tests {
         c.flow_thresholds = FlowThresholds::Reference;
         c.feature_precision = FeaturePrecision::F32;
         c.early_exit_delta = 0.125;
+        c.unusable_frames = UnusableFrames::Track;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 22);
+        assert_eq!(names.len(), 23);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
         );
-        assert_eq!(names.last(), Some(&"early_exit_delta"));
+        assert_eq!(names.last(), Some(&"unusable_frames"));
     }
 
     #[test]
@@ -365,7 +381,7 @@ mod tests {
 
     #[test]
     fn every_choice_reads_back_its_own_name_in_any_case() {
-        let choices: [(&str, &[&str], &str); 8] = [
+        let choices: [(&str, &[&str], &str); 9] = [
             (
                 "motion_model",
                 &["damped_linear", "constant"],
@@ -394,6 +410,7 @@ mod tests {
             ),
             ("flow_thresholds", &["scaled", "reference"], "scaled or reference"),
             ("feature_precision", &["f32", "bf16"], "f32 or bf16"),
+            ("unusable_frames", &["skip", "track"], "skip or track"),
         ];
         for (field, names, expected) in choices {
             let mut seen = Vec::new();
@@ -449,7 +466,7 @@ mod tests {
              optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
              motion_damping, patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
-             rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta"
+             rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta, unusable_frames"
         );
         assert!(c.set("patches_per_frame", "0").is_err());
         let e = c.set("seed", "-1").unwrap_err().to_string();
