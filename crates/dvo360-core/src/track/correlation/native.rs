@@ -1,0 +1,249 @@
+//! The native kernels: x86-64 with AVX2 and FMA. The vector loads and stores of the intrinsics take raw
+//! pointers, hence `unsafe` here (and only here), each use bounded by a length checked beside it; the kernels
+//! run only after [`available`] found the instructions.
+
+use std::arch::x86_64::{
+    __m256, _mm256_add_ps, _mm256_and_si256, _mm256_castsi256_ps, _mm256_fmadd_ps, _mm256_hadd_ps,
+    _mm256_loadu_ps, _mm256_loadu_si256, _mm256_permute2f128_ps, _mm256_set1_epi32, _mm256_setzero_ps,
+    _mm256_slli_epi32, _mm256_storeu_ps,
+};
+
+use super::{
+    Bf16, CORR_DIM, Cell, CorrEdge, CorrelationMode, FeatureMap, GRID, PATCH, PyramidRef, Taps, blend,
+    level_coords, zero_window,
+};
+
+/// AVX2 and FMA, detected once.
+pub(super) fn available() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+/// The correlation of a run of edges; edges whose widths the kernels do not take go to `portable`, one
+/// at a time. Only called when [`available`].
+pub(super) fn correlate_run(
+    edges: &[CorrEdge<'_>],
+    mode: CorrelationMode,
+    out: &mut [f32],
+    mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
+) {
+    let mut scratch = Scratch::default();
+    for (e, (out, edge)) in out.chunks_exact_mut(CORR_DIM).zip(edges).enumerate() {
+        let taken = match edge.frame {
+            PyramidRef::F32(frame) if frame.level0.channels.is_multiple_of(8) => {
+                // SAFETY: `available` found AVX2 and FMA (the caller's contract).
+                unsafe {
+                    edge_f32(
+                        edge.patch,
+                        [&frame.level0, &frame.level1],
+                        edge.coords,
+                        mode,
+                        &mut scratch,
+                        out,
+                    )
+                };
+                true
+            }
+            PyramidRef::Bf16(frame) if frame.level0.channels.is_multiple_of(16) => {
+                // SAFETY: as above.
+                unsafe {
+                    edge_bf16(
+                        edge.patch,
+                        [&frame.level0, &frame.level1],
+                        edge.coords,
+                        mode,
+                        &mut scratch,
+                        out,
+                    )
+                };
+                true
+            }
+            _ => false,
+        };
+        if !taken {
+            portable(&edges[e..=e], out);
+        }
+    }
+}
+
+/// Buffers reused across a run's edges.
+#[derive(Default)]
+struct Scratch {
+    zeros_f32: Vec<f32>,
+    zeros_bf16: Vec<Bf16>,
+    /// A patch pixel's features split into even and odd channels.
+    even: Vec<f32>,
+    odd: Vec<f32>,
+}
+
+/// The eight lane sums of `acc`, in order, in one register.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+fn sum8(acc: [__m256; GRID]) -> __m256 {
+    // Pairwise horizontal adds: after two rounds lane `i` of the low (high) 128 bits holds the sum of the
+    // low (high) half of accumulator `i` (`i` in 0..4 from the first pair, 4..8 from the second).
+    let h01 = _mm256_hadd_ps(acc[0], acc[1]);
+    let h23 = _mm256_hadd_ps(acc[2], acc[3]);
+    let h45 = _mm256_hadd_ps(acc[4], acc[5]);
+    let h67 = _mm256_hadd_ps(acc[6], acc[7]);
+    let h0123 = _mm256_hadd_ps(h01, h23);
+    let h4567 = _mm256_hadd_ps(h45, h67);
+    let low = _mm256_permute2f128_ps::<0x20>(h0123, h4567);
+    let high = _mm256_permute2f128_ps::<0x31>(h0123, h4567);
+    _mm256_add_ps(low, high)
+}
+
+/// The dot products of `feature` with the eight `f32` taps of one grid row, each as long as `feature`,
+/// whose length is a multiple of 8.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+fn row_f32(feature: &[f32], taps: [&[f32]; GRID], out: &mut [f32; GRID]) {
+    let n = feature.len();
+    debug_assert!(n.is_multiple_of(8) && taps.iter().all(|t| t.len() == n));
+    if taps.iter().any(|t| t.len() != n) {
+        return;
+    }
+    let mut acc = [_mm256_setzero_ps(); GRID];
+    let mut c = 0;
+    while c + 8 <= n {
+        // SAFETY: `c + 8 <= n` and every slice read here holds `n` values.
+        let a = unsafe { _mm256_loadu_ps(feature.as_ptr().add(c)) };
+        for (acc, tap) in acc.iter_mut().zip(&taps) {
+            // SAFETY: as above.
+            let b = unsafe { _mm256_loadu_ps(tap.as_ptr().add(c)) };
+            *acc = _mm256_fmadd_ps(a, b, *acc);
+        }
+        c += 8;
+    }
+    // SAFETY: `out` holds 8 values.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum8(acc)) };
+}
+
+/// The dot products of a feature (split into its even channels `even` and odd channels `odd`) with the
+/// eight bfloat16 taps of one grid row, each twice as long as `even`, whose length is a multiple of 8.
+///
+/// A 256-bit load holds 16 bfloat16 channels, two per 32-bit lane: shifted up 16 bits the lane is the even
+/// channel's `f32`, masked to its upper half the odd one's, both exact.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+fn row_bf16(even: &[f32], odd: &[f32], taps: [&[Bf16]; GRID], out: &mut [f32; GRID]) {
+    let n = even.len();
+    debug_assert!(n.is_multiple_of(8) && odd.len() == n && taps.iter().all(|t| t.len() == 2 * n));
+    if odd.len() != n || taps.iter().any(|t| t.len() != 2 * n) {
+        return;
+    }
+    let high = _mm256_set1_epi32(0xffff_0000_u32 as i32);
+    let mut acc = [_mm256_setzero_ps(); GRID];
+    let mut c = 0;
+    while c + 8 <= n {
+        // SAFETY: `c + 8 <= n`, and `even` and `odd` hold `n` values.
+        let (ae, ao) = unsafe {
+            (
+                _mm256_loadu_ps(even.as_ptr().add(c)),
+                _mm256_loadu_ps(odd.as_ptr().add(c)),
+            )
+        };
+        for (acc, tap) in acc.iter_mut().zip(&taps) {
+            // SAFETY: the tap holds `2n` 16-bit values and this reads 16 of them from `2c`, `2c + 16 <= 2n`.
+            let b = unsafe { _mm256_loadu_si256(tap.as_ptr().add(2 * c).cast()) };
+            let be = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(b));
+            let bo = _mm256_castsi256_ps(_mm256_and_si256(b, high));
+            *acc = _mm256_fmadd_ps(ae, be, *acc);
+            *acc = _mm256_fmadd_ps(ao, bo, *acc);
+        }
+        c += 8;
+    }
+    // SAFETY: `out` holds 8 values.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum8(acc)) };
+}
+
+/// The eight taps of grid row `yy` of `map` (zeros for columns outside it).
+#[inline(always)]
+fn row_taps<'m, T>(map: &'m FeatureMap<T>, taps: &Taps, yy: usize, zeros: &'m [T]) -> [&'m [T]; GRID] {
+    let c = map.channels;
+    std::array::from_fn(|a| match taps.columns[a] {
+        Some(xx) => {
+            let start = (yy * map.width + xx) * c;
+            &map.data[start..start + c]
+        }
+        None => zeros,
+    })
+}
+
+/// Both levels' windows of every patch pixel of one edge on an `f32` pyramid (`levels`).
+#[target_feature(enable = "avx2,fma")]
+fn edge_f32(
+    patch: &[f32],
+    levels: [&FeatureMap; 2],
+    coords: &[[f32; 2]; super::PATCH_PIXELS],
+    mode: CorrelationMode,
+    scratch: &mut Scratch,
+    out: &mut [f32],
+) {
+    let channels = levels[0].channels;
+    scratch.zeros_f32.resize(channels, 0.0);
+    let zeros = &scratch.zeros_f32;
+    for p in 0..PATCH {
+        for q in 0..PATCH {
+            let pixel = p * PATCH + q;
+            let feature = &patch[pixel * channels..(pixel + 1) * channels];
+            for (level, (map, xy)) in levels.iter().zip(level_coords(coords, pixel)).enumerate() {
+                let cell = Cell { p, q, level };
+                let Some(taps) = Taps::new(map.height, map.width, xy, mode) else {
+                    zero_window(cell, out);
+                    continue;
+                };
+                let mut raw = [[0.0f32; GRID]; GRID];
+                for (row, yy) in raw.iter_mut().zip(taps.rows) {
+                    if let Some(yy) = yy {
+                        row_f32(feature, row_taps(map, &taps, yy, zeros), row);
+                    }
+                }
+                blend(&raw, taps.dx, taps.dy, cell, out);
+            }
+        }
+    }
+}
+
+/// [`edge_f32`] on a bfloat16 pyramid.
+#[target_feature(enable = "avx2,fma")]
+fn edge_bf16(
+    patch: &[f32],
+    levels: [&FeatureMap<Bf16>; 2],
+    coords: &[[f32; 2]; super::PATCH_PIXELS],
+    mode: CorrelationMode,
+    scratch: &mut Scratch,
+    out: &mut [f32],
+) {
+    let channels = levels[0].channels;
+    scratch.zeros_bf16.resize(channels, Bf16::default());
+    let Scratch {
+        zeros_bf16: zeros,
+        even,
+        odd,
+        ..
+    } = scratch;
+    for p in 0..PATCH {
+        for q in 0..PATCH {
+            let pixel = p * PATCH + q;
+            let feature = &patch[pixel * channels..(pixel + 1) * channels];
+            even.clear();
+            odd.clear();
+            even.extend(feature.iter().step_by(2));
+            odd.extend(feature.iter().skip(1).step_by(2));
+            for (level, (map, xy)) in levels.iter().zip(level_coords(coords, pixel)).enumerate() {
+                let cell = Cell { p, q, level };
+                let Some(taps) = Taps::new(map.height, map.width, xy, mode) else {
+                    zero_window(cell, out);
+                    continue;
+                };
+                let mut raw = [[0.0f32; GRID]; GRID];
+                for (row, yy) in raw.iter_mut().zip(taps.rows) {
+                    if let Some(yy) = yy {
+                        row_bf16(even, odd, row_taps(map, &taps, yy, zeros), row);
+                    }
+                }
+                blend(&raw, taps.dx, taps.dy, cell, out);
+            }
+        }
+    }
+}
