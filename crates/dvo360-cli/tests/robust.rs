@@ -11,46 +11,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 
+mod common;
+
+use common::{classic, dvo360, read, run};
 use dvo360_core::eval::{EvalOptions, evaluate};
-use dvo360_core::trajectory::{Trajectory, tum};
-
-fn dvo360() -> Command {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_dvo360"));
-    command.env_remove("DVO360_MODELS");
-    command
-}
-
-fn classic() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/classic")
-}
-
-fn run(command: &mut Command) -> Output {
-    let output = command.output().expect("dvo360 runs");
-    eprintln!(
-        "stdout:\n{}\nstderr:\n{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    output
-}
-
-fn scratch(label: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dvo360-cli-robust-{}-{label}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn read(path: &Path) -> Trajectory {
-    tum::parse(
-        &std::fs::read_to_string(path).unwrap(),
-        &path.display().to_string(),
-    )
-    .unwrap()
-}
+use dvo360_core::trajectory::Trajectory;
 
 /// Renders the walk into `dir`, with `faults` (`KIND:START:FRAMES`).
 fn synth(dir: &Path, faults: &[&str], video: bool) {
@@ -419,4 +387,8 @@ fn the_gpu_probe_of_ba_auto_prints_nothing_on_a_headless_machine() {
     assert!(auto.status.success());
     let stderr = String::from_utf8_lossy(&auto.stderr);
     assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
+}
+
+fn scratch(label: &str) -> PathBuf {
+    common::scratch("robust", label)
 }

@@ -12,39 +12,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
-use dvo360_core::trajectory::{Trajectory, tum};
+mod common;
 
-fn dvo360() -> Command {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_dvo360"));
-    // The repository's models/ and .venv/ are found above the executable.
-    command.env_remove("DVO360_MODELS");
-    command
-}
-
-/// The shipped classic model.
-fn classic() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/classic")
-}
-
-fn run(command: &mut Command) -> Output {
-    let output = command.output().expect("dvo360 runs");
-    eprintln!(
-        "stdout:\n{}\nstderr:\n{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    output
-}
-
-fn scratch(label: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dvo360-cli-track-{}-{label}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use common::{classic, dvo360, read, run};
 
 /// The rendered sequence, shared by the tests of this binary.
 fn sequence() -> &'static Path {
@@ -62,14 +35,6 @@ fn sequence() -> &'static Path {
         assert!(out.status.success());
         dir
     })
-}
-
-fn read(path: &Path) -> Trajectory {
-    tum::parse(
-        &std::fs::read_to_string(path).unwrap(),
-        &path.display().to_string(),
-    )
-    .unwrap()
 }
 
 fn ate_percent(stdout: &str) -> f64 {
@@ -456,4 +421,8 @@ fn the_working_size_is_capped_stated_and_overridable() {
     let output = track(&["--max-size", "huge"]);
     assert!(!output.status.success());
     assert!(String::from_utf8_lossy(&output.stderr).contains("--max-size"));
+}
+
+fn scratch(label: &str) -> PathBuf {
+    common::scratch("track", label)
 }
