@@ -78,7 +78,7 @@ lint: setup
 
 # ruff with the settings of export/pyproject.toml: lint and format check of the Python code.
 RUFF := $(VENV)/bin/ruff --config export/pyproject.toml
-PY_SOURCES := export tests/python
+PY_SOURCES := export tests/python crates/dvo360-py/python
 
 lint-python: setup-python
 	$(RUFF) check $(PY_SOURCES)

@@ -8,12 +8,19 @@
 //! - [`RunStats`]: the run statistics, one serde schema for `dvo360 track --stats` and `TrackResult.stats`.
 //! - [`health`]: the tracking health as a line per change of state and a CSV table per frame.
 //! - [`synth`]: rendered sequences from one set of options ([`synth::SynthOptions`]), with JPEG compression.
+//! - [`outputs`]: the files a run writes, checked before the first frame ([`outputs::Outputs`]), and the
+//!   frame loop over a source ([`outputs::track_source`]); [`plot`] and [`ply`] draw and write two of them.
+//! - [`batch`]: a collection of inputs tracked item by item, resumably, with a summary.
 //! - [`frame_rgb`]: a decoded [`dvo360_io::Frame`] as the tracker's input.
 
 pub mod backend;
+pub mod batch;
 pub mod config;
 pub mod health;
 pub mod models;
+pub mod outputs;
+pub mod plot;
+pub mod ply;
 pub mod stats;
 pub mod synth;
 mod tracker;

@@ -1,8 +1,6 @@
 //! `dvo360`: monocular 360° visual odometry from the command line.
 
 mod commands;
-mod plot;
-mod ply;
 mod runtime;
 
 use std::process::ExitCode;
@@ -21,6 +19,8 @@ struct Cli {
 enum Command {
     /// Track an equirectangular video, image folder or image list: a camera pose for every frame.
     Track(Box<commands::track::TrackArgs>),
+    /// Track every input of a folder or manifest, each into a folder of its own, resumably, with a summary.
+    Batch(Box<commands::batch::BatchArgs>),
     /// Report the runtime environment: versions, the ONNX Runtime library and whether it loads.
     Info(commands::info::InfoArgs),
     /// Render a synthetic 360° sequence with ground truth: frames, inverse-range maps, poses.
@@ -35,6 +35,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Track(args) => commands::track::run(&args),
+        Command::Batch(args) => commands::batch::run(&args),
         Command::Info(args) => commands::info::run(&args),
         Command::Synth(args) => commands::synth::run(&args),
         Command::Eval(args) => commands::eval::run(&args),

@@ -6,6 +6,7 @@
 //! - [`track::Odometry`]: frames pushed one at a time from any Python source.
 //! - [`synth::render`]: rendered sequences with ground truth as numpy arrays.
 //! - [`eval::evaluate`]: ATE and RPE as `dvo360 eval` computes them.
+//! - [`batch`]: the batch runner of `dvo360 batch`, for `dvo360_rs.batch` (locally or one Ray task per item).
 //!
 //! Every call that computes runs without the GIL. Errors become Python exceptions ([`error`]); arrays are
 //! checked for dtype, shape and contiguity ([`arrays`]).
@@ -13,6 +14,7 @@
 #![deny(missing_docs)]
 
 pub mod arrays;
+pub mod batch;
 pub mod error;
 pub mod eval;
 pub mod runtime;
@@ -32,5 +34,10 @@ fn dvo360_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(synth::render, m)?)?;
     m.add_class::<synth::SynthSequence>()?;
+    m.add_function(wrap_pyfunction!(batch::batch_plan, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_needs_run, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_summary, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_run_item, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_run_local, m)?)?;
     Ok(())
 }

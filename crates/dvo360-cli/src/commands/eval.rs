@@ -1,15 +1,13 @@
 //! `dvo360 eval`: ATE and RPE of an estimated trajectory against ground truth.
 
-use std::fs::File;
-use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use dvo360_core::eval::{Alignment, DEFAULT_MAX_DT, EvalOptions, Evaluation, Statistics, evaluate};
 use dvo360_core::lie::so3;
-use dvo360_core::trajectory::{Trajectory, euroc, tum};
+use dvo360_core::trajectory::Trajectory;
 
 /// Arguments of `dvo360 eval`.
 #[derive(Args, Debug)]
@@ -90,21 +88,9 @@ fn parse_delta(text: &str) -> Result<usize, String> {
     }
 }
 
-/// Reads a trajectory file, EuRoC CSV by extension and TUM otherwise.
+/// A trajectory file: TUM, or EuRoC CSV for a `.csv` name ([`dvo360_app::outputs::load_trajectory`]).
 pub fn load(path: &Path) -> Result<Trajectory> {
-    let file = File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    let name = path.display().to_string();
-    let reader = BufReader::new(file);
-    let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-    let trajectory = if is_csv {
-        euroc::read(reader, &name)?
-    } else {
-        tum::read(reader, &name)?
-    };
-    if trajectory.is_empty() {
-        bail!("{name}: no poses found");
-    }
-    Ok(trajectory)
+    dvo360_app::outputs::load_trajectory(path)
 }
 
 fn print_table(args: &EvalArgs, e: &Evaluation) {

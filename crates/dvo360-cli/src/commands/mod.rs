@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod batch;
 pub mod eval;
 pub mod frames;
 pub mod info;

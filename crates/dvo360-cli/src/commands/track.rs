@@ -1,23 +1,21 @@
 //! `dvo360 track`: equirectangular frames in, a camera pose for every frame out.
 
-use std::fs::File;
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
+use dvo360_app::outputs::{Ending, Outputs, Tracked, ate_percent, path_length, track_source};
 use dvo360_app::{AnyTracker, BaChoice, Backend, Run as RunInfo, RunStats};
-use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
+use dvo360_core::eval::Evaluation;
 use dvo360_core::track::{HealthState, PoseSource, TrackConfig, TrackResult};
-use dvo360_core::trajectory::{Trajectory, kitti, tum};
+use dvo360_core::trajectory::Trajectory;
 use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
 use dvo360_onnx::ExecutionProvider;
-
-use crate::{plot, ply};
 
 /// Exit code when the run was interrupted (Ctrl-C); the trajectory so far is written.
 pub const EXIT_INTERRUPTED: u8 = 130;
@@ -116,9 +114,9 @@ impl From<BaBackend> for BaChoice {
 
 /// `--max-size`: a size, or none.
 #[derive(Clone, Copy, Debug)]
-struct MaxSize(Option<Size>);
+pub struct MaxSize(pub Option<Size>);
 
-fn parse_max_size(text: &str) -> std::result::Result<MaxSize, String> {
+pub fn parse_max_size(text: &str) -> std::result::Result<MaxSize, String> {
     if text.eq_ignore_ascii_case("none") {
         return Ok(MaxSize(None));
     }
@@ -130,7 +128,7 @@ fn parse_max_size(text: &str) -> std::result::Result<MaxSize, String> {
 /// Tracks the input and writes the outputs.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let config = load_config(&args.config, &args.overrides)?;
-    check_outputs(args)?;
+    args.outputs().check()?;
     let roots = dvo360_onnx::locate::search_roots();
     let model_dir = dvo360_app::models::model_dir(args.model.as_deref(), &roots)
         .context("finding the default model (pass --model DIR)")?;
@@ -169,87 +167,21 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
 
 /// Reads `--config` (a preset name or a TOML file) and applies the `--set` overrides.
 pub fn load_config(config: &str, overrides: &[String]) -> Result<TrackConfig> {
-    let mut out = dvo360_app::load_config(Path::new(config))?;
-    for item in overrides {
-        let (key, value) = item
-            .split_once('=')
-            .with_context(|| format!("--set {item}: expected FIELD=VALUE"))?;
-        out.set(key.trim(), value.trim())
-            .with_context(|| format!("--set {item}"))?;
-    }
-    Ok(out)
+    dvo360_app::batch::load_config(config, overrides)
 }
 
-/// Checks every output path before the first frame, so that a typo does not cost a run: each names a file
-/// (not a folder) in an existing folder where a file can be created, and no two name the same file.
-pub fn check_outputs(args: &TrackArgs) -> Result<()> {
-    let outputs: Vec<(&str, &Path)> = [
-        ("--out", Some(args.out.as_path())),
-        ("--kitti", args.kitti.as_deref()),
-        ("--ply", args.ply.as_deref()),
-        ("--plot", args.plot.as_deref()),
-        ("--stats", args.stats.as_deref()),
-        ("--frames-csv", args.frames_csv.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(flag, path)| path.map(|p| (flag, p)))
-    .collect();
-    for (i, &(flag, path)) in outputs.iter().enumerate() {
-        check_output(flag, path)?;
-        if let Some((other, _)) = outputs[..i].iter().find(|(_, p)| same_file(p, path)) {
-            bail!(
-                "{flag} {}: {other} names the same file; expected a file of its own",
-                path.display()
-            );
+impl TrackArgs {
+    /// The outputs the flags name.
+    fn outputs(&self) -> Outputs {
+        Outputs {
+            trajectory: self.out.clone(),
+            kitti: self.kitti.clone(),
+            ply: self.ply.clone(),
+            plot: self.plot.clone(),
+            stats: self.stats.clone(),
+            frames_csv: self.frames_csv.clone(),
         }
     }
-    Ok(())
-}
-
-/// Whether two output paths name the same file (compared through their existing folders).
-fn same_file(a: &Path, b: &Path) -> bool {
-    let canonical = |p: &Path| {
-        let folder = parent_folder(p);
-        folder
-            .canonicalize()
-            .ok()
-            .map(|f| f.join(p.file_name().unwrap_or_default()))
-    };
-    a == b || matches!((canonical(a), canonical(b)), (Some(x), Some(y)) if x == y)
-}
-
-/// The folder an output file goes to (`.` for a bare file name).
-fn parent_folder(path: &Path) -> &Path {
-    match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    }
-}
-
-/// Checks that `path` (the value of `flag`) can be written, without leaving a file behind.
-fn check_output(flag: &str, path: &Path) -> Result<()> {
-    let shown = path.display();
-    if path.is_dir() || path.as_os_str().is_empty() || path.file_name().is_none() {
-        bail!("{flag} {shown}: is a folder; expected a file name");
-    }
-    let folder = parent_folder(path);
-    if !folder.is_dir() {
-        bail!(
-            "{flag} {shown}: the folder {} does not exist; expected an existing folder",
-            folder.display()
-        );
-    }
-    let existed = path.exists();
-    // Opening for appending neither truncates an existing file nor writes to it.
-    std::fs::OpenOptions::new()
-        .append(true)
-        .create(true)
-        .open(path)
-        .with_context(|| format!("{flag} {shown}: cannot be written"))?;
-    if !existed {
-        std::fs::remove_file(path).with_context(|| format!("{flag} {shown}: cannot be written"))?;
-    }
-    Ok(())
 }
 
 struct Run<'a> {
@@ -258,58 +190,45 @@ struct Run<'a> {
     reference: Option<&'a Trajectory>,
 }
 
-/// How the frame loop ended.
-enum Ending {
-    Complete,
-    Interrupted,
-    Failed(anyhow::Error),
-}
-
 impl Run<'_> {
-    fn track(&self, mut tracker: AnyTracker, mut source: dvo360_io::Source) -> Result<ExitCode> {
+    fn track(&self, tracker: AnyTracker, mut source: dvo360_io::Source) -> Result<ExitCode> {
         let interrupted = Arc::new(AtomicBool::new(false));
         {
             let flag = Arc::clone(&interrupted);
             // A second handler cannot be installed (only in tests that call run twice); tracking goes on.
-            let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+            let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst));
         }
         let mut progress = Progress::new(
             !self.args.quiet && std::io::stderr().is_terminal(),
             source.remaining_hint(),
         );
         let started = Instant::now();
-        let mut read_time = Duration::ZERO;
-        let ending = loop {
-            if interrupted.load(Ordering::SeqCst) {
-                break Ending::Interrupted;
-            }
-            let t = Instant::now();
-            let frame = match source.next_frame() {
-                Ok(Some(frame)) => frame,
-                Ok(None) => break Ending::Complete,
-                Err(error) => break Ending::Failed(error.into()),
-            };
-            read_time += t.elapsed();
-            if tracker.frames() == 0 && !self.args.quiet {
-                eprintln!(
-                    "dvo360: working size {}x{} ({})",
-                    frame.width,
-                    frame.height,
-                    self.size_origin()
-                );
-            }
-            if let Err(error) = tracker.push(dvo360_app::frame_rgb(&frame), frame.timestamp_secs) {
-                let input = self.args.input.display().to_string();
-                break Ending::Failed(
-                    anyhow::Error::new(error).context(dvo360_app::frame_context(&input, &frame)),
-                );
-            }
-            if let Some(transition) = tracker.transition() {
-                let line = dvo360_app::health::transition_message(&transition, frame.timestamp_secs);
-                progress.line(&format!("dvo360: {line}"));
-            }
-            progress.tick(tracker.frames());
-        };
+        let input = self.args.input.display().to_string();
+        let Tracked {
+            tracker,
+            ending,
+            read: read_time,
+        } = track_source(
+            tracker,
+            &mut source,
+            &input,
+            &interrupted,
+            |tracker, frame, transition| {
+                if tracker.frames() == 1 && !self.args.quiet {
+                    progress.line(&format!(
+                        "dvo360: working size {}x{} ({})",
+                        frame.width,
+                        frame.height,
+                        self.size_origin()
+                    ));
+                }
+                if let Some(transition) = transition {
+                    let line = dvo360_app::health::transition_message(&transition, frame.timestamp_secs);
+                    progress.line(&format!("dvo360: {line}"));
+                }
+                progress.tick(tracker.frames());
+            },
+        );
         progress.finish();
         let frames = tracker.frames();
         if frames == 0 {
@@ -369,74 +288,11 @@ impl Run<'_> {
     }
 
     fn write_outputs(&self, stats: &RunStats, result: &TrackResult) -> Result<Option<Evaluation>> {
-        let args = self.args;
-        write_text(&args.out, &tum::format(&result.trajectory))?;
-        if let Some(path) = &args.kitti {
-            write_text(path, &kitti::format(&result.trajectory))?;
-        }
-        if let Some(path) = &args.ply {
-            ply::write_ply(path, &result.points)?;
-        }
-        if let Some(path) = &args.frames_csv {
-            let table = dvo360_app::health::frames_csv(&result.health, &result.trajectory.timestamps);
-            write_text(path, &table)?;
-        }
-        // A failed evaluation (e.g. an estimate that never moved cannot be aligned) still leaves the plot and
-        // the statistics, with the reason; the error is returned after them.
-        let (evaluation, evaluation_error) = match self.reference {
-            Some(reference) => match evaluate(reference, &result.trajectory, &EvalOptions::default()) {
-                Ok(e) => (Some(e), None),
-                Err(e) => (
-                    None,
-                    Some(anyhow::Error::new(e).context("evaluating against the ground truth")),
-                ),
-            },
-            None => (None, None),
-        };
-        if let Some(path) = &args.plot {
-            let aligned = match (self.reference, &evaluation) {
-                (Some(reference), Some(e)) => Some(Trajectory {
-                    timestamps: reference.timestamps.clone(),
-                    // The alignment maps the estimate onto the reference; its inverse brings the reference
-                    // into the estimate's frame.
-                    poses: reference
-                        .poses
-                        .iter()
-                        .map(|p| e.transform.inverse().act_pose(p))
-                        .collect(),
-                }),
-                _ => None,
-            };
-            let mut lines = vec![format!(
-                "{}  ({} frames)",
-                args.input.display(),
-                result.trajectory.len()
-            )];
-            if let Some(e) = &evaluation {
-                let length = path_length(self.reference.map_or(&result.trajectory, |r| r));
-                lines.push(format!(
-                    "ATE {:.4} m ({:.2} % of {:.2} m path)",
-                    e.ate.rmse,
-                    100.0 * e.ate.rmse / length.max(f64::MIN_POSITIVE),
-                    length
-                ));
-            }
-            plot::write_plot(path, &result.trajectory, aligned.as_ref(), &lines)?;
-        }
-        if let Some(path) = &args.stats {
-            let mut stats = stats.clone();
-            match (&evaluation, &evaluation_error) {
-                (Some(e), _) => stats.set_evaluation(Ok(e)),
-                (None, Some(error)) => stats.set_evaluation(Err(format!("{error:#}"))),
-                (None, None) => {}
-            }
-            let text = stats.to_json().context("formatting the statistics")?;
-            write_text(path, &(text + "\n"))?;
-        }
-        match evaluation_error {
-            Some(error) => Err(error),
-            None => Ok(evaluation),
-        }
+        let input = self.args.input.display().to_string();
+        self.args
+            .outputs()
+            .write(&input, stats, result, self.reference)?
+            .into_result()
     }
 
     fn report(&self, result: &TrackResult, wall: Duration, evaluation: Option<&Evaluation>) {
@@ -466,7 +322,7 @@ impl Run<'_> {
             println!(
                 "ATE (Sim3) rmse {:.4} m ({:.2} % of the {:.2} m path), RPE {:.4} m/frame, {:.3} deg/frame, coverage {:.1} %",
                 e.ate.rmse,
-                100.0 * e.ate.rmse / length.max(f64::MIN_POSITIVE),
+                ate_percent(e, length),
                 length,
                 e.rpe_translation.rmse,
                 e.rpe_rotation_deg.rmse,
@@ -474,22 +330,6 @@ impl Run<'_> {
             );
         }
     }
-}
-
-fn path_length(trajectory: &Trajectory) -> f64 {
-    trajectory
-        .positions()
-        .windows(2)
-        .map(|p| (p[1] - p[0]).norm())
-        .sum()
-}
-
-fn write_text(path: &Path, text: &str) -> Result<()> {
-    let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut out = BufWriter::new(file);
-    out.write_all(text.as_bytes())
-        .and_then(|()| out.flush())
-        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// A one-line progress display on a terminal.

@@ -6,15 +6,16 @@ from typing import Any, Literal, final
 import numpy as np
 import numpy.typing as npt
 
+from . import batch as batch
 from . import synth as synth
 
-__all__ = ["Odometry", "TrackResult", "__version__", "evaluate", "synth", "track"]
+__all__ = ["Odometry", "TrackResult", "__version__", "batch", "evaluate", "synth", "track"]
 
 __version__: str
 
 _Path = str | os.PathLike[str]
 _Override = str | int | float | bool
-_Trajectory = _Path | TrackResult | tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]
+_Trajectory = _Path | "TrackResult" | tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]
 
 @final
 class TrackResult:

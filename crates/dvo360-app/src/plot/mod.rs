@@ -424,7 +424,7 @@ mod tests {
     }
 
     fn temp_path(label: &str) -> std::path::PathBuf {
-        std::env::temp_dir().join(format!("dvo360-cli-plot-{}-{label}.png", std::process::id()))
+        std::env::temp_dir().join(format!("dvo360-app-plot-{}-{label}.png", std::process::id()))
     }
 
     #[test]
@@ -615,7 +615,7 @@ mod tests {
     #[test]
     fn unwritable_path_is_named_in_the_error() {
         let path = std::env::temp_dir()
-            .join("dvo360-cli-plot-no-such-dir")
+            .join("dvo360-app-plot-no-such-dir")
             .join("plot.png");
         let err = write_plot(&path, &circle(1.0, [0.0; 3]), None, &[]).unwrap_err();
         let message = format!("{err:#}");

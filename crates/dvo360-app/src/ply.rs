@@ -90,7 +90,7 @@ mod tests {
     }
 
     fn temp_path(label: &str) -> std::path::PathBuf {
-        std::env::temp_dir().join(format!("dvo360-cli-ply-{}-{label}.ply", std::process::id()))
+        std::env::temp_dir().join(format!("dvo360-app-ply-{}-{label}.ply", std::process::id()))
     }
 
     #[test]
@@ -142,7 +142,7 @@ mod tests {
     #[test]
     fn unwritable_path_is_named_in_the_error() {
         let path = std::env::temp_dir()
-            .join("dvo360-cli-ply-no-such-dir")
+            .join("dvo360-app-ply-no-such-dir")
             .join("cloud.ply");
         let err = write_ply(&path, &[([0.0; 3], [0; 3])]).unwrap_err();
         let message = format!("{err:#}");

@@ -1,0 +1,330 @@
+//! The files a run writes (trajectory, KITTI poses, points, plot, statistics, per-frame table), checked before
+//! the first frame and written after the last, the same for `dvo360 track` and every item of `dvo360 batch`.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
+use dvo360_core::track::{TrackResult, Transition};
+use dvo360_core::trajectory::{Trajectory, euroc, kitti, tum};
+use dvo360_io::{Frame, FrameSource, Source};
+
+use crate::{AnyTracker, RunStats, plot, ply};
+
+/// Where a run's outputs go; `None` skips one. The trajectory is always written.
+#[derive(Clone, Debug, Default)]
+pub struct Outputs {
+    /// The trajectory, TUM format.
+    pub trajectory: PathBuf,
+    /// The trajectory as KITTI 3×4 matrices.
+    pub kitti: Option<PathBuf>,
+    /// The patch points as a binary PLY.
+    pub ply: Option<PathBuf>,
+    /// A PNG plot of the trajectory.
+    pub plot: Option<PathBuf>,
+    /// The run statistics, JSON.
+    pub stats: Option<PathBuf>,
+    /// A CSV table with a row per frame.
+    pub frames_csv: Option<PathBuf>,
+}
+
+impl Outputs {
+    /// The outputs with the command-line flag that names each.
+    fn named(&self) -> Vec<(&'static str, &Path)> {
+        [
+            ("--out", Some(self.trajectory.as_path())),
+            ("--kitti", self.kitti.as_deref()),
+            ("--ply", self.ply.as_deref()),
+            ("--plot", self.plot.as_deref()),
+            ("--stats", self.stats.as_deref()),
+            ("--frames-csv", self.frames_csv.as_deref()),
+        ]
+        .into_iter()
+        .filter_map(|(flag, path)| path.map(|p| (flag, p)))
+        .collect()
+    }
+
+    /// Checks every output path before the first frame, so that a typo does not cost a run: each names a file
+    /// (not a folder) in an existing folder where a file can be created, and no two name the same file.
+    ///
+    /// # Errors
+    /// The first path that fails, named with its flag and what was expected.
+    pub fn check(&self) -> Result<()> {
+        let outputs = self.named();
+        for (i, &(flag, path)) in outputs.iter().enumerate() {
+            check_output(flag, path)?;
+            if let Some((other, _)) = outputs[..i].iter().find(|(_, p)| same_file(p, path)) {
+                bail!(
+                    "{flag} {}: {other} names the same file; expected a file of its own",
+                    path.display()
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes `result` to every output, with `stats` (and the evaluation against `reference`, when given) in
+    /// the statistics; `input` titles the plot. Returns the evaluation, or why it failed (e.g. an estimate
+    /// that never moved cannot be aligned): the plot and the statistics are written either way, the latter with
+    /// the reason.
+    ///
+    /// # Errors
+    /// A file that cannot be written.
+    pub fn write(
+        &self,
+        input: &str,
+        stats: &RunStats,
+        result: &TrackResult,
+        reference: Option<&Trajectory>,
+    ) -> Result<Evaluated> {
+        write_text(&self.trajectory, &tum::format(&result.trajectory))?;
+        if let Some(path) = &self.kitti {
+            write_text(path, &kitti::format(&result.trajectory))?;
+        }
+        if let Some(path) = &self.ply {
+            ply::write_ply(path, &result.points)?;
+        }
+        if let Some(path) = &self.frames_csv {
+            let table = crate::health::frames_csv(&result.health, &result.trajectory.timestamps);
+            write_text(path, &table)?;
+        }
+        let (evaluation, evaluation_error) = match reference {
+            Some(reference) => match evaluate(reference, &result.trajectory, &EvalOptions::default()) {
+                Ok(e) => (Some(e), None),
+                Err(e) => (
+                    None,
+                    Some(anyhow::Error::new(e).context("evaluating against the ground truth")),
+                ),
+            },
+            None => (None, None),
+        };
+        if let Some(path) = &self.plot {
+            write_plot(path, input, result, reference, evaluation.as_ref())?;
+        }
+        if let Some(path) = &self.stats {
+            let mut stats = stats.clone();
+            match (&evaluation, &evaluation_error) {
+                (Some(e), _) => stats.set_evaluation(Ok(e)),
+                (None, Some(error)) => stats.set_evaluation(Err(format!("{error:#}"))),
+                (None, None) => {}
+            }
+            let text = stats.to_json().context("formatting the statistics")?;
+            write_text(path, &(text + "\n"))?;
+        }
+        Ok(Evaluated {
+            evaluation,
+            error: evaluation_error,
+        })
+    }
+}
+
+/// The evaluation against the ground truth after [`Outputs::write`].
+#[derive(Debug, Default)]
+pub struct Evaluated {
+    /// The evaluation, when ground truth was given and it succeeded.
+    pub evaluation: Option<Evaluation>,
+    /// Why it failed, when it did.
+    pub error: Option<anyhow::Error>,
+}
+
+impl Evaluated {
+    /// The evaluation, or its failure as the error.
+    ///
+    /// # Errors
+    /// The evaluation failed.
+    pub fn into_result(self) -> Result<Option<Evaluation>> {
+        match self.error {
+            Some(error) => Err(error),
+            None => Ok(self.evaluation),
+        }
+    }
+}
+
+/// The plot of `result`, with `reference` brought into the estimate's frame by `evaluation`'s alignment.
+fn write_plot(
+    path: &Path,
+    input: &str,
+    result: &TrackResult,
+    reference: Option<&Trajectory>,
+    evaluation: Option<&Evaluation>,
+) -> Result<()> {
+    let aligned = match (reference, evaluation) {
+        (Some(reference), Some(e)) => Some(Trajectory {
+            timestamps: reference.timestamps.clone(),
+            // The alignment maps the estimate onto the reference; its inverse brings the reference into the
+            // estimate's frame.
+            poses: reference
+                .poses
+                .iter()
+                .map(|p| e.transform.inverse().act_pose(p))
+                .collect(),
+        }),
+        _ => None,
+    };
+    let mut lines = vec![format!("{input}  ({} frames)", result.trajectory.len())];
+    if let Some(e) = evaluation {
+        let length = path_length(reference.unwrap_or(&result.trajectory));
+        lines.push(format!(
+            "ATE {:.4} m ({:.2} % of {:.2} m path)",
+            e.ate.rmse,
+            ate_percent(e, length),
+            length
+        ));
+    }
+    plot::write_plot(path, &result.trajectory, aligned.as_ref(), &lines)
+}
+
+/// The length of `trajectory`'s path, metres (or the estimate's units).
+#[must_use]
+pub fn path_length(trajectory: &Trajectory) -> f64 {
+    trajectory
+        .positions()
+        .windows(2)
+        .map(|p| (p[1] - p[0]).norm())
+        .sum()
+}
+
+/// The ATE of `evaluation` as a percentage of a path `length` long.
+#[must_use]
+pub fn ate_percent(evaluation: &Evaluation, length: f64) -> f64 {
+    100.0 * evaluation.ate.rmse / length.max(f64::MIN_POSITIVE)
+}
+
+/// Writes `text` to `path`.
+///
+/// # Errors
+/// The file cannot be created or written; the message names it.
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
+    let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut out = BufWriter::new(file);
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Reads a trajectory: EuRoC CSV for a `.csv` name, TUM otherwise.
+///
+/// # Errors
+/// The file cannot be opened or parsed, or holds no pose; the message names it.
+pub fn load_trajectory(path: &Path) -> Result<Trajectory> {
+    let file = File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    let name = path.display().to_string();
+    let reader = std::io::BufReader::new(file);
+    let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    let trajectory = if is_csv {
+        euroc::read(reader, &name)?
+    } else {
+        tum::read(reader, &name)?
+    };
+    if trajectory.is_empty() {
+        bail!("{name}: no poses found");
+    }
+    Ok(trajectory)
+}
+
+/// Whether two output paths name the same file (compared through their existing folders).
+fn same_file(a: &Path, b: &Path) -> bool {
+    let canonical = |p: &Path| {
+        let folder = parent_folder(p);
+        folder
+            .canonicalize()
+            .ok()
+            .map(|f| f.join(p.file_name().unwrap_or_default()))
+    };
+    a == b || matches!((canonical(a), canonical(b)), (Some(x), Some(y)) if x == y)
+}
+
+/// The folder an output file goes to (`.` for a bare file name).
+fn parent_folder(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
+/// Checks that `path` (the value of `flag`) can be written, without leaving a file behind.
+fn check_output(flag: &str, path: &Path) -> Result<()> {
+    let shown = path.display();
+    if path.is_dir() || path.as_os_str().is_empty() || path.file_name().is_none() {
+        bail!("{flag} {shown}: is a folder; expected a file name");
+    }
+    let folder = parent_folder(path);
+    if !folder.is_dir() {
+        bail!(
+            "{flag} {shown}: the folder {} does not exist; expected an existing folder",
+            folder.display()
+        );
+    }
+    let existed = path.exists();
+    // Opening for appending neither truncates an existing file nor writes to it.
+    std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+        .with_context(|| format!("{flag} {shown}: cannot be written"))?;
+    if !existed {
+        std::fs::remove_file(path).with_context(|| format!("{flag} {shown}: cannot be written"))?;
+    }
+    Ok(())
+}
+
+/// How a run over a frame source ended.
+#[derive(Debug)]
+pub enum Ending {
+    /// Every frame was tracked.
+    Complete,
+    /// The stop flag was raised.
+    Interrupted,
+    /// A frame could not be read or tracked; the frames before it were.
+    Failed(anyhow::Error),
+}
+
+/// What [`track_source`] hands back: the tracker after the last frame, how the loop ended, and the time spent
+/// reading frames.
+pub struct Tracked {
+    /// The tracker, ready for `finish` or `partial_result`.
+    pub tracker: AnyTracker,
+    /// How the loop ended.
+    pub ending: Ending,
+    /// Time spent reading and decoding frames.
+    pub read: Duration,
+}
+
+/// Pushes every frame of `source` into `tracker` until the source ends, a frame fails (named with `input`
+/// and its index and time), or `stop` is raised. `on_frame` sees the tracker and the frame after each push,
+/// with the change of tracking state when there was one.
+pub fn track_source(
+    mut tracker: AnyTracker,
+    source: &mut Source,
+    input: &str,
+    stop: &AtomicBool,
+    mut on_frame: impl FnMut(&AnyTracker, &Frame, Option<Transition>),
+) -> Tracked {
+    let mut read = Duration::ZERO;
+    let ending = loop {
+        if stop.load(Ordering::SeqCst) {
+            break Ending::Interrupted;
+        }
+        let t = Instant::now();
+        let frame = match source.next_frame() {
+            Ok(Some(frame)) => frame,
+            Ok(None) => break Ending::Complete,
+            Err(error) => break Ending::Failed(error.into()),
+        };
+        read += t.elapsed();
+        if let Err(error) = tracker.push(crate::frame_rgb(&frame), frame.timestamp_secs) {
+            break Ending::Failed(anyhow::Error::new(error).context(crate::frame_context(input, &frame)));
+        }
+        let transition = tracker.transition();
+        on_frame(&tracker, &frame, transition);
+    };
+    Tracked {
+        tracker,
+        ending,
+        read,
+    }
+}
