@@ -11,7 +11,7 @@ use anyhow::{Context, Result, bail};
 use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
 use dvo360_core::track::{TrackResult, Transition};
 use dvo360_core::trajectory::{Trajectory, euroc, kitti, tum};
-use dvo360_io::{Frame, FrameSource, Source};
+use dvo360_io::{Frame, FrameSource};
 
 use crate::{AnyTracker, RunStats, plot, ply};
 
@@ -294,12 +294,46 @@ pub struct Tracked {
     pub read: Duration,
 }
 
+/// Frames decoded ahead of the tracker by default (`--read-ahead`).
+pub const DEFAULT_READ_AHEAD: usize = 2;
+
 /// Pushes every frame of `source` into `tracker` until the source ends, a frame fails (named with `input`
 /// and its index and time), or `stop` is raised. `on_frame` sees the tracker and the frame after each push,
-/// with the change of tracking state when there was one.
+/// with the change of tracking state when there was one. The returned read time is the time the tracker
+/// waited for frames (with a [`ReadAhead`](dvo360_io::ReadAhead) source, only what decoding ahead did not
+/// hide).
 pub fn track_source(
+    tracker: AnyTracker,
+    source: &mut dyn FrameSource,
+    input: &str,
+    stop: &AtomicBool,
+    on_frame: impl FnMut(&AnyTracker, &Frame, Option<Transition>),
+) -> Tracked {
+    track_frames(tracker, || source.next_frame(), input, stop, on_frame)
+}
+
+/// Opens `path` for [`track_source`]: decoded `read_ahead` frames ahead on a reader thread
+/// ([`ReadAhead`](dvo360_io::ReadAhead)), or read when asked for with 0. The frames are the same either way,
+/// so the trajectory is too, bit for bit.
+///
+/// # Errors
+/// Those of [`dvo360_io::open`].
+pub fn open_source(
+    path: &Path,
+    options: &dvo360_io::SourceOptions,
+    read_ahead: usize,
+) -> dvo360_io::Result<Box<dyn FrameSource>> {
+    Ok(if read_ahead == 0 {
+        Box::new(dvo360_io::open(path, options)?)
+    } else {
+        Box::new(dvo360_io::ReadAhead::open(path, options, read_ahead)?)
+    })
+}
+
+/// The loop of [`track_source`] over frames from `next`.
+fn track_frames(
     mut tracker: AnyTracker,
-    source: &mut Source,
+    mut next: impl FnMut() -> dvo360_io::Result<Option<Frame>>,
     input: &str,
     stop: &AtomicBool,
     mut on_frame: impl FnMut(&AnyTracker, &Frame, Option<Transition>),
@@ -310,7 +344,7 @@ pub fn track_source(
             break Ending::Interrupted;
         }
         let t = Instant::now();
-        let frame = match source.next_frame() {
+        let frame = match next() {
             Ok(Some(frame)) => frame,
             Ok(None) => break Ending::Complete,
             Err(error) => break Ending::Failed(error.into()),

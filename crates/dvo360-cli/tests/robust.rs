@@ -392,3 +392,28 @@ fn the_gpu_probe_of_ba_auto_prints_nothing_on_a_headless_machine() {
 fn scratch(label: &str) -> PathBuf {
     common::scratch("robust", label)
 }
+
+#[test]
+fn reading_ahead_gives_the_same_trajectory_bit_for_bit() {
+    let (dir, _) = clean();
+    for (label, input) in [("video", dir.join("walk.mp4")), ("images", dir.join("frames"))] {
+        let serial = scratch(&format!("serial-{label}"));
+        let ahead = scratch(&format!("ahead-{label}"));
+        let size = ["--size", "512x256"];
+        assert!(
+            track(&input, &serial, &[&size[..], &["--read-ahead", "0"]].concat())
+                .output
+                .status
+                .success()
+        );
+        assert!(
+            track(&input, &ahead, &[&size[..], &["--read-ahead", "4"]].concat())
+                .output
+                .status
+                .success()
+        );
+        let text = |d: &Path| std::fs::read_to_string(d.join("est.tum")).unwrap();
+        assert_eq!(text(&serial), text(&ahead), "{label}");
+        assert_eq!(read(&ahead.join("est.tum")).len(), 64);
+    }
+}

@@ -53,99 +53,77 @@ pub fn batch_summary(py: Python<'_>, items: &str, out: PathBuf) -> PyResult<Stri
     json(&summary.map_err(|e| failure(&e))?)
 }
 
-/// The batch options from the Python arguments (the model folder resolved, the backend chosen).
-#[allow(clippy::too_many_arguments)]
-fn options(
-    py: Python<'_>,
+/// The batch options as `dvo360_rs.batch` passes them (JSON): every key but `model` and `max_size` given.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Options {
     model: Option<PathBuf>,
     config: String,
     set: Vec<String>,
     max_size: Option<(usize, usize)>,
-    ba: &str,
-    provider: &str,
-    threads: usize,
+    ba: String,
+    provider: String,
     fps: f64,
-) -> PyResult<BatchOptions> {
-    let choice = ModelChoice::new(py, model, provider, threads)?;
+}
+
+/// The batch options from their JSON text, with `threads` onnxruntime threads per item (the model folder
+/// resolved, the configuration checked, the backend chosen).
+fn options(py: Python<'_>, options: &str, threads: usize) -> PyResult<BatchOptions> {
+    let o: Options =
+        serde_json::from_str(options).map_err(|e| error::value(format!("batch options: {e}")))?;
+    let choice = ModelChoice::new(py, o.model, &o.provider, threads)?;
     let dir = dvo360_app::models::model_dir(choice.dir.as_deref(), &choice.roots).map_err(error::onnx)?;
-    batch::load_config(&config, &set).map_err(|e| failure(&e))?;
-    let backend = Backend::select(parse_ba(ba)?, |_| {}).map_err(|e| error::gpu(&e))?;
+    batch::load_config(&o.config, &o.set).map_err(|e| failure(&e))?;
+    let backend = Backend::select(parse_ba(&o.ba)?, |_| {}).map_err(|e| error::gpu(&e))?;
     Ok(BatchOptions {
         model: dir,
         roots: choice.roots,
-        config,
-        set,
-        max_size: max_size.map(|(w, h)| Size::new(w, h)),
+        config: o.config,
+        set: o.set,
+        max_size: o.max_size.map(|(w, h)| Size::new(w, h)),
         provider: choice.provider,
         backend,
         threads,
-        fps,
+        fps: o.fps,
+        read_ahead: dvo360_app::outputs::DEFAULT_READ_AHEAD,
     })
 }
 
-/// Tracks one item (JSON) into its folder under `out`, writes its record last, and returns the record as
-/// JSON. Failures of the item are in the record, not raised.
+/// Tracks one item (JSON) into its folder under `out` with `options` (JSON) and `threads` onnxruntime
+/// threads, writes its record last, and returns the record as JSON. Failures of the item are in the record,
+/// not raised.
 #[pyfunction]
-#[pyo3(signature = (
-    item, out, *, model=None, config=dvo360_app::DEFAULT_CONFIG.to_owned(), set=Vec::new(),
-    max_size=Some((dvo360_io::DEFAULT_MAX_SIZE.width, dvo360_io::DEFAULT_MAX_SIZE.height)), ba="auto",
-    provider="auto", threads=1, fps=30.0
-))]
-#[allow(clippy::too_many_arguments)]
 pub fn batch_run_item(
     py: Python<'_>,
     item: &str,
     out: PathBuf,
-    model: Option<PathBuf>,
-    config: String,
-    set: Vec<String>,
-    max_size: Option<(usize, usize)>,
-    ba: &str,
-    provider: &str,
+    options: &str,
     threads: usize,
-    fps: f64,
 ) -> PyResult<String> {
     let item: Item = serde_json::from_str(item).map_err(|e| error::value(format!("item: {e}")))?;
-    let options = options(py, model, config, set, max_size, ba, provider, threads, fps)?;
+    let options = self::options(py, options, threads)?;
     let stop = AtomicBool::new(false);
     let record = py.detach(|| batch::run_item(&item, &out, &options, &stop));
     json(&record)
 }
 
-/// Runs every item of `items` (JSON) that needs it under `out`, `jobs` at a time, calling `on_done` with
-/// each record (JSON) as its item finishes; returns the summary as JSON. Ctrl-C stops new items.
+/// Runs every item of `items` (JSON) that needs it under `out` with `options` (JSON), `jobs` at a time,
+/// calling `on_done` with each record (JSON) as its item finishes; returns the summary as JSON. Each item
+/// gets the cores divided by `jobs` as onnxruntime threads. Ctrl-C stops new items.
 #[pyfunction]
-#[pyo3(signature = (
-    items, out, *, jobs=1, retry_failed=false, on_done=None, model=None,
-    config=dvo360_app::DEFAULT_CONFIG.to_owned(), set=Vec::new(),
-    max_size=Some((dvo360_io::DEFAULT_MAX_SIZE.width, dvo360_io::DEFAULT_MAX_SIZE.height)), ba="auto",
-    provider="auto", threads=0, fps=30.0
-))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (items, out, options, *, jobs=1, retry_failed=false, on_done=None))]
 pub fn batch_run_local(
     py: Python<'_>,
     items: &str,
     out: PathBuf,
+    options: &str,
     jobs: usize,
     retry_failed: bool,
     on_done: Option<Py<PyAny>>,
-    model: Option<PathBuf>,
-    config: String,
-    set: Vec<String>,
-    max_size: Option<(usize, usize)>,
-    ba: &str,
-    provider: &str,
-    threads: usize,
-    fps: f64,
 ) -> PyResult<String> {
     let items = items_from(items)?;
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
-    let threads = if threads > 0 {
-        threads
-    } else {
-        batch::threads_per_job(cores, jobs)
-    };
-    let options = options(py, model, config, set, max_size, ba, provider, threads, fps)?;
+    let options = self::options(py, options, batch::threads_per_job(cores, jobs))?;
     let stop = AtomicBool::new(false);
     // The first error of a callback (or a KeyboardInterrupt) stops the batch and is raised at the end.
     let raised: Mutex<Option<PyErr>> = Mutex::new(None);

@@ -31,7 +31,7 @@ use dvo360_io::{Size, SourceOptions, WorkingSize};
 use dvo360_onnx::ExecutionProvider;
 
 use crate::outputs::{
-    Ending, Evaluated, Outputs, Tracked, ate_percent, load_trajectory, path_length, track_source,
+    Ending, Evaluated, Outputs, Tracked, ate_percent, load_trajectory, open_source, path_length, track_source,
 };
 use crate::{AnyTracker, Backend, Run, RunStats};
 
@@ -56,6 +56,8 @@ pub struct BatchOptions {
     pub threads: usize,
     /// The frame rate of inputs without timestamps.
     pub fps: f64,
+    /// Frames decoded ahead of the tracker ([`track_source`]).
+    pub read_ahead: usize,
 }
 
 /// The threads each of `jobs` parallel items gets on a machine with `cores` cores: the cores shared evenly,
@@ -158,7 +160,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         fps: settings.fps.unwrap_or(options.fps),
         ..SourceOptions::default()
     };
-    let mut source = dvo360_io::open(&item.input, &source_options)?;
+    let mut source = open_source(&item.input, &source_options, options.read_ahead)?;
     let networks =
         crate::models::load_networks(&options.model, options.provider, options.threads, &options.roots)
             .with_context(|| format!("loading the model in {}", options.model.display()))?;
@@ -172,7 +174,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         tracker,
         ending,
         read,
-    } = track_source(tracker, &mut source, &input, stop, |_, _, _| {});
+    } = track_source(tracker, source.as_mut(), &input, stop, |_, _, _| {});
     let frames = tracker.frames();
     if frames == 0 {
         return Err(match ending {

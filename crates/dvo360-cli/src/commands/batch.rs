@@ -13,7 +13,7 @@ use dvo360_app::batch::{self, BatchOptions, ItemRecord, Status, Summary};
 use dvo360_app::{BaChoice, Backend};
 use dvo360_onnx::ExecutionProvider;
 
-use super::track::{BaBackend, MaxSize, parse_max_size};
+use super::track::{BaBackend, MaxSize, TrackerArgs, parse_max_size};
 
 /// Exit code when every item ran but some failed or broke off; their errors are in the summary.
 pub const EXIT_ITEMS_FAILED: u8 = 4;
@@ -33,15 +33,9 @@ pub struct BatchArgs {
     /// Run the items that failed or broke off in an earlier run again (completed items are always skipped).
     #[arg(long)]
     retry_failed: bool,
-    /// Model folder [default: the best model shipped in models/].
-    #[arg(long, value_name = "DIR")]
-    model: Option<PathBuf>,
-    /// Configuration of every item without its own: a preset (default, fast) or a TOML file.
-    #[arg(long, default_value = dvo360_app::DEFAULT_CONFIG, value_name = "PRESET|FILE")]
-    config: String,
-    /// Override one configuration field of every item, e.g. `--set patches_per_frame=64`; repeatable.
-    #[arg(long = "set", value_name = "FIELD=VALUE")]
-    overrides: Vec<String>,
+    // The model, and the configuration of every item without its own.
+    #[command(flatten)]
+    setup: TrackerArgs,
     /// Largest working size of an item without `size`; `none` keeps the reference's size.
     #[arg(long, value_name = "WxH|none", default_value = "1024x512", value_parser = parse_max_size)]
     max_size: MaxSize,
@@ -66,9 +60,9 @@ pub struct BatchArgs {
 pub fn run(args: &BatchArgs) -> Result<ExitCode> {
     let items = batch::plan(&args.inputs)?;
     // The configuration of the batch is checked before the first item, so that a typo does not fail them all.
-    batch::load_config(&args.config, &args.overrides)?;
+    batch::load_config(&args.setup.config, &args.setup.overrides)?;
     let roots = dvo360_onnx::locate::search_roots();
-    let model = dvo360_app::models::model_dir(args.model.as_deref(), &roots)
+    let model = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)
         .context("finding the default model (pass --model DIR)")?;
     let backend =
         Backend::select(args.ba.into(), |message| eprintln!("dvo360: {message}")).with_context(|| {
@@ -87,13 +81,14 @@ pub fn run(args: &BatchArgs) -> Result<ExitCode> {
     let options = BatchOptions {
         model,
         roots,
-        config: args.config.clone(),
-        set: args.overrides.clone(),
+        config: args.setup.config.clone(),
+        set: args.setup.overrides.clone(),
         max_size: args.max_size.0,
         provider: args.provider,
         backend,
         threads,
         fps: args.fps,
+        read_ahead: dvo360_app::outputs::DEFAULT_READ_AHEAD,
     };
     let pending = items
         .iter()

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use dvo360_app::outputs::{Ending, Outputs, Tracked, ate_percent, path_length, track_source};
+use dvo360_app::outputs::{Ending, Outputs, Tracked, ate_percent, open_source, path_length, track_source};
 use dvo360_app::{AnyTracker, BaChoice, Backend, Run as RunInfo, RunStats};
 use dvo360_core::eval::Evaluation;
 use dvo360_core::track::{HealthState, PoseSource, TrackConfig, TrackResult};
@@ -27,16 +27,8 @@ pub const EXIT_PARTIAL: u8 = 3;
 pub struct TrackArgs {
     /// A video file, a folder of images, or a `.txt` list of images.
     input: PathBuf,
-    /// Model folder (model.json, encoder.onnx, update.onnx) [default: the best model shipped in models/].
-    #[arg(long, value_name = "DIR")]
-    model: Option<PathBuf>,
-    /// Configuration: a preset (default, fast) or a TOML file of `field = value` lines, which may start from
-    /// a preset with `preset = "fast"`.
-    #[arg(long, default_value = dvo360_app::DEFAULT_CONFIG, value_name = "PRESET|FILE")]
-    config: String,
-    /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
-    #[arg(long = "set", value_name = "FIELD=VALUE")]
-    overrides: Vec<String>,
+    #[command(flatten)]
+    setup: TrackerArgs,
     /// Resize frames to WIDTHxHEIGHT before cropping to multiples of 16 [default: videos halved, images kept,
     /// both shrunk to fit --max-size].
     #[arg(long, value_name = "WxH")]
@@ -86,9 +78,28 @@ pub struct TrackArgs {
     /// Worker threads for the tracker and onnxruntime (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Frames decoded ahead by a reader thread while the current one is tracked (0: read each frame when it
+    /// is needed). The trajectory is the same either way.
+    #[arg(long, default_value_t = dvo360_app::outputs::DEFAULT_READ_AHEAD, value_name = "FRAMES")]
+    read_ahead: usize,
     /// No progress display.
     #[arg(long)]
     quiet: bool,
+}
+
+/// The model and configuration flags of `dvo360 track` and `dvo360 batch`.
+#[derive(Args, Debug)]
+pub struct TrackerArgs {
+    /// Model folder (model.json, encoder.onnx, update.onnx) [default: the best model shipped in models/].
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// Configuration: a preset (default, fast) or a TOML file of `field = value` lines, which may start from
+    /// a preset with `preset = "fast"`.
+    #[arg(long, default_value = dvo360_app::DEFAULT_CONFIG, value_name = "PRESET|FILE")]
+    pub config: String,
+    /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
+    #[arg(long = "set", value_name = "FIELD=VALUE")]
+    pub overrides: Vec<String>,
 }
 
 /// Where the bundle adjustment's normal equations are assembled.
@@ -127,10 +138,10 @@ pub fn parse_max_size(text: &str) -> std::result::Result<MaxSize, String> {
 
 /// Tracks the input and writes the outputs.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
-    let config = load_config(&args.config, &args.overrides)?;
+    let config = load_config(&args.setup.config, &args.setup.overrides)?;
     args.outputs().check()?;
     let roots = dvo360_onnx::locate::search_roots();
-    let model_dir = dvo360_app::models::model_dir(args.model.as_deref(), &roots)
+    let model_dir = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)
         .context("finding the default model (pass --model DIR)")?;
     if args.threads > 0 {
         // The global pool may already exist only if something else built it; then its size stands.
@@ -148,7 +159,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         convert_images: args.convert_images,
         ..SourceOptions::default()
     };
-    let source = dvo360_io::open(&args.input, &options)?;
+    let source = open_source(&args.input, &options, args.read_ahead)?;
 
     let run = Run {
         args,
@@ -191,7 +202,7 @@ struct Run<'a> {
 }
 
 impl Run<'_> {
-    fn track(&self, tracker: AnyTracker, mut source: dvo360_io::Source) -> Result<ExitCode> {
+    fn track(&self, tracker: AnyTracker, mut source: Box<dyn FrameSource>) -> Result<ExitCode> {
         let interrupted = Arc::new(AtomicBool::new(false));
         {
             let flag = Arc::clone(&interrupted);
@@ -210,7 +221,7 @@ impl Run<'_> {
             read: read_time,
         } = track_source(
             tracker,
-            &mut source,
+            source.as_mut(),
             &input,
             &interrupted,
             |tracker, frame, transition| {

@@ -87,7 +87,7 @@ def _track_item(item: str, out: str, options: dict[str, Any], threads: int, kill
     if kill is not None and json.loads(item)["name"] == kill[0]:
         _kill_when_started(Path(out) / kill[0], Path(kill[1]))
     native: Any = importlib.import_module("dvo360_rs._native")
-    record: str = native.batch_run_item(item, out, threads=threads, **options)
+    record: str = native.batch_run_item(item, out, json.dumps(options), threads)
     return record
 
 
@@ -147,7 +147,7 @@ def run(
 
         summary: dict[str, Any] = json.loads(
             _native.batch_run_local(
-                items_json, out_dir, jobs=jobs, retry_failed=retry_failed, on_done=done, threads=0, **options
+                items_json, out_dir, json.dumps(options), jobs=jobs, retry_failed=retry_failed, on_done=done
             )
         )
         return summary
