@@ -200,14 +200,13 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         evaluation,
         error: evaluation_error,
     } = outputs.write(&input, &stats, &result, reference.as_ref())?;
-    let health = &result.health;
+    // The spans as the statistics report them, with their times.
+    let health = &stats.health;
     let (status, error) = match ending {
         Ending::Complete => (Status::Completed, evaluation_error.map(|e| format!("{e:#}"))),
         Ending::Interrupted => (Status::Pending, None),
         Ending::Failed(error) => (Status::Partial, Some(format!("{error:#}"))),
     };
-    let timestamps = &result.trajectory.timestamps;
-    let at = |f: usize| timestamps.get(f).copied().unwrap_or(f64::NAN);
     Ok(ItemRecord {
         name: item.name.clone(),
         input: item.input.clone(),
@@ -215,17 +214,17 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         frames,
         seconds: 0.0,
         frames_per_second: 0.0,
-        lost_frames: health.count(HealthState::Lost),
-        degraded_frames: health.count(HealthState::Degraded),
+        lost_frames: health.lost,
+        degraded_frames: health.degraded,
         lost_spans: health
             .spans
             .iter()
             .filter(|s| s.state == HealthState::Lost)
             .map(|s| LostSpan {
-                first_frame: s.first,
-                last_frame: s.last,
-                start_s: at(s.first),
-                end_s: at(s.last),
+                first_frame: s.first_frame,
+                last_frame: s.last_frame,
+                start_s: s.start_s,
+                end_s: s.end_s,
             })
             .collect(),
         ate_rmse: evaluation.as_ref().map(|e| e.ate.rmse),

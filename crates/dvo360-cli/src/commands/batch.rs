@@ -11,9 +11,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use dvo360_app::batch::{self, BatchOptions, ItemRecord, Status, Summary};
 use dvo360_app::{BaChoice, Backend};
-use dvo360_onnx::ExecutionProvider;
 
-use super::track::{BaBackend, MaxSize, TrackerArgs, parse_max_size};
+use super::track::{MaxSize, TrackerArgs, parse_max_size};
 
 /// Exit code when every item ran but some failed or broke off; their errors are in the summary.
 pub const EXIT_ITEMS_FAILED: u8 = 4;
@@ -33,7 +32,7 @@ pub struct BatchArgs {
     /// Run the items that failed or broke off in an earlier run again (completed items are always skipped).
     #[arg(long)]
     retry_failed: bool,
-    // The model, and the configuration of every item without its own.
+    // The model, the backends, and the configuration of every item without its own.
     #[command(flatten)]
     setup: TrackerArgs,
     /// Largest working size of an item without `size`; `none` keeps the reference's size.
@@ -42,12 +41,6 @@ pub struct BatchArgs {
     /// Frame rate for inputs without timestamps.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
-    /// Bundle-adjustment assembly.
-    #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
-    ba: BaBackend,
-    /// Where the networks run.
-    #[arg(long, default_value = "auto", value_name = "auto|cpu|cuda")]
-    provider: ExecutionProvider,
     /// onnxruntime threads per item (0: the cores divided by --jobs).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -64,11 +57,11 @@ pub fn run(args: &BatchArgs) -> Result<ExitCode> {
     let roots = dvo360_onnx::locate::search_roots();
     let model = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)
         .context("finding the default model (pass --model DIR)")?;
-    let backend =
-        Backend::select(args.ba.into(), |message| eprintln!("dvo360: {message}")).with_context(|| {
+    let backend = Backend::select(args.setup.ba.into(), |message| eprintln!("dvo360: {message}"))
+        .with_context(|| {
             format!(
                 "--ba {}: no GPU adapter could be created",
-                BaChoice::from(args.ba)
+                BaChoice::from(args.setup.ba)
             )
         })?;
     let jobs = usize::from(args.jobs);
@@ -84,7 +77,7 @@ pub fn run(args: &BatchArgs) -> Result<ExitCode> {
         config: args.setup.config.clone(),
         set: args.setup.overrides.clone(),
         max_size: args.max_size.0,
-        provider: args.provider,
+        provider: args.setup.provider,
         backend,
         threads,
         fps: args.fps,

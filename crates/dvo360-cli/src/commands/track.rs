@@ -68,13 +68,6 @@ pub struct TrackArgs {
     /// and image statistics.
     #[arg(long, value_name = "FILE.csv")]
     frames_csv: Option<PathBuf>,
-    /// Bundle-adjustment assembly: the CPU, the GPU (any adapter, CPU adapters included), or the GPU when a
-    /// hardware adapter exists.
-    #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
-    ba: BaBackend,
-    /// Where the networks run.
-    #[arg(long, default_value = "auto", value_name = "auto|cpu|cuda")]
-    provider: ExecutionProvider,
     /// Worker threads for the tracker and onnxruntime (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -87,7 +80,7 @@ pub struct TrackArgs {
     quiet: bool,
 }
 
-/// The model and configuration flags of `dvo360 track` and `dvo360 batch`.
+/// The model, configuration and backend flags of `dvo360 track` and `dvo360 batch`.
 #[derive(Args, Debug)]
 pub struct TrackerArgs {
     /// Model folder (model.json, encoder.onnx, update.onnx) [default: the best model shipped in models/].
@@ -100,6 +93,13 @@ pub struct TrackerArgs {
     /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
     #[arg(long = "set", value_name = "FIELD=VALUE")]
     pub overrides: Vec<String>,
+    /// Bundle-adjustment assembly: the CPU, the GPU (any adapter, CPU adapters included), or the GPU when a
+    /// hardware adapter exists.
+    #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
+    pub ba: BaBackend,
+    /// Where the networks run.
+    #[arg(long, default_value = "auto", value_name = "auto|cpu|cuda")]
+    pub provider: ExecutionProvider,
 }
 
 /// Where the bundle adjustment's normal equations are assembled.
@@ -149,7 +149,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             .num_threads(args.threads)
             .build_global();
     }
-    let networks = dvo360_app::models::load_networks(&model_dir, args.provider, args.threads, &roots)
+    let networks = dvo360_app::models::load_networks(&model_dir, args.setup.provider, args.threads, &roots)
         .with_context(|| format!("loading the model in {}", model_dir.display()))?;
     let reference = args.gt.as_deref().map(crate::commands::eval::load).transpose()?;
     let options = SourceOptions {
@@ -166,11 +166,11 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         model_dir: &model_dir,
         reference: reference.as_ref(),
     };
-    let backend =
-        Backend::select(args.ba.into(), |message| eprintln!("dvo360: {message}")).with_context(|| {
+    let backend = Backend::select(args.setup.ba.into(), |message| eprintln!("dvo360: {message}"))
+        .with_context(|| {
             format!(
                 "--ba {}: no GPU adapter could be created",
-                BaChoice::from(args.ba)
+                BaChoice::from(args.setup.ba)
             )
         })?;
     run.track(AnyTracker::new(config, networks, &backend)?, source)
