@@ -10,7 +10,6 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Args;
 use dvo360_app::batch::{self, BatchOptions, ItemRecord, Status, Summary};
-use dvo360_app::{BaChoice, Backend};
 
 use super::track::{MaxSize, TrackerArgs, parse_max_size};
 
@@ -57,13 +56,7 @@ pub fn run(args: &BatchArgs) -> Result<ExitCode> {
     let roots = dvo360_onnx::locate::search_roots();
     let model = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)
         .context("finding the default model (pass --model DIR)")?;
-    let backend = Backend::select(args.setup.ba.into(), |message| eprintln!("dvo360: {message}"))
-        .with_context(|| {
-            format!(
-                "--ba {}: no GPU adapter could be created",
-                BaChoice::from(args.setup.ba)
-            )
-        })?;
+    let backend = args.setup.backend()?;
     let jobs = usize::from(args.jobs);
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let threads = if args.threads > 0 {

@@ -102,6 +102,21 @@ pub struct TrackerArgs {
     pub provider: ExecutionProvider,
 }
 
+impl TrackerArgs {
+    /// The bundle-adjustment backend `--ba` asks for; a fall-back to the CPU is said on stderr.
+    ///
+    /// # Errors
+    /// `--ba gpu` and no GPU adapter could be created.
+    pub fn backend(&self) -> Result<Backend> {
+        Backend::select(self.ba.into(), |message| eprintln!("dvo360: {message}")).with_context(|| {
+            format!(
+                "--ba {}: no GPU adapter could be created",
+                BaChoice::from(self.ba)
+            )
+        })
+    }
+}
+
 /// Where the bundle adjustment's normal equations are assembled.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum BaBackend {
@@ -166,13 +181,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         model_dir: &model_dir,
         reference: reference.as_ref(),
     };
-    let backend = Backend::select(args.setup.ba.into(), |message| eprintln!("dvo360: {message}"))
-        .with_context(|| {
-            format!(
-                "--ba {}: no GPU adapter could be created",
-                BaChoice::from(args.setup.ba)
-            )
-        })?;
+    let backend = args.setup.backend()?;
     run.track(AnyTracker::new(config, networks, &backend)?, source)
 }
 
