@@ -49,6 +49,10 @@ pub struct RunStats {
     pub frames_skipped_unusable: usize,
     /// Frames whose newest keyframe's edges had a low mean confidence.
     pub low_confidence_frames: usize,
+    /// Frames tracked, registered poorly and withdrawn from the map (`recovery = on`).
+    pub frames_withdrawn: usize,
+    /// Predictions turned to the heading that the image alignment measured (`recovery = on`).
+    pub headings_realigned: usize,
     /// Frames per tracking state and pose source, and the spans of degraded and lost frames.
     pub health: Health,
     /// Whether the initial optimisation ran.
@@ -225,6 +229,8 @@ impl RunStats {
             frames_rejected_by_probe: stats.frames_rejected,
             frames_skipped_unusable: stats.frames_skipped,
             low_confidence_frames: stats.low_confidence_frames,
+            frames_withdrawn: stats.frames_withdrawn,
+            headings_realigned: stats.headings_realigned,
             health: Health::new(&result.health, &result.trajectory.timestamps),
             initialized: stats.initialized,
             edges: stats.edges,
@@ -335,6 +341,8 @@ mod tests {
             "frames_rejected_by_probe",
             "frames_skipped_unusable",
             "low_confidence_frames",
+            "frames_withdrawn",
+            "headings_realigned",
             "health",
             "initialized",
             "edges",

@@ -263,14 +263,71 @@ fn a_jump_and_a_frozen_picture_leave_the_rest_of_the_walk_as_it_was() {
 }
 
 #[test]
-fn noise_and_a_spin_leave_every_frame_posed_with_a_state() {
-    // Frames that can be encoded but not matched: the checks of `faulted_run` (a finite pose and a state for
-    // every frame). Without relocalisation their ATE is not within the bound (0.15 m and 0.56 m here).
-    for (label, fault) in [("noise", "noise:30:3"), ("spin", "spin:30:3")] {
-        let (tracked, frames, _, _) = faulted_run(label, fault);
-        assert!(!frames.is_empty(), "{fault}");
-        assert_eq!(tracked.stats["frames"], tracked.trajectory.len());
+fn noise_frames_are_withdrawn_reported_and_leave_the_rest_of_the_walk_as_it_was() {
+    // Frames that can be encoded but match nothing: tracked, registered poorly and withdrawn from the map
+    // (`recovery = on`), posed between the frames around them. The reference keeps them as keyframes, and the
+    // walk after them is off by 0.15 m.
+    let (tracked, frames, ate, clean_ate) = faulted_run("noise", "noise:30:3");
+    assert_eq!(frames, [30, 31, 32]);
+    assert_eq!(tracked.stats["frames_withdrawn"], 3);
+    let rows = rows(&tracked.csv);
+    for &f in &frames {
+        assert_eq!(
+            rows[f][2..5],
+            ["degraded", "interpolated", "low_confidence"],
+            "frame {f}"
+        );
     }
+    let spans = tracked.stats["health"]["spans"].as_array().unwrap();
+    assert_eq!(spans.len(), 1, "{spans:?}");
+    assert_eq!(spans[0]["first_frame"], 30, "{spans:?}");
+    let stderr = String::from_utf8_lossy(&tracked.output.stderr);
+    assert!(
+        stderr.contains("frame 30 (t = ") && stderr.contains("tracking degraded (low update confidence)"),
+        "{stderr}"
+    );
+    assert_within_bound("noise", ate, clean_ate);
+}
+
+#[test]
+fn a_fast_spin_is_followed_by_turning_the_prediction_to_the_measured_heading() {
+    // 180° in three frames, 60° a frame: far beyond the correlation window, and the motion model then
+    // predicts half a frame's turn after the camera has stopped. The predictions are turned to the heading
+    // the circular alignment of the pictures measures. The ATE outside the spin is about twice the clean
+    // run's here (0.0105 against 0.0052 m), short of the 1.5× bound of the other faults; with the reference's
+    // prediction (`recovery = off`) the walk after the spin is lost (0.45 m).
+    let (tracked, frames, ate, clean_ate) = faulted_run("spin", "spin:30:3");
+    assert_eq!(frames, [30, 31, 32]);
+    let realigned = tracked.stats["headings_realigned"].as_u64().unwrap();
+    assert!((3..=6).contains(&realigned), "{realigned} predictions turned");
+    assert_eq!(tracked.stats["frames_withdrawn"], 0);
+    assert!(
+        ate <= 2.5 * clean_ate + 0.002,
+        "spin: ATE outside the fault {ate} m against {clean_ate} m clean"
+    );
+    let spin = common::scratch_path("robust", "spin");
+    let off = track(
+        &spin.join("frames"),
+        &scratch("spin-off"),
+        &["--set", "recovery=off"],
+    );
+    assert_eq!(off.stats["headings_realigned"], 0);
+    let truth = read(&spin.join("groundtruth.tum"));
+    let off_ate = ate_outside(&truth, &off.trajectory, &frames);
+    assert!(off_ate > 10.0 * ate, "recovery off: {off_ate} m, on: {ate} m");
+}
+
+#[test]
+fn recovery_changes_nothing_on_a_clean_walk() {
+    let (dir, _) = clean();
+    let out = scratch("clean-off");
+    let off = track(&dir.join("frames"), &out, &["--set", "recovery=off"]);
+    assert_eq!(
+        std::fs::read(dir.join("est.tum")).unwrap(),
+        std::fs::read(out.join("est.tum")).unwrap(),
+        "the clean walk's trajectory with recovery on and off"
+    );
+    assert_eq!(off.stats["config"]["recovery"], "off");
 }
 
 #[test]

@@ -328,11 +328,12 @@ impl Run<'_> {
         );
         let h = &result.health;
         println!(
-            "health: {} tracking, {} degraded, {} lost frames ({} skipped as unusable); {} poses interpolated, {} extrapolated",
+            "health: {} tracking, {} degraded, {} lost frames ({} skipped as unusable, {} withdrawn); {} poses interpolated, {} extrapolated",
             h.count(HealthState::Tracking),
             h.count(HealthState::Degraded),
             h.count(HealthState::Lost),
             s.frames_skipped,
+            s.frames_withdrawn,
             h.posed_by(PoseSource::Interpolated),
             h.posed_by(PoseSource::Extrapolated)
         );

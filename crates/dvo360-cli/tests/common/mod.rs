@@ -31,9 +31,14 @@ pub fn run(command: &mut Command) -> Output {
     output
 }
 
+/// Where [`scratch`] puts the folder `label` of test binary `binary`, without touching it.
+pub fn scratch_path(binary: &str, label: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("dvo360-cli-{binary}-{}-{label}", std::process::id()))
+}
+
 /// A fresh folder `dvo360-cli-{binary}-{pid}-{label}` in the temporary directory.
 pub fn scratch(binary: &str, label: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dvo360-cli-{binary}-{}-{label}", std::process::id()));
+    let dir = scratch_path(binary, label);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir

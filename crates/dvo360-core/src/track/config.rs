@@ -101,6 +101,19 @@ pub enum UnusableFrames {
     Track,
 }
 
+/// What the tracker does after a frame registers poorly (docs/pipeline.md §7.11).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Recovery {
+    /// A poorly registered new keyframe is withdrawn from the map (its pose interpolated) while the map
+    /// before it registered well, and a prediction whose heading disagrees with the image's circular
+    /// alignment to the newest keyframe is turned to the measured heading.
+    #[default]
+    On,
+    /// The reference: every tracked frame stays a keyframe, predicted by the motion model alone.
+    Off,
+}
+
 /// Feature columns of the reference's training size (1024×512): where both [`FlowThresholds`] agree.
 pub const REFERENCE_FEATURE_WIDTH: usize = 256;
 
@@ -158,6 +171,8 @@ pub struct TrackConfig {
     pub early_exit_delta: f64,
     /// Frames that cannot be tracked (black, saturated, without texture).
     pub unusable_frames: UnusableFrames,
+    /// Withdrawal of poorly registered keyframes and heading re-alignment of the prediction.
+    pub recovery: Recovery,
 }
 
 /// The preset names [`TrackConfig::preset`] accepts.
@@ -189,6 +204,7 @@ impl Default for TrackConfig {
             feature_precision: FeaturePrecision::Bf16,
             early_exit_delta: 0.0,
             unusable_frames: UnusableFrames::Skip,
+            recovery: Recovery::On,
         }
     }
 }
@@ -349,18 +365,19 @@ mod tests {
         c.feature_precision = FeaturePrecision::F32;
         c.early_exit_delta = 0.125;
         c.unusable_frames = UnusableFrames::Track;
+        c.recovery = Recovery::Off;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 23);
+        assert_eq!(names.len(), 24);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
         );
-        assert_eq!(names.last(), Some(&"unusable_frames"));
+        assert_eq!(names.last(), Some(&"recovery"));
     }
 
     #[test]
@@ -381,7 +398,7 @@ mod tests {
 
     #[test]
     fn every_choice_reads_back_its_own_name_in_any_case() {
-        let choices: [(&str, &[&str], &str); 9] = [
+        let choices: [(&str, &[&str], &str); 10] = [
             (
                 "motion_model",
                 &["damped_linear", "constant"],
@@ -411,6 +428,7 @@ mod tests {
             ("flow_thresholds", &["scaled", "reference"], "scaled or reference"),
             ("feature_precision", &["f32", "bf16"], "f32 or bf16"),
             ("unusable_frames", &["skip", "track"], "skip or track"),
+            ("recovery", &["on", "off"], "on or off"),
         ];
         for (field, names, expected) in choices {
             let mut seen = Vec::new();
@@ -466,7 +484,8 @@ mod tests {
              optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
              motion_damping, patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
-             rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta, unusable_frames"
+             rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta, unusable_frames, \
+             recovery"
         );
         assert!(c.set("patches_per_frame", "0").is_err());
         let e = c.set("seed", "-1").unwrap_err().to_string();

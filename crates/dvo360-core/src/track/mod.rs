@@ -34,13 +34,14 @@ mod motion;
 mod optimize;
 pub mod patchify;
 mod poses;
+mod recovery;
 mod stats;
 mod tracker;
 mod update;
 
 pub use config::{
     CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, MotionModel, PRESETS, PatchSelection,
-    REFERENCE_FEATURE_WIDTH, RejectedFrames, TrackConfig, UnusableFrames,
+    REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig, UnusableFrames,
 };
 pub use health::{
     BLACK_LUMA, Cause, FrameHealth, HealthReport, HealthState, ImageStats, LOST_AFTER, PoseSource,

@@ -52,6 +52,10 @@ pub struct TrackStats {
     pub frames_rejected: usize,
     /// Frames skipped as unusable from their pixels (black, saturated, without texture).
     pub frames_skipped: usize,
+    /// Frames tracked, registered poorly and withdrawn from the map ([`super::Recovery::On`]).
+    pub frames_withdrawn: usize,
+    /// Predictions turned to the heading the image alignment measured ([`super::Recovery::On`]).
+    pub headings_realigned: usize,
     /// Edges alive now.
     pub edges: usize,
     /// The most edges any update saw.

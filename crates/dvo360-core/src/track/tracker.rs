@@ -14,6 +14,7 @@
 //! | optimize | [`super::optimize`] | the bundle adjuster, the rollback copy |
 //! | poses | [`super::poses`] | timestamps and links of every frame |
 //! | health | [`super::health`] | image statistics, registration and state of every frame |
+//! | recovery | [`super::recovery`] | heading signatures of the newest keyframes, the withdrawal rule |
 //! | stats | [`super::stats`] | counters and timings |
 
 use std::time::Instant;
@@ -21,15 +22,16 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
-use super::config::{PatchSelection, TrackConfig, UnusableFrames};
+use super::config::{PatchSelection, Recovery, TrackConfig, UnusableFrames};
 use super::feature_buffer::FeatureRing;
 use super::graph::PatchGraph;
 use super::health::{Cause, HealthMonitor, HealthReport, ImageStats, Registration, Transition};
-use super::keyframes::{ColouredPoint, Keyframes};
+use super::keyframes::{ColouredPoint, Keyframes, Snapshot};
 use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
 use super::patchify::{feature_gradient, image_gradient, select_centres};
 use super::poses::FramePoses;
+use super::recovery::{Headings, Withdrawals};
 use super::stats::{TrackStats, low_confidence};
 use super::update::{Sources, UpdateStage, network_error};
 use crate::ba::{CpuAssembly, Edge, HessianAssembly};
@@ -48,6 +50,9 @@ pub enum FrameOutcome {
     /// Unusable from its pixels (black, saturated, without texture): not tracked, posed between the frames
     /// around it ([`UnusableFrames::Skip`]).
     Skipped,
+    /// Tracked, registered poorly and withdrawn from the map again ([`Recovery::On`]): posed between the
+    /// frames around it.
+    Withdrawn,
 }
 
 /// The result of a run: a pose for every frame and the patch points.
@@ -94,6 +99,14 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     skipped_since_keyframe: usize,
     /// Whether a bundle adjustment of the frame being pushed failed or was rolled back.
     ba_failed: bool,
+    /// Heading signatures for re-aligning predictions.
+    headings: Headings,
+    /// The withdrawal rule's state.
+    withdrawals: Withdrawals,
+    /// The registration of a frame withdrawn by the push in progress.
+    withdrawn: Option<Registration>,
+    /// The keyframes' poses and patches before the newest keyframe's first update, to withdraw it.
+    before_update: Snapshot,
     stats: TrackStats,
 }
 
@@ -130,6 +143,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             health: HealthMonitor::default(),
             skipped_since_keyframe: 0,
             ba_failed: false,
+            headings: Headings::default(),
+            withdrawals: Withdrawals::default(),
+            withdrawn: None,
+            before_update: Snapshot::default(),
             stats: TrackStats::default(),
             config,
         })
@@ -183,8 +200,11 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
         self.ba_failed = false;
         let outcome = self.track(image, timestamp)?;
-        let registration =
-            (outcome == FrameOutcome::Keyframe && self.initialized).then(|| self.registration());
+        let registration = match outcome {
+            FrameOutcome::Keyframe if self.initialized => Some(self.registration()),
+            FrameOutcome::Withdrawn => self.withdrawn.take(),
+            _ => None,
+        };
         let cause = unusable.or_else(|| registration.and_then(|r| r.poor()));
         self.health.record(pixels, cause, registration);
         Ok(outcome)
@@ -233,13 +253,27 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.stats.timings.patchify += t.elapsed();
 
         let t = Instant::now();
+        let recovery = self.config.recovery == Recovery::On;
+        if recovery {
+            self.headings.measure(&self.encoded, self.dims.fmap);
+        }
         let frame = self.poses.push(timestamp);
         self.stats.frames += 1;
-        let predicted = motion::predict(
+        let mut predicted = motion::predict(
             self.keyframes.poses(),
             &self.config,
             self.skipped_since_keyframe + 1,
         );
+        if recovery && self.initialized && n > 0 {
+            let newest = (self.keyframes.frames()[n - 1], self.keyframes.pose(n - 1));
+            if let Some(r) = self
+                .headings
+                .realign(newest.0, &newest.1, &predicted, self.intrinsics.fx)
+            {
+                predicted = r.pose;
+                self.stats.headings_realigned += 1;
+            }
+        }
         self.keyframes.open_candidate(frame, predicted);
         self.keyframes.init_depths(n, self.initialized, &mut self.rng);
         self.stats.timings.bookkeeping += t.elapsed();
@@ -254,15 +288,29 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
 
         let t = Instant::now();
         self.keyframes.accept();
-        self.skipped_since_keyframe = 0;
+        let skipped = std::mem::take(&mut self.skipped_since_keyframe);
         self.stats.keyframes_accepted += 1;
+        if recovery {
+            self.headings.keep(frame);
+        }
         self.connect(n + 1);
         self.stats.timings.bookkeeping += t.elapsed();
 
         if self.initialized {
+            if recovery {
+                self.keyframes.save(&mut self.before_update);
+            }
             self.iterate()?;
             if low_confidence(self.graph.edges(), self.update.weights(), n) {
                 self.stats.low_confidence_frames += 1;
+            }
+            if recovery {
+                let registration = self.registration();
+                if self.withdrawals.withdraw(&registration) && self.withdraw(frame) {
+                    self.withdrawn = Some(registration);
+                    self.skipped_since_keyframe = skipped + 1;
+                    return Ok(FrameOutcome::Withdrawn);
+                }
             }
             self.cull_and_retire();
         } else if n + 1 == self.config.init_keyframes {
@@ -273,8 +321,29 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                     break;
                 }
             }
+            self.withdrawals.initialized();
         }
         Ok(FrameOutcome::Keyframe)
+    }
+
+    /// Withdraws the newest keyframe, frame `frame`, after its updates (§7.11): the poses and patches from
+    /// before them are restored, its edges and patches dropped, and the frame posed like a skipped
+    /// one. False, with nothing changed, when the state before the adjustment is not at hand.
+    fn withdraw(&mut self, frame: usize) -> bool {
+        let t = Instant::now();
+        let n = self.keyframes.len();
+        // Its patches are still kept (retirement trails the newest keyframe by three), so it can go.
+        if n < 2 || !self.keyframes.can_remove(n - 1) || !self.keyframes.restore(&self.before_update) {
+            return false;
+        }
+        self.graph.remove_keyframe(n - 1, self.config.patches_per_frame);
+        self.keyframes.withdraw_newest();
+        self.headings.forget(frame);
+        self.poses.skip(frame);
+        self.stats.keyframes_accepted -= 1;
+        self.stats.frames_withdrawn += 1;
+        self.stats.timings.bookkeeping += t.elapsed();
+        true
     }
 
     /// Runs the final iterations and returns a pose for every frame pushed.

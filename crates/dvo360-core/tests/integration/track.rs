@@ -341,6 +341,60 @@ fn black_pixels_are_skipped_lost_and_interpolated_without_bending_the_walk() {
 }
 
 #[test]
+fn frames_that_match_nothing_are_withdrawn_and_interpolated_without_bending_the_walk() {
+    // Frames 62–65 encode to blank features: fine pixels, nothing to match (as noise frames are).
+    let sequence = render(SceneKind::Room, 11, 90, 512);
+    let blank = || MatchingNetwork {
+        black_from: Some((62, 66)),
+        ..MatchingNetwork::default()
+    };
+    let config = TrackConfig::preset("fast").unwrap();
+    let (outcomes, result) = track_with_outcomes(&sequence, config.clone(), blank());
+    assert!(
+        outcomes[62..66].iter().all(|&o| o == FrameOutcome::Withdrawn),
+        "{outcomes:?}"
+    );
+    assert!(!outcomes[..62].contains(&FrameOutcome::Withdrawn));
+    assert!(!outcomes[66..].contains(&FrameOutcome::Withdrawn));
+    assert_eq!(result.stats.frames_withdrawn, 4);
+    assert!(all_finite(&result));
+    for f in 62..66 {
+        let health = &result.health.frames[f];
+        assert_eq!(health.pose, PoseSource::Interpolated, "frame {f}");
+        assert_eq!(health.state, HealthState::Degraded, "frame {f}");
+        assert_eq!(health.cause, Some(Cause::LowConfidence), "frame {f}");
+    }
+    let kept: Vec<usize> = (0..90).filter(|f| !(62..66).contains(f)).collect();
+    let outside = |t: &Trajectory| {
+        Trajectory::new(
+            kept.iter().map(|&f| t.timestamps[f]).collect(),
+            kept.iter().map(|&f| t.poses[f]).collect(),
+        )
+        .unwrap()
+    };
+    let reference = outside(&sequence.ground_truth);
+    let ate = |r: &dvo360_core::track::TrackResult| {
+        evaluate(&reference, &r.trajectory, &EvalOptions::default())
+            .unwrap()
+            .ate
+            .rmse
+    };
+    let clean = ate(&track(&sequence, config.clone(), MatchingNetwork::default()));
+    let faulted = ate(&result);
+    assert!(
+        faulted <= 1.5 * clean + 0.002,
+        "ATE {faulted} m against {clean} m clean"
+    );
+    // The reference keeps them as keyframes.
+    let mut off = config;
+    off.set("recovery", "off").unwrap();
+    let (outcomes, result) = track_with_outcomes(&sequence, off, blank());
+    assert!(!outcomes.contains(&FrameOutcome::Withdrawn));
+    assert_eq!(result.stats.frames_withdrawn, 0);
+    assert_eq!(result.stats.headings_realigned, 0);
+}
+
+#[test]
 fn a_sudden_exposure_jump_yields_finite_poses() {
     let mut sequence = render(SceneKind::Room, 11, 90, 512);
     for frame in &mut sequence.frames[60..] {

@@ -1,0 +1,437 @@
+//! Recovery after poorly registered frames (docs/pipeline.md §7.11).
+//!
+//! Two mechanisms, both off with [`super::config::Recovery::Off`]:
+//!
+//! - **Heading re-alignment.** A turn of a 360° camera about its vertical axis shifts the equirectangular
+//!   picture circularly along the columns, whatever the scene. Each frame's matching map, averaged over the
+//!   rows of a latitude band, gives a signature of `channels × columns`; the circular cross-correlation of two
+//!   signatures peaks at the column shift between them. When the motion model's prediction of a new frame
+//!   disagrees with that peak by several columns, and the peak is clearly better than the prediction's shift,
+//!   the prediction is turned to the measured heading ([`Headings::realign`]). A camera spun faster than the
+//!   correlation radius per frame, or a motion model carried away by a fault, then starts from a heading the
+//!   update operator can refine.
+//! - **Withdrawal.** A new keyframe that registers far worse than the keyframes before it (a mean update
+//!   confidence under [`WITHDRAW_CONFIDENCE_RATIO`] times their median, or too few valid reprojections) while
+//!   the map before it registered well is taken out again before it can pull the map ([`Withdrawals`]): the poses and patches from before its updates
+//!   are restored, its edges dropped, and its pose interpolated like a skipped frame's. The next frame is
+//!   predicted from the last good keyframes across the gap. At most [`WITHDRAW_LIMIT`] frames in a row are
+//!   withdrawn; after that the frames are kept again, so that a stretch that only ever registers poorly is
+//!   still tracked.
+
+use std::collections::VecDeque;
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::health::{Registration, VALID_REPROJECTION_MIN};
+use crate::lie::Se3;
+use crate::net::FeatureMaps;
+
+/// Frames withdrawn in a row, at most; the next poorly registered frame is kept.
+pub const WITHDRAW_LIMIT: usize = 10;
+/// A new keyframe is withdrawn when its mean update confidence is below this share of the median of the
+/// last kept keyframes'. Confidence falls gradually in a hard stretch (fast motion, little texture: to about
+/// half) and at once on frames that match nothing (to a quarter or less).
+pub const WITHDRAW_CONFIDENCE_RATIO: f64 = 0.4;
+/// Kept keyframes whose confidences the median is taken over.
+const CONFIDENCE_HISTORY: usize = 8;
+/// The confidence test applies once this many keyframes have been kept after initialisation.
+const CONFIDENCE_HISTORY_MIN: usize = 3;
+/// A prediction is re-aligned only when its heading is at least this many feature columns from the
+/// alignment's peak (at 128 columns, about 11°).
+pub const REALIGN_COLUMNS: f64 = 4.0;
+/// ... and the peak's normalised correlation is at least this ...
+pub const REALIGN_MIN_SCORE: f64 = 0.5;
+/// ... and exceeds the correlation at the prediction's shift by at least this.
+pub const REALIGN_MARGIN: f64 = 0.15;
+/// The signature averages the rows within this latitude (degrees) of the horizon, where a turn about the
+/// vertical axis moves the picture most and the poles' stretched rows are left out.
+const BAND_LATITUDE_DEG: f64 = 60.0;
+/// Signatures kept, of the newest keyframes.
+const KEPT: usize = 4;
+
+/// A frame's heading signature: per channel, the mean of its matching map over the band's rows, per column,
+/// with the channel's mean over the columns removed; scaled to unit norm. Empty when the map is flat.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub(super) struct Signature {
+    columns: usize,
+    values: Vec<f32>,
+}
+
+impl Signature {
+    /// The signature of a `channels × height × width` matching map.
+    pub(super) fn measure(encoded: &FeatureMaps, channels: usize) -> Self {
+        let (h, w) = (encoded.height, encoded.width);
+        if h == 0 || w == 0 || encoded.fmap.len() < channels * h * w {
+            return Self::default();
+        }
+        // Row r covers latitude 90° − (r + 0.5)·180°/h.
+        let band = |r: usize| (90.0 - (r as f64 + 0.5) * 180.0 / h as f64).abs() <= BAND_LATITUDE_DEG;
+        let rows: Vec<usize> = (0..h).filter(|&r| band(r)).collect();
+        let mut values = vec![0.0f32; channels * w];
+        for (c, out) in values.chunks_exact_mut(w).enumerate() {
+            let plane = &encoded.fmap[c * h * w..(c + 1) * h * w];
+            for &r in &rows {
+                for (o, &v) in out.iter_mut().zip(&plane[r * w..(r + 1) * w]) {
+                    *o += v;
+                }
+            }
+            let mean = out.iter().map(|&v| f64::from(v)).sum::<f64>() / w as f64;
+            for o in out.iter_mut() {
+                *o -= mean as f32;
+            }
+        }
+        let norm = values
+            .iter()
+            .map(|&v| f64::from(v) * f64::from(v))
+            .sum::<f64>()
+            .sqrt();
+        if !(norm.is_finite() && norm > 1e-12) {
+            return Self::default();
+        }
+        for v in &mut values {
+            *v = (f64::from(*v) / norm) as f32;
+        }
+        Self { columns: w, values }
+    }
+
+    /// The normalised circular correlation of `self` (the earlier frame) with `later` for every column shift
+    /// `d` in `0..columns`: the score of "`later` at column `x + d` shows what `self` showed at `x`". Empty when
+    /// either signature is empty or their sizes differ.
+    pub(super) fn scores(&self, later: &Self) -> Vec<f64> {
+        let w = self.columns;
+        if w == 0 || later.columns != w || later.values.len() != self.values.len() {
+            return Vec::new();
+        }
+        let mut scores = vec![0.0f64; w];
+        for (a, b) in self.values.chunks_exact(w).zip(later.values.chunks_exact(w)) {
+            for (d, score) in scores.iter_mut().enumerate() {
+                let mut sum = 0.0f32;
+                for (x, &va) in a.iter().enumerate() {
+                    sum += va * b[(x + d) % w];
+                }
+                *score += f64::from(sum);
+            }
+        }
+        scores
+    }
+}
+
+/// The best shift of `scores` (one per column shift, circular), refined to a fraction of a column by a parabola
+/// through the peak and its neighbours, with its score.
+pub(super) fn peak(scores: &[f64]) -> Option<(f64, f64)> {
+    let w = scores.len();
+    let (best, &score) = scores.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
+    if w < 3 {
+        return Some((best as f64, score));
+    }
+    let (left, right) = (scores[(best + w - 1) % w], scores[(best + 1) % w]);
+    let curvature = left - 2.0 * score + right;
+    let offset = if curvature < -1e-12 {
+        (0.5 * (left - right) / curvature).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    Some((best as f64 + offset, score))
+}
+
+/// The score at a fractional circular `shift`, interpolated linearly.
+pub(super) fn score_at(scores: &[f64], shift: f64) -> f64 {
+    let w = scores.len();
+    if w == 0 {
+        return 0.0;
+    }
+    let s = shift.rem_euclid(w as f64);
+    let i = s.floor() as usize % w;
+    let t = s - s.floor();
+    (1.0 - t) * scores[i] + t * scores[(i + 1) % w]
+}
+
+/// `x` wrapped into `[−period/2, period/2)`.
+fn wrap(x: f64, period: f64) -> f64 {
+    (x + 0.5 * period).rem_euclid(period) - 0.5 * period
+}
+
+/// The heading of `cam_b_from_cam_a` about the camera's vertical (y) axis: the longitude that the direction
+/// straight ahead in `a` has in `b`.
+pub(super) fn heading(cam_b_from_cam_a: &Se3) -> f64 {
+    let ahead = cam_b_from_cam_a.rotation * Vector3::z();
+    ahead.x.atan2(ahead.z)
+}
+
+/// The signatures of the newest keyframes, by frame, and of the frame being pushed.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Headings {
+    candidate: Signature,
+    kept: VecDeque<(usize, Signature)>,
+}
+
+/// A re-alignment of a prediction: its heading turned by `turn` radians.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Realignment {
+    /// The turned prediction, `cam_from_world`.
+    pub pose: Se3,
+    /// The turn about the camera's vertical axis, radians.
+    pub turn: f64,
+}
+
+impl Headings {
+    /// Measures the signature of the frame being pushed.
+    pub(super) fn measure(&mut self, encoded: &FeatureMaps, channels: usize) {
+        self.candidate = Signature::measure(encoded, channels);
+    }
+
+    /// The frame being pushed, number `frame`, became a keyframe.
+    pub(super) fn keep(&mut self, frame: usize) {
+        if self.kept.len() == KEPT {
+            self.kept.pop_front();
+        }
+        self.kept.push_back((frame, std::mem::take(&mut self.candidate)));
+    }
+
+    /// The frame `frame` is no keyframe any more (withdrawn).
+    pub(super) fn forget(&mut self, frame: usize) {
+        self.kept.retain(|(f, _)| *f != frame);
+    }
+
+    /// `predicted` (`cam_from_world` of the frame being pushed) turned to the heading the signatures measure
+    /// against keyframe `frame` at `keyframe_pose`, if the prediction is off by at least [`REALIGN_COLUMNS`]
+    /// columns and the measured heading scores clearly better; `columns_per_radian` is `f_x` of the feature
+    /// grid.
+    pub(super) fn realign(
+        &self,
+        frame: usize,
+        keyframe_pose: &Se3,
+        predicted: &Se3,
+        columns_per_radian: f64,
+    ) -> Option<Realignment> {
+        let (_, keyframe) = self.kept.iter().find(|(f, _)| *f == frame)?;
+        let scores = keyframe.scores(&self.candidate);
+        let (best, best_score) = peak(&scores)?;
+        let w = scores.len() as f64;
+        let predicted_shift = heading(&(*predicted * keyframe_pose.inverse())) * columns_per_radian;
+        let off = wrap(best - predicted_shift, w);
+        let predicted_score = score_at(&scores, predicted_shift);
+        if off.abs() < REALIGN_COLUMNS
+            || best_score < REALIGN_MIN_SCORE
+            || best_score - predicted_score < REALIGN_MARGIN
+        {
+            return None;
+        }
+        let turn = off / columns_per_radian;
+        let yaw = Se3::new(
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), turn),
+            Vector3::zeros(),
+        );
+        Some(Realignment {
+            pose: yaw * *predicted,
+            turn,
+        })
+    }
+}
+
+/// The withdrawal rule's state: the confidences of the last kept keyframes, whether the newest of them
+/// registered well, and how many frames in a row were withdrawn.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Withdrawals {
+    /// Mean update confidences of the last kept keyframes, oldest first.
+    confidences: VecDeque<f64>,
+    /// The newest kept keyframe registered well (or initialisation just ran).
+    map_good: bool,
+    /// Frames withdrawn since the last kept keyframe.
+    run: usize,
+}
+
+impl Withdrawals {
+    /// Initialisation ran: the map counts as good.
+    pub(super) fn initialized(&mut self) {
+        self.map_good = true;
+        self.run = 0;
+        self.confidences.clear();
+    }
+
+    /// Whether `registration` is far worse than the last kept keyframes': too few valid reprojections, or a
+    /// confidence under [`WITHDRAW_CONFIDENCE_RATIO`] times their median.
+    fn poor(&self, registration: &Registration) -> bool {
+        if registration.valid < VALID_REPROJECTION_MIN {
+            return true;
+        }
+        if self.confidences.len() < CONFIDENCE_HISTORY_MIN {
+            return false;
+        }
+        let mut sorted: Vec<f64> = self.confidences.iter().copied().collect();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        registration.confidence < WITHDRAW_CONFIDENCE_RATIO * median
+    }
+
+    /// Whether a new keyframe with `registration` is withdrawn; records the decision.
+    pub(super) fn withdraw(&mut self, registration: &Registration) -> bool {
+        let poor = self.poor(registration);
+        if poor && self.map_good && self.run < WITHDRAW_LIMIT {
+            self.run += 1;
+            return true;
+        }
+        self.map_good = !poor;
+        self.run = 0;
+        if self.confidences.len() == CONFIDENCE_HISTORY {
+            self.confidences.pop_front();
+        }
+        self.confidences.push_back(registration.confidence);
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::rngs::StdRng;
+    use rand::{RngExt, SeedableRng};
+
+    /// A random smooth matching map of `channels × h × w`, and the same map turned by `shift` columns.
+    fn maps(channels: usize, h: usize, w: usize, shift: usize, seed: u64) -> (FeatureMaps, FeatureMaps) {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let fmap: Vec<f32> = (0..channels * h * w)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let mut turned = vec![0.0; fmap.len()];
+        for c in 0..channels {
+            for r in 0..h {
+                for x in 0..w {
+                    turned[(c * h + r) * w + (x + shift) % w] = fmap[(c * h + r) * w + x];
+                }
+            }
+        }
+        let map = |fmap| FeatureMaps {
+            height: h,
+            width: w,
+            fmap,
+            imap: Vec::new(),
+        };
+        (map(fmap), map(turned))
+    }
+
+    #[test]
+    fn the_correlation_peaks_at_the_column_shift_of_a_turn() {
+        for shift in [0, 1, 17, 64, 127] {
+            let (a, b) = maps(8, 16, 128, shift, 5 + shift as u64);
+            let scores = Signature::measure(&a, 8).scores(&Signature::measure(&b, 8));
+            let (best, score) = peak(&scores).unwrap();
+            assert!((best - shift as f64).abs() < 0.5, "shift {shift}: peak at {best}");
+            // A turned copy correlates perfectly (unit-norm signatures), to f32 rounding.
+            assert!((score - 1.0).abs() < 1e-4, "shift {shift}: score {score}");
+        }
+    }
+
+    #[test]
+    fn a_flat_map_has_no_signature_and_no_peak() {
+        let flat = FeatureMaps {
+            height: 8,
+            width: 16,
+            fmap: vec![0.25; 4 * 8 * 16],
+            imap: Vec::new(),
+        };
+        let s = Signature::measure(&flat, 4);
+        assert_eq!(s, Signature::default());
+        assert!(peak(&s.scores(&s)).is_none());
+    }
+
+    #[test]
+    fn the_heading_is_the_turn_about_the_vertical_axis() {
+        for angle in [-3.0, -0.4, 0.0, 0.3, 1.5, 3.1] {
+            let g = Se3::new(
+                UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle),
+                Vector3::new(0.3, -0.1, 2.0),
+            );
+            assert!((heading(&g) - angle).abs() < 1e-12, "{angle}");
+        }
+    }
+
+    #[test]
+    fn a_prediction_off_by_a_quarter_turn_is_turned_back_and_a_close_one_is_left() {
+        let (w, channels) = (128usize, 8usize);
+        let fx = w as f64 / (2.0 * std::f64::consts::PI);
+        // The candidate is the keyframe turned by 32 columns: a quarter turn, +π/2 of heading.
+        let (a, b) = maps(channels, 16, w, 32, 9);
+        let mut headings = Headings::default();
+        headings.measure(&a, channels);
+        headings.keep(7);
+        headings.measure(&b, channels);
+        let keyframe = Se3::new(
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.1),
+            Vector3::new(1.0, 0.0, 0.5),
+        );
+        let turned = |angle: f64| {
+            Se3::new(
+                UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle),
+                Vector3::zeros(),
+            ) * keyframe
+        };
+        // Predicted straight ahead: turned by π/2.
+        let r = headings.realign(7, &keyframe, &keyframe, fx).unwrap();
+        assert!((r.turn - std::f64::consts::FRAC_PI_2).abs() < 1e-3, "{}", r.turn);
+        let relative = heading(&(r.pose * keyframe.inverse()));
+        assert!(
+            (relative - std::f64::consts::FRAC_PI_2).abs() < 1e-3,
+            "{relative}"
+        );
+        // Predicted within a column of the truth: left alone.
+        assert!(headings.realign(7, &keyframe, &turned(1.55), fx).is_none());
+        // An unknown keyframe: nothing to compare with.
+        assert!(headings.realign(8, &keyframe, &keyframe, fx).is_none());
+        // A candidate unlike the keyframe (another random map) scores low everywhere: left alone.
+        let (c, _) = maps(channels, 16, w, 0, 99);
+        headings.measure(&c, channels);
+        assert!(headings.realign(7, &keyframe, &keyframe, fx).is_none());
+    }
+
+    fn registration(confidence: f64, valid: f64) -> Registration {
+        Registration {
+            confidence,
+            delta: 1.0,
+            valid,
+            ba_failed: false,
+        }
+    }
+
+    #[test]
+    fn withdrawals_stop_after_the_limit_and_wait_for_a_good_registration() {
+        let (good, poor) = (registration(0.2, 1.0), registration(0.05, 1.0));
+        let mut w = Withdrawals::default();
+        // Before initialisation the map is not trusted.
+        assert!(!w.withdraw(&registration(0.2, 0.1)));
+        w.initialized();
+        // The confidence test needs a history; too few valid reprojections does not.
+        assert!(!w.withdraw(&poor));
+        assert!(w.withdraw(&registration(0.2, 0.3)));
+        w.initialized();
+        for _ in 0..CONFIDENCE_HISTORY_MIN {
+            assert!(!w.withdraw(&good));
+        }
+        for _ in 0..WITHDRAW_LIMIT {
+            assert!(w.withdraw(&poor));
+        }
+        // The limit: kept, and the map is poor from now on until a frame registers well.
+        assert!(!w.withdraw(&poor));
+        assert!(!w.withdraw(&registration(0.02, 1.0)));
+        assert!(!w.withdraw(&good));
+        assert!(w.withdraw(&registration(0.01, 1.0)));
+        assert!(!w.withdraw(&good));
+    }
+
+    #[test]
+    fn a_gradual_fall_of_confidence_is_kept_and_a_sudden_one_withdrawn() {
+        let mut w = Withdrawals::default();
+        w.initialized();
+        // A hard stretch: each frame a little less confident than the ones before.
+        let mut confidence = 0.2;
+        for _ in 0..30 {
+            confidence *= 0.95;
+            assert!(!w.withdraw(&registration(confidence, 1.0)), "{confidence}");
+        }
+        // Then a frame at a quarter of the recent median.
+        assert!(w.withdraw(&registration(0.25 * confidence, 1.0)));
+        // Withdrawn frames do not enter the history: the next one is measured against the same median.
+        assert!(w.withdraw(&registration(0.3 * confidence, 1.0)));
+        assert!(!w.withdraw(&registration(0.5 * confidence, 1.0)));
+    }
+}
