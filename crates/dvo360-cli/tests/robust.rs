@@ -334,7 +334,11 @@ fn recovery_changes_nothing_on_a_clean_walk() {
 fn unusable_frames_can_be_tracked_as_the_reference_does() {
     let dir = scratch("track-unusable");
     synth(&dir, &["black:40:4"], false);
-    let tracked = track(&dir.join("frames"), &dir, &["--set", "unusable_frames=track"]);
+    let tracked = track(
+        &dir.join("frames"),
+        &dir,
+        &["--set", "unusable_frames=track", "--set", "recovery=off"],
+    );
     assert!(tracked.output.status.success());
     assert_eq!(tracked.stats["frames_skipped_unusable"], 0);
     assert_eq!(tracked.stats["config"]["unusable_frames"], "track");

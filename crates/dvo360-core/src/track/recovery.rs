@@ -11,8 +11,10 @@
 //!   correlation radius per frame, or a motion model carried away by a fault, then starts from a heading the
 //!   update operator can refine.
 //! - **Withdrawal.** A new keyframe that registers far worse than the keyframes before it (a mean update
-//!   confidence under [`WITHDRAW_CONFIDENCE_RATIO`] times their median, or too few valid reprojections) while
-//!   the map before it registered well is taken out again before it can pull the map ([`Withdrawals`]): the poses and patches from before its updates
+//!   confidence under [`WITHDRAW_CONFIDENCE_RATIO`] times their median, or too few valid reprojections), whose
+//!   picture is unlike the newest keyframe's (a signature similarity under [`UNLIKE_SIMILARITY`]: noise, a
+//!   flash, a hand over the lens), while the map before it registered well, is taken out again before it can
+//!   pull the map ([`Withdrawals`]; not after frames skipped as unusable, when the map is stale anyway): the poses and patches from before its updates
 //!   are restored, its edges dropped, and its pose interpolated like a skipped frame's. The next frame is
 //!   predicted from the last good keyframes across the gap. At most [`WITHDRAW_LIMIT`] frames in a row are
 //!   withdrawn; after that the frames are kept again, so that a stretch that only ever registers poorly is
@@ -30,12 +32,18 @@ use crate::net::FeatureMaps;
 pub const WITHDRAW_LIMIT: usize = 10;
 /// A new keyframe is withdrawn when its mean update confidence is below this share of the median of the
 /// last kept keyframes'. Confidence falls gradually in a hard stretch (fast motion, little texture: to about
-/// half) and at once on frames that match nothing (to a quarter or less).
-pub const WITHDRAW_CONFIDENCE_RATIO: f64 = 0.4;
+/// half), to about 0.4 on the first frame after a jump of a few frames, and at once to a quarter or less on
+/// frames that match nothing.
+pub const WITHDRAW_CONFIDENCE_RATIO: f64 = 0.3;
 /// Kept keyframes whose confidences the median is taken over.
 const CONFIDENCE_HISTORY: usize = 8;
-/// The confidence test applies once this many keyframes have been kept after initialisation.
+/// The confidence test applies once this many keyframes' confidences are known (initialisation gives those
+/// of its keyframes).
 const CONFIDENCE_HISTORY_MIN: usize = 3;
+/// A picture whose signature's best circular correlation with the newest keyframe's is below this is unlike
+/// it. Consecutive pictures of a walk are at 0.9 and more, whatever their heading, and still at about 0.4
+/// across a jump of six frames in a small room; noise against a scene is at 0.05–0.2.
+pub const UNLIKE_SIMILARITY: f64 = 0.25;
 /// A prediction is re-aligned only when its heading is at least this many feature columns from the
 /// alignment's peak (at 128 columns, about 11°).
 pub const REALIGN_COLUMNS: f64 = 4.0;
@@ -188,6 +196,15 @@ impl Headings {
         self.kept.push_back((frame, std::mem::take(&mut self.candidate)));
     }
 
+    /// The peak of the normalised circular correlation between the signatures of keyframes `earlier` and
+    /// `later` (by frame): near 1 for two pictures of the same place at any heading, near 0 for a picture
+    /// unlike the other. `None` when either signature is not kept or is empty.
+    pub(super) fn similarity(&self, earlier: usize, later: usize) -> Option<f64> {
+        let find = |frame| self.kept.iter().find(|(f, _)| *f == frame).map(|(_, s)| s);
+        let scores = find(earlier)?.scores(find(later)?);
+        peak(&scores).map(|(_, score)| score)
+    }
+
     /// The frame `frame` is no keyframe any more (withdrawn).
     pub(super) fn forget(&mut self, frame: usize) {
         self.kept.retain(|(f, _)| *f != frame);
@@ -242,11 +259,21 @@ pub(super) struct Withdrawals {
 }
 
 impl Withdrawals {
-    /// Initialisation ran: the map counts as good.
-    pub(super) fn initialized(&mut self) {
+    /// Initialisation ran, its keyframes registered with `confidences`: the map counts as good.
+    pub(super) fn initialized(&mut self, confidences: impl IntoIterator<Item = f64>) {
         self.map_good = true;
         self.run = 0;
         self.confidences.clear();
+        for c in confidences {
+            self.remember(c);
+        }
+    }
+
+    fn remember(&mut self, confidence: f64) {
+        if self.confidences.len() == CONFIDENCE_HISTORY {
+            self.confidences.pop_front();
+        }
+        self.confidences.push_back(confidence);
     }
 
     /// Whether `registration` is far worse than the last kept keyframes': too few valid reprojections, or a
@@ -264,19 +291,17 @@ impl Withdrawals {
         registration.confidence < WITHDRAW_CONFIDENCE_RATIO * median
     }
 
-    /// Whether a new keyframe with `registration` is withdrawn; records the decision.
-    pub(super) fn withdraw(&mut self, registration: &Registration) -> bool {
+    /// Whether a new keyframe with `registration`, whose picture is `unlike()` the newest keyframe's or not, is
+    /// withdrawn; records the decision. `unlike` is asked only of a poorly registered keyframe.
+    pub(super) fn withdraw(&mut self, registration: &Registration, unlike: impl FnOnce() -> bool) -> bool {
         let poor = self.poor(registration);
-        if poor && self.map_good && self.run < WITHDRAW_LIMIT {
+        if poor && self.map_good && self.run < WITHDRAW_LIMIT && unlike() {
             self.run += 1;
             return true;
         }
         self.map_good = !poor;
         self.run = 0;
-        if self.confidences.len() == CONFIDENCE_HISTORY {
-            self.confidences.pop_front();
-        }
-        self.confidences.push_back(registration.confidence);
+        self.remember(registration.confidence);
         false
     }
 }
@@ -396,42 +421,49 @@ mod tests {
     #[test]
     fn withdrawals_stop_after_the_limit_and_wait_for_a_good_registration() {
         let (good, poor) = (registration(0.2, 1.0), registration(0.05, 1.0));
+        let unlike = || true;
         let mut w = Withdrawals::default();
         // Before initialisation the map is not trusted.
-        assert!(!w.withdraw(&registration(0.2, 0.1)));
-        w.initialized();
+        assert!(!w.withdraw(&registration(0.2, 0.1), unlike));
+        w.initialized([]);
         // The confidence test needs a history; too few valid reprojections does not.
-        assert!(!w.withdraw(&poor));
-        assert!(w.withdraw(&registration(0.2, 0.3)));
-        w.initialized();
-        for _ in 0..CONFIDENCE_HISTORY_MIN {
-            assert!(!w.withdraw(&good));
-        }
+        assert!(!w.withdraw(&poor, unlike));
+        assert!(w.withdraw(&registration(0.2, 0.3), unlike));
+        // Initialisation gives the history.
+        w.initialized([0.2; CONFIDENCE_HISTORY_MIN]);
         for _ in 0..WITHDRAW_LIMIT {
-            assert!(w.withdraw(&poor));
+            assert!(w.withdraw(&poor, unlike));
         }
         // The limit: kept, and the map is poor from now on until a frame registers well.
-        assert!(!w.withdraw(&poor));
-        assert!(!w.withdraw(&registration(0.02, 1.0)));
-        assert!(!w.withdraw(&good));
-        assert!(w.withdraw(&registration(0.01, 1.0)));
-        assert!(!w.withdraw(&good));
+        assert!(!w.withdraw(&poor, unlike));
+        assert!(!w.withdraw(&registration(0.02, 1.0), unlike));
+        assert!(!w.withdraw(&good, unlike));
+        assert!(w.withdraw(&registration(0.01, 1.0), unlike));
+        assert!(!w.withdraw(&good, unlike));
+        // A poorly registered picture like the newest keyframe's is kept.
+        assert!(!w.withdraw(&registration(0.01, 1.0), || false));
+        // The similarity is asked only of a poor registration.
+        assert!(!w.withdraw(&good, || unreachable!()));
     }
 
     #[test]
     fn a_gradual_fall_of_confidence_is_kept_and_a_sudden_one_withdrawn() {
         let mut w = Withdrawals::default();
-        w.initialized();
+        w.initialized([]);
+        let unlike = || true;
         // A hard stretch: each frame a little less confident than the ones before.
         let mut confidence = 0.2;
         for _ in 0..30 {
             confidence *= 0.95;
-            assert!(!w.withdraw(&registration(confidence, 1.0)), "{confidence}");
+            assert!(
+                !w.withdraw(&registration(confidence, 1.0), unlike),
+                "{confidence}"
+            );
         }
         // Then a frame at a quarter of the recent median.
-        assert!(w.withdraw(&registration(0.25 * confidence, 1.0)));
+        assert!(w.withdraw(&registration(0.25 * confidence, 1.0), unlike));
         // Withdrawn frames do not enter the history: the next one is measured against the same median.
-        assert!(w.withdraw(&registration(0.3 * confidence, 1.0)));
-        assert!(!w.withdraw(&registration(0.5 * confidence, 1.0)));
+        assert!(w.withdraw(&registration(0.28 * confidence, 1.0), unlike));
+        assert!(!w.withdraw(&registration(0.5 * confidence, 1.0), unlike));
     }
 }

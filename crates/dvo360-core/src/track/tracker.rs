@@ -31,7 +31,7 @@ use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
 use super::patchify::{feature_gradient, image_gradient, select_centres};
 use super::poses::FramePoses;
-use super::recovery::{Headings, Withdrawals};
+use super::recovery::{Headings, UNLIKE_SIMILARITY, Withdrawals};
 use super::stats::{TrackStats, low_confidence};
 use super::update::{Sources, UpdateStage, network_error};
 use crate::ba::{CpuAssembly, Edge, HessianAssembly};
@@ -97,6 +97,8 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     health: HealthMonitor,
     /// Frames skipped since the newest keyframe was accepted.
     skipped_since_keyframe: usize,
+    /// Whether some of them were skipped as unusable (rather than withdrawn).
+    unusable_since_keyframe: bool,
     /// Whether a bundle adjustment of the frame being pushed failed or was rolled back.
     ba_failed: bool,
     /// Heading signatures for re-aligning predictions.
@@ -142,6 +144,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             poses: FramePoses::default(),
             health: HealthMonitor::default(),
             skipped_since_keyframe: 0,
+            unusable_since_keyframe: false,
             ba_failed: false,
             headings: Headings::default(),
             withdrawals: Withdrawals::default(),
@@ -195,6 +198,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             self.stats.frames += 1;
             self.stats.frames_skipped += 1;
             self.skipped_since_keyframe += 1;
+            self.unusable_since_keyframe = true;
             self.health.record(pixels, unusable, None);
             return Ok(FrameOutcome::Skipped);
         }
@@ -227,14 +231,18 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
 
     /// How the newest keyframe registered in the last update.
     fn registration(&self) -> Registration {
-        let newest = self.keyframes.len().saturating_sub(1);
+        self.registration_of(self.keyframes.len().saturating_sub(1))
+    }
+
+    /// How keyframe `kf` registered in the last update.
+    fn registration_of(&self, kf: usize) -> Registration {
         let valid = self.update.valid(self.encoded.height);
         Registration::measure(
             self.graph.edges(),
             self.update.weights(),
             self.update.deltas(),
             &valid,
-            newest,
+            kf,
             self.ba_failed,
         )
     }
@@ -289,6 +297,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let t = Instant::now();
         self.keyframes.accept();
         let skipped = std::mem::take(&mut self.skipped_since_keyframe);
+        let after_unusable = std::mem::take(&mut self.unusable_since_keyframe);
         self.stats.keyframes_accepted += 1;
         if recovery {
             self.headings.keep(frame);
@@ -306,7 +315,16 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             }
             if recovery {
                 let registration = self.registration();
-                if self.withdrawals.withdraw(&registration) && self.withdraw(frame) {
+                let (headings, newest) = (&self.headings, self.keyframes.frames()[n - 1]);
+                // After frames skipped as unusable the map is stale and the picture has moved on: the frame is
+                // kept to re-anchor the map, however it registered.
+                let unlike = || {
+                    !after_unusable
+                        && headings
+                            .similarity(newest, frame)
+                            .is_none_or(|s| s < UNLIKE_SIMILARITY)
+                };
+                if self.withdrawals.withdraw(&registration, unlike) && self.withdraw(frame) {
                     self.withdrawn = Some(registration);
                     self.skipped_since_keyframe = skipped + 1;
                     return Ok(FrameOutcome::Withdrawn);
@@ -321,7 +339,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                     break;
                 }
             }
-            self.withdrawals.initialized();
+            let confidences: Vec<f64> = (1..=n).map(|kf| self.registration_of(kf).confidence).collect();
+            self.withdrawals.initialized(confidences);
         }
         Ok(FrameOutcome::Keyframe)
     }
