@@ -100,7 +100,7 @@ test-rust: setup
 	DVO360_BENCH_SMOKE=1 cargo test --workspace --benches --locked
 
 test-python: setup build
-	$(PY) -m pytest -q tests/python
+	$(PY) -m pytest -q --durations=10 tests/python
 
 test: lint lint-python check-layers test-rust test-python
 
