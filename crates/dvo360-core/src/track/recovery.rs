@@ -113,11 +113,10 @@ impl Signature {
         let mut scores = vec![0.0f64; w];
         for (a, b) in self.values.chunks_exact(w).zip(later.values.chunks_exact(w)) {
             for (d, score) in scores.iter_mut().enumerate() {
-                let mut sum = 0.0f32;
-                for (x, &va) in a.iter().enumerate() {
-                    sum += va * b[(x + d) % w];
-                }
-                *score += f64::from(sum);
+                // Column x of `a` meets column x + d of `b`, wrapping at the seam: two contiguous runs.
+                let (head, tail) = a.split_at(w - d);
+                let dot = |p: &[f32], q: &[f32]| p.iter().zip(q).map(|(u, v)| u * v).sum::<f32>();
+                *score += f64::from(dot(head, &b[d..]) + dot(tail, &b[..d]));
             }
         }
         scores
