@@ -36,14 +36,6 @@ pub(super) struct Keyframes {
     points: Vec<ColouredPoint>,
 }
 
-/// The poses and patches of the keyframes at one moment ([`Keyframes::save`]).
-#[derive(Clone, Debug, Default)]
-pub(super) struct Snapshot {
-    n: usize,
-    poses: Vec<Se3>,
-    patches: Vec<Patch>,
-}
-
 impl Keyframes {
     pub(super) fn new(patches_per_frame: usize) -> Self {
         Self {
@@ -110,26 +102,6 @@ impl Keyframes {
         self.poses.truncate(self.n);
         self.frames.truncate(self.n);
         self.drop_patches_from(self.n);
-    }
-
-    /// Copies the live poses and kept patches into `snapshot`, for [`Keyframes::restore`].
-    pub(super) fn save(&self, snapshot: &mut Snapshot) {
-        snapshot.n = self.n;
-        snapshot.poses.clear();
-        snapshot.poses.extend_from_slice(&self.poses[..self.n]);
-        snapshot.patches.clear();
-        snapshot.patches.extend_from_slice(&self.patches);
-    }
-
-    /// Puts back the poses and patches of `snapshot`; false, with nothing changed, when the keyframes or
-    /// patches have changed in number since it was taken.
-    pub(super) fn restore(&mut self, snapshot: &Snapshot) -> bool {
-        if snapshot.n != self.n || snapshot.patches.len() != self.patches.len() {
-            return false;
-        }
-        self.poses[..self.n].copy_from_slice(&snapshot.poses);
-        self.patches.copy_from_slice(&snapshot.patches);
-        true
     }
 
     /// Takes the newest keyframe out again with its patches, as if it had been rejected; does nothing when

@@ -29,6 +29,8 @@ pub(super) struct Optimizer<A: HessianAssembly> {
     /// The state before a call, restored if the call fails.
     saved_poses: Vec<Se3>,
     saved_patches: Vec<Patch>,
+    /// The first free keyframe of the last call that ran, whose state before it is saved.
+    saved_from: Option<usize>,
 }
 
 /// What an optimisation fits: the edges (global numbers) and the targets and weights the update gave them.
@@ -45,7 +47,26 @@ impl<A: HessianAssembly> Optimizer<A> {
             edges: Vec::new(),
             saved_poses: Vec::new(),
             saved_patches: Vec::new(),
+            saved_from: None,
         }
+    }
+
+    /// Puts back the poses and patches from before the last call that ran (to withdraw the keyframe it
+    /// optimised); false, with nothing changed, when there is none or the keyframes changed in number since.
+    pub(super) fn restore(&mut self, keyframes: &mut Keyframes) -> bool {
+        let Some(t0) = self.saved_from else {
+            return false;
+        };
+        if t0 + self.saved_poses.len() != keyframes.len()
+            || keyframes.patches().len() != self.saved_patches.len()
+        {
+            return false;
+        }
+        self.saved_from = None;
+        let (poses, patches) = keyframes.state_mut(t0);
+        poses.copy_from_slice(&self.saved_poses);
+        patches.copy_from_slice(&self.saved_patches);
+        true
     }
 
     /// Optimises the keyframes `t0..n` and the kept patches, holding earlier poses fixed: after
@@ -66,6 +87,7 @@ impl<A: HessianAssembly> Optimizer<A> {
             1
         };
         if t0 >= n {
+            self.saved_from = None;
             return Optimized::Skipped;
         }
         let oldest = fit.edges.iter().map(|e| e.source.min(e.target) as usize).min();
@@ -88,6 +110,7 @@ impl<A: HessianAssembly> Optimizer<A> {
         self.saved_poses.extend_from_slice(&keyframes.poses()[t0..n]);
         self.saved_patches.clear();
         self.saved_patches.extend_from_slice(keyframes.patches());
+        self.saved_from = Some(t0);
         let observations = Observations {
             edges: &self.edges,
             targets: fit.targets,

@@ -26,7 +26,7 @@ use super::config::{PatchSelection, Recovery, TrackConfig, UnusableFrames};
 use super::feature_buffer::FeatureRing;
 use super::graph::PatchGraph;
 use super::health::{Cause, HealthMonitor, HealthReport, ImageStats, Registration, Transition};
-use super::keyframes::{ColouredPoint, Keyframes, Snapshot};
+use super::keyframes::{ColouredPoint, Keyframes};
 use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
 use super::patchify::{feature_gradient, image_gradient, select_centres};
@@ -107,8 +107,6 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     withdrawals: Withdrawals,
     /// The registration of a frame withdrawn by the push in progress.
     withdrawn: Option<Registration>,
-    /// The keyframes' poses and patches before the newest keyframe's first update, to withdraw it.
-    before_update: Snapshot,
     stats: TrackStats,
 }
 
@@ -149,7 +147,6 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             headings: Headings::default(),
             withdrawals: Withdrawals::default(),
             withdrawn: None,
-            before_update: Snapshot::default(),
             stats: TrackStats::default(),
             config,
         })
@@ -306,9 +303,6 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.stats.timings.bookkeeping += t.elapsed();
 
         if self.initialized {
-            if recovery {
-                self.keyframes.save(&mut self.before_update);
-            }
             self.iterate()?;
             if low_confidence(self.graph.edges(), self.update.weights(), n) {
                 self.stats.low_confidence_frames += 1;
@@ -345,14 +339,14 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         Ok(FrameOutcome::Keyframe)
     }
 
-    /// Withdraws the newest keyframe, frame `frame`, after its updates (§7.11): the poses and patches from
-    /// before them are restored, its edges and patches dropped, and the frame posed like a skipped
+    /// Withdraws the newest keyframe, frame `frame`, after its update (§7.11): the poses and patches from
+    /// before its bundle adjustment are restored from the optimiser's rollback copy, its edges and patches dropped, and the frame posed like a skipped
     /// one. False, with nothing changed, when the state before the adjustment is not at hand.
     fn withdraw(&mut self, frame: usize) -> bool {
         let t = Instant::now();
         let n = self.keyframes.len();
         // Its patches are still kept (retirement trails the newest keyframe by three), so it can go.
-        if n < 2 || !self.keyframes.can_remove(n - 1) || !self.keyframes.restore(&self.before_update) {
+        if n < 2 || !self.keyframes.can_remove(n - 1) || !self.optimizer.restore(&mut self.keyframes) {
             return false;
         }
         self.graph.remove_keyframe(n - 1, self.config.patches_per_frame);
