@@ -82,6 +82,16 @@ impl Outputs {
         reference: Option<&Trajectory>,
     ) -> Result<Evaluated> {
         write_text(&self.trajectory, &tum::format(&result.trajectory))?;
+        let pieces = result.pieces();
+        if pieces.len() > 1 {
+            for (k, frames) in pieces.iter().enumerate() {
+                let piece = Trajectory::new(
+                    frames.iter().map(|&f| result.trajectory.timestamps[f]).collect(),
+                    frames.iter().map(|&f| result.trajectory.poses[f]).collect(),
+                )?;
+                write_text(&segment_path(&self.trajectory, k + 1), &tum::format(&piece))?;
+            }
+        }
         if let Some(path) = &self.kitti {
             write_text(path, &kitti::format(&result.trajectory))?;
         }
@@ -360,5 +370,36 @@ fn track_frames(
         tracker,
         ending,
         read,
+    }
+}
+
+/// Where separate trajectory `k` (from 1) of a run whose segments could not all be joined is written, next to
+/// `trajectory`: `NAME.segment-K.EXT`.
+#[must_use]
+pub fn segment_path(trajectory: &Path, k: usize) -> PathBuf {
+    let stem = trajectory
+        .file_stem()
+        .map_or_else(|| "trajectory".into(), |s| s.to_string_lossy().into_owned());
+    let name = match trajectory.extension() {
+        Some(ext) => format!("{stem}.segment-{k}.{}", ext.to_string_lossy()),
+        None => format!("{stem}.segment-{k}"),
+    };
+    trajectory.with_file_name(name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_trajectories_are_named_after_the_trajectory() {
+        assert_eq!(
+            segment_path(Path::new("out/run.tum"), 2),
+            PathBuf::from("out/run.segment-2.tum")
+        );
+        assert_eq!(
+            segment_path(Path::new("poses"), 1),
+            PathBuf::from("poses.segment-1")
+        );
     }
 }

@@ -53,6 +53,15 @@ pub struct RunStats {
     pub frames_withdrawn: usize,
     /// Predictions turned to the heading that the image alignment measured (`recovery = on`).
     pub headings_realigned: usize,
+    /// The segments: one unless the map could not be recovered and fresh maps were started
+    /// (`recovery = on`); each says which earlier segment it was joined to, if any.
+    pub segments: Vec<dvo360_core::track::SegmentInfo>,
+    /// The separate trajectories the segments make (joined segments count once).
+    pub trajectories: usize,
+    /// Registrations of keyframes against an ended segment's last keyframes.
+    pub join_attempts: usize,
+    /// Maps not yet initialised that began again at a frame unlike their first keyframes.
+    pub maps_reseeded: usize,
     /// Frames per tracking state and pose source, and the spans of degraded and lost frames.
     pub health: Health,
     /// Whether the initial optimisation ran.
@@ -231,6 +240,10 @@ impl RunStats {
             low_confidence_frames: stats.low_confidence_frames,
             frames_withdrawn: stats.frames_withdrawn,
             headings_realigned: stats.headings_realigned,
+            segments: result.segments.clone(),
+            trajectories: result.pieces().len(),
+            join_attempts: stats.join_attempts,
+            maps_reseeded: stats.maps_reseeded,
             health: Health::new(&result.health, &result.trajectory.timestamps),
             initialized: stats.initialized,
             edges: stats.edges,
@@ -343,6 +356,10 @@ mod tests {
             "low_confidence_frames",
             "frames_withdrawn",
             "headings_realigned",
+            "segments",
+            "trajectories",
+            "join_attempts",
+            "maps_reseeded",
             "health",
             "initialized",
             "edges",

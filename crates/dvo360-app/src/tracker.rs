@@ -75,6 +75,12 @@ impl AnyTracker {
         each!(self, t => t.transition())
     }
 
+    /// [`Tracker::segment_event`].
+    #[must_use]
+    pub fn segment_event(&self) -> Option<dvo360_core::track::SegmentEvent> {
+        each!(self, t => t.segment_event())
+    }
+
     /// [`Tracker::partial_result`].
     pub fn partial_result(&self) -> dvo360_core::Result<TrackResult> {
         each!(self, t => t.partial_result())

@@ -12,7 +12,7 @@ use clap::{Args, ValueEnum};
 use dvo360_app::outputs::{Ending, Outputs, Tracked, ate_percent, open_source, path_length, track_source};
 use dvo360_app::{AnyTracker, BaChoice, Backend, Run as RunInfo, RunStats};
 use dvo360_core::eval::Evaluation;
-use dvo360_core::track::{HealthState, PoseSource, TrackConfig, TrackResult};
+use dvo360_core::track::{HealthState, PoseSource, SegmentEvent, TrackConfig, TrackResult};
 use dvo360_core::trajectory::Trajectory;
 use dvo360_io::{FrameSource, Size, SourceOptions, WorkingSize};
 use dvo360_onnx::ExecutionProvider;
@@ -21,6 +21,9 @@ use dvo360_onnx::ExecutionProvider;
 pub const EXIT_INTERRUPTED: u8 = 130;
 /// Exit code when a frame could not be read or tracked mid-run; the trajectory so far is written.
 pub const EXIT_PARTIAL: u8 = 3;
+/// Exit code when every frame was tracked but the trajectory falls into segments that could not be joined;
+/// each is written as a trajectory of its own next to `--out`.
+pub const EXIT_SEGMENTS: u8 = 5;
 
 /// Arguments of `dvo360 track`.
 #[derive(Args, Debug)]
@@ -246,6 +249,21 @@ impl Run<'_> {
                     let line = dvo360_app::health::transition_message(&transition, frame.timestamp_secs);
                     progress.line(&format!("dvo360: {line}"));
                 }
+                if let Some(event) = tracker.segment_event() {
+                    let at = format!(
+                        "frame {} (t = {:.3} s)",
+                        tracker.frames() - 1,
+                        frame.timestamp_secs
+                    );
+                    progress.line(&match event {
+                        SegmentEvent::Started { segment } => format!(
+                            "dvo360: {at}: the map could not be recovered; segment {segment} starts on a fresh map"
+                        ),
+                        SegmentEvent::Joined { segment, to, scale } => format!(
+                            "dvo360: {at}: segment {segment} registered against segment {to} and was joined to it (scale x{scale:.3})"
+                        ),
+                    });
+                }
                 progress.tick(tracker.frames());
             },
         );
@@ -277,7 +295,17 @@ impl Run<'_> {
         };
         let evaluation = self.write_outputs(&RunStats::new(&info, &config, &result), &result)?;
         self.report(&result, wall, evaluation.as_ref());
+        let pieces = result.pieces().len();
         Ok(match ending {
+            Ending::Complete if pieces > 1 => {
+                eprintln!(
+                    "dvo360: trajectory has {pieces} segments that could not be joined: {} holds every frame, \
+                     {} and the others each one segment",
+                    self.args.out.display(),
+                    dvo360_app::outputs::segment_path(&self.args.out, 1).display()
+                );
+                ExitCode::from(EXIT_SEGMENTS)
+            }
             Ending::Complete => ExitCode::SUCCESS,
             Ending::Interrupted => {
                 eprintln!(

@@ -162,6 +162,37 @@ impl FeatureRing {
         self.staged = None;
     }
 
+    /// A ring of `count + spare` slots holding copies of keyframes `first..first + count` in slots
+    /// `0..count`, and `spare` empty slots after them.
+    pub(super) fn tail(&self, first: usize, count: usize, spare: usize) -> Self {
+        let mut slots: Vec<Slot> = (first..first + count).map(|kf| self.slot(kf).clone()).collect();
+        let empty = Slot {
+            pyramid: match self.slot(first).pyramid {
+                StoredPyramid::F32(_) => StoredPyramid::F32(FramePyramid::default()),
+                StoredPyramid::Bf16(_) => StoredPyramid::Bf16(FramePyramid::default()),
+            },
+            gmap: Vec::new(),
+            imap: Vec::new(),
+        };
+        slots.resize(count + spare, empty);
+        Self {
+            slots,
+            staging: FramePyramid::default(),
+            staged: None,
+            dims: self.dims,
+            patches_per_frame: self.patches_per_frame,
+        }
+    }
+
+    /// Copies keyframe `kf`'s slot of `other` (of the same widths and precision) into keyframe `into`'s slot.
+    pub(super) fn copy_from(&mut self, into: usize, other: &Self, kf: usize) {
+        let slots = self.slots.len();
+        self.slots[into % slots].clone_from(other.slot(kf));
+        if self.staged == Some(into) {
+            self.staged = None;
+        }
+    }
+
     /// Bytes held by the slots (and the `f32` staging pyramid).
     pub(super) fn bytes(&self) -> usize {
         let slots: usize = self

@@ -12,7 +12,7 @@ use rand::rngs::StdRng;
 use super::correlation::{PATCH, PATCH_PIXELS};
 use crate::ba::Patch;
 use crate::camera::{Intrinsics, RangeGuard};
-use crate::lie::Se3;
+use crate::lie::{Se3, Sim3};
 
 /// A world point with its frame's colour.
 pub type ColouredPoint = ([f64; 3], [u8; 3]);
@@ -191,6 +191,50 @@ impl Keyframes {
         out
     }
 
+    /// The patches of live keyframe `kf` (whose patches are kept) and their colours.
+    pub(super) fn keyframe_patches(&self, kf: usize) -> (&[Patch], &[[u8; 3]]) {
+        let range = self.patch_range(kf);
+        (&self.patches[range.clone()], &self.colours[range])
+    }
+
+    /// A store of copies of the newest `count` keyframes, renumbered from 0, without retired points; `None`
+    /// when fewer than `count` keyframes have their patches kept.
+    pub(super) fn tail(&self, count: usize) -> Option<Self> {
+        if count == 0 || self.n < count || self.n - count < self.patch_base {
+            return None;
+        }
+        let mut tail = Self::new(self.patches_per_frame);
+        for kf in self.n - count..self.n {
+            let (patches, colours) = self.keyframe_patches(kf);
+            tail.push_keyframe(self.frames[kf], self.poses[kf], patches, colours);
+        }
+        Some(tail)
+    }
+
+    /// Appends an accepted keyframe of frame `frame` at `pose` with `patches` (`M` of them) and their colours.
+    pub(super) fn push_keyframe(&mut self, frame: usize, pose: Se3, patches: &[Patch], colours: &[[u8; 3]]) {
+        self.open_candidate(frame, pose);
+        self.drop_patches_from(self.n);
+        self.patches.extend_from_slice(patches);
+        self.colours.extend_from_slice(colours);
+        self.accept();
+    }
+
+    /// Moves every keyframe, kept patch and retired point by the similarity `world_new_from_world`: poses
+    /// compose with it, inverse ranges divide by its scale, points are mapped.
+    pub(super) fn transform(&mut self, world_new_from_world: &Sim3) {
+        for pose in &mut self.poses {
+            *pose = world_new_from_world.act_pose(&pose.inverse()).inverse();
+        }
+        for patch in &mut self.patches {
+            patch.inverse_range /= world_new_from_world.scale;
+        }
+        for (point, _) in &mut self.points {
+            let p = world_new_from_world.act(&nalgebra::Vector3::from(*point));
+            *point = [p.x, p.y, p.z];
+        }
+    }
+
     /// Whether keyframe `k` may be culled: its patches are still kept.
     pub(super) fn can_remove(&self, k: usize) -> bool {
         k > self.patch_base
@@ -307,5 +351,37 @@ mod tests {
         assert_eq!(keyframes.patches().len(), 4);
         assert_eq!(keyframes.points(&intrinsics), all);
         assert!(all.iter().all(|(_, colour)| *colour == [7, 7, 7]));
+    }
+
+    #[test]
+    fn a_tail_copies_the_newest_keyframes_and_a_similarity_moves_them_with_their_points() {
+        let (mut keyframes, intrinsics) = four();
+        let tail = keyframes.tail(2).unwrap();
+        assert_eq!(tail.frames(), &[12, 13]);
+        assert_eq!(tail.poses(), &keyframes.poses()[2..]);
+        assert_eq!(tail.keyframe_patches(1), keyframes.keyframe_patches(3));
+        assert_eq!(tail.points(&intrinsics), keyframes.points(&intrinsics)[4..]);
+        assert!(keyframes.tail(5).is_none());
+        keyframes.retire_patches(3, &intrinsics);
+        assert!(keyframes.tail(2).is_none());
+        assert!(keyframes.tail(1).is_some());
+
+        let before = keyframes.points(&intrinsics);
+        let sim = Sim3::new(
+            2.5,
+            nalgebra::UnitQuaternion::from_euler_angles(0.1, -0.4, 0.3),
+            nalgebra::Vector3::new(1.0, -2.0, 0.5),
+        );
+        keyframes.transform(&sim);
+        let after = keyframes.points(&intrinsics);
+        assert_eq!(before.len(), after.len());
+        for ((p, c), (q, d)) in before.iter().zip(&after) {
+            let mapped = sim.act(&nalgebra::Vector3::from(*p));
+            assert!(
+                (mapped - nalgebra::Vector3::from(*q)).norm() < 1e-9,
+                "{mapped:?} {q:?}"
+            );
+            assert_eq!(c, d);
+        }
     }
 }

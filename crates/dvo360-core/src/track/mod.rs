@@ -19,7 +19,8 @@
 //! [`UnusableFrames::Track`] tracks black, saturated and textureless frames like any other.
 //!
 //! [`health`](HealthReport) gives every frame a state (`tracking`, `degraded`, `lost`) from its pixels and its
-//! registration.
+//! registration. With [`Recovery::On`] a map that cannot be recovered gives way to a new segment, joined to the
+//! ended one by a similarity when a keyframe registers against both ([`SegmentInfo`]).
 
 mod config;
 mod config_serde;
@@ -35,6 +36,7 @@ mod optimize;
 pub mod patchify;
 mod poses;
 mod recovery;
+mod segments;
 mod stats;
 mod tracker;
 mod update;
@@ -49,5 +51,9 @@ pub use health::{
     VALID_REPROJECTION_MIN,
 };
 pub use keyframes::ColouredPoint;
+pub use recovery::{COHERENT_SIMILARITY, UNLIKE_SIMILARITY, WITHDRAW_CONFIDENCE_RATIO, WITHDRAW_LIMIT};
+pub use segments::{
+    JOIN_ANCHORS, JOIN_ATTEMPTS, JOIN_CONFIDENCE_RATIO, JOIN_FRAMES, JOIN_SIMILARITY, SegmentInfo, pieces,
+};
 pub use stats::{LOW_CONFIDENCE, Timings, TrackStats};
-pub use tracker::{FrameOutcome, TrackResult, Tracker};
+pub use tracker::{FrameOutcome, SegmentEvent, TrackResult, Tracker};

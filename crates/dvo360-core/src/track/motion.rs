@@ -18,7 +18,7 @@ use crate::lie::Se3;
 pub(super) fn predict(poses: &[Se3], config: &TrackConfig, steps: usize) -> Se3 {
     let n = poses.len();
     if n <= 1 {
-        return Se3::identity();
+        return poses.first().copied().unwrap_or_else(Se3::identity);
     }
     let (p1, p2) = (poses[n - 1], poses[n - 2]);
     let predicted = match config.motion_model {

@@ -8,7 +8,7 @@ use crate::camera::Intrinsics;
 use crate::lie::Se3;
 
 /// Damping of the reference's BA call (`lmbda = 1e-4`).
-const BA_LAMBDA: f64 = 1e-4;
+pub(super) const BA_LAMBDA: f64 = 1e-4;
 
 /// What one optimisation did.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -67,6 +67,11 @@ impl<A: HessianAssembly> Optimizer<A> {
         poses.copy_from_slice(&self.saved_poses);
         patches.copy_from_slice(&self.saved_patches);
         true
+    }
+
+    /// Forgets the state before the last call (the keyframes were replaced or moved).
+    pub(super) fn forget(&mut self) {
+        self.saved_from = None;
     }
 
     /// Optimises the keyframes `t0..n` and the kept patches, holding earlier poses fixed: after

@@ -20,6 +20,9 @@ enum Link {
     Skipped,
     /// A culled keyframe: `cam_self_from_cam_anchor` relative to frame `anchor`.
     Relative(usize, Se3),
+    /// A frame of an ended segment (§7.12): `cam_from_world` as it was resolved when the segment ended, and
+    /// where that pose came from.
+    Fixed(Se3, PoseSource),
 }
 
 /// The timestamp and link of every frame pushed.
@@ -33,6 +36,11 @@ impl FramePoses {
     /// Frames recorded.
     pub(super) fn len(&self) -> usize {
         self.timestamps.len()
+    }
+
+    /// The timestamp of frame `frame`.
+    pub(super) fn timestamp(&self, frame: usize) -> f64 {
+        self.timestamps[frame]
     }
 
     /// The timestamp of the last frame.
@@ -62,6 +70,24 @@ impl FramePoses {
         self.links[frame] = Link::Relative(anchor, cam_frame_from_cam_anchor);
     }
 
+    /// The frames before `end` keep the poses they resolve to now, `cam_from_world`, with their sources: their
+    /// segment ended.
+    pub(super) fn freeze(&mut self, end: usize, cam_from_world: &[Se3], sources: &[PoseSource]) {
+        for ((link, &pose), &source) in self.links[..end].iter_mut().zip(cam_from_world).zip(sources) {
+            *link = Link::Fixed(pose, source);
+        }
+    }
+
+    /// The culled keyframes from frame `first` on, whose map was scaled by `scale`, keep their relative poses
+    /// at that scale.
+    pub(super) fn scale_links_from(&mut self, first: usize, scale: f64) {
+        for link in self.links.iter_mut().skip(first) {
+            if let Link::Relative(_, delta) = link {
+                delta.translation *= scale;
+            }
+        }
+    }
+
     /// The trajectory of every frame, given the live keyframes' frame numbers and poses (`cam_from_world`),
     /// and where each frame's pose came from.
     pub(super) fn trajectory(
@@ -70,6 +96,18 @@ impl FramePoses {
         keyframe_poses: &[Se3],
         config: &TrackConfig,
     ) -> Result<(Trajectory, Vec<PoseSource>)> {
+        let (cam_from_world, sources) = self.resolve(keyframe_frames, keyframe_poses, config);
+        let poses = cam_from_world.iter().map(Se3::inverse).collect();
+        Ok((Trajectory::new(self.timestamps.clone(), poses)?, sources))
+    }
+
+    /// `cam_from_world` of every frame and where it came from (see [`FramePoses::trajectory`]).
+    pub(super) fn resolve(
+        &self,
+        keyframe_frames: &[usize],
+        keyframe_poses: &[Se3],
+        config: &TrackConfig,
+    ) -> (Vec<Se3>, Vec<PoseSource>) {
         let rejected = config.rejected_frames;
         let frames = self.timestamps.len();
         let mut keyframe_of = vec![None; frames];
@@ -81,6 +119,7 @@ impl FramePoses {
             let pose = match (keyframe, link) {
                 (Some(kf), _) => keyframe_poses[kf],
                 (None, Link::Relative(anchor, delta)) if anchor < f => delta * cam_from_world[anchor],
+                (None, Link::Fixed(pose, _)) => pose,
                 // Rejected by the probe (placed below), or the candidate of a failed push: the last pose.
                 _ => cam_from_world.last().copied().unwrap_or_else(Se3::identity),
             };
@@ -93,7 +132,7 @@ impl FramePoses {
             .zip(&self.links)
             .map(|(kf, link)| match link {
                 _ if kf.is_some() => true,
-                Link::Relative(..) => true,
+                Link::Relative(..) | Link::Fixed(..) => true,
                 Link::Probe => rejected == RejectedFrames::Chain,
                 Link::None | Link::Skipped => false,
             })
@@ -104,12 +143,12 @@ impl FramePoses {
             .map(|(&posed, link)| match link {
                 Link::Probe if !posed => PoseSource::Interpolated,
                 Link::Skipped => PoseSource::Interpolated,
+                Link::Fixed(_, source) => *source,
                 _ => PoseSource::Tracked,
             })
             .collect();
         self.place_unposed(&posed, config, &mut cam_from_world, &mut sources);
-        let poses = cam_from_world.iter().map(Se3::inverse).collect();
-        Ok((Trajectory::new(self.timestamps.clone(), poses)?, sources))
+        (cam_from_world, sources)
     }
 
     /// Places each run of frames without a pose of their own (probe-rejected with `interpolate`, skipped) on the
@@ -330,5 +369,30 @@ mod tests {
         c.motion_model = MotionModel::Constant;
         let (t, _) = poses.trajectory(&[1, 2, 3], &keyframes, &c).unwrap();
         assert!((inverse_x(&t, 5) - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frozen_frames_keep_their_poses_and_a_scaled_map_scales_its_relative_links() {
+        // Frames 0–2 end a segment; frame 3 starts the next, frame 4 is culled relative to it, frame 5 skipped.
+        let mut poses = frames(7);
+        let config = config(RejectedFrames::Interpolate);
+        let ended = [Se3::identity(), shifted(1.0), shifted(2.0)];
+        let sources = [PoseSource::Tracked, PoseSource::Tracked, PoseSource::Extrapolated];
+        poses.freeze(3, &ended, &sources);
+        poses.link(4, 3, shifted(0.5));
+        poses.skip(5);
+        let live = [shifted(10.0), shifted(12.0)];
+        let (trajectory, got) = poses.trajectory(&[3, 6], &live, &config).unwrap();
+        for (f, x) in [(0, 0.0), (1, 1.0), (2, 2.0), (3, 10.0), (4, 10.5), (6, 12.0)] {
+            assert!((inverse_x(&trajectory, f) - x).abs() < 1e-12, "frame {f}");
+        }
+        assert!((inverse_x(&trajectory, 5) - 11.25).abs() < 1e-12);
+        assert_eq!(got[2], PoseSource::Extrapolated);
+        assert_eq!(got[5], PoseSource::Interpolated);
+        // The live map moved into another scale: the culled frame's offset scales with it, frozen ones stay.
+        poses.scale_links_from(3, 2.0);
+        let (trajectory, _) = poses.trajectory(&[3, 6], &live, &config).unwrap();
+        assert!((inverse_x(&trajectory, 4) - 11.0).abs() < 1e-12);
+        assert!((inverse_x(&trajectory, 1) - 1.0).abs() < 1e-12);
     }
 }

@@ -16,9 +16,10 @@
 //!   flash, a hand over the lens), while the map before it registered well, is taken out again before it can
 //!   pull the map ([`Withdrawals`]; not after frames skipped as unusable, when the map is stale anyway): the poses and patches from before its updates
 //!   are restored, its edges dropped, and its pose interpolated like a skipped frame's. The next frame is
-//!   predicted from the last good keyframes across the gap. At most [`WITHDRAW_LIMIT`] frames in a row are
-//!   withdrawn; after that the frames are kept again, so that a stretch that only ever registers poorly is
-//!   still tracked.
+//!   predicted from the last good keyframes across the gap. After [`WITHDRAW_LIMIT`] frames in a row are
+//!   withdrawn the map counts as unable to explain the pictures ([`Verdict::Exhausted`]): a poorly registered
+//!   frame that looks like the frame before it (a coherent scene, not noise: [`Headings::coherent`]) then starts
+//!   a new segment on a fresh map (§7.12, [`super::segments`]).
 
 use std::collections::VecDeque;
 
@@ -28,8 +29,11 @@ use super::health::{Registration, VALID_REPROJECTION_MIN};
 use crate::lie::Se3;
 use crate::net::FeatureMaps;
 
-/// Frames withdrawn in a row, at most; the next poorly registered frame is kept.
+/// Frames withdrawn in a row before the map counts as lost ([`Verdict::Exhausted`]).
 pub const WITHDRAW_LIMIT: usize = 10;
+/// A frame whose signature's best circular correlation with the previous frame's is at least this shows the
+/// same scene (consecutive frames of a walk: 0.9 and more; noise frames against each other: under 0.2).
+pub const COHERENT_SIMILARITY: f64 = 0.5;
 /// A new keyframe is withdrawn when its mean update confidence is below this share of the median of the
 /// last kept keyframes'. Confidence falls gradually in a hard stretch (fast motion, little texture: to about
 /// half), to about 0.4 on the first frame after a jump of a few frames, and at once to a quarter or less on
@@ -102,6 +106,12 @@ impl Signature {
         Self { columns: w, values }
     }
 
+    /// The peak of the normalised circular correlation with `later` ([`Signature::scores`]); `None` when
+    /// either is empty.
+    pub(super) fn similarity(&self, later: &Self) -> Option<f64> {
+        peak(&self.scores(later)).map(|(_, score)| score)
+    }
+
     /// The normalised circular correlation of `self` (the earlier frame) with `later` for every column shift
     /// `d` in `0..columns`: the score of "`later` at column `x + d` shows what `self` showed at `x`". Empty when
     /// either signature is empty or their sizes differ.
@@ -169,6 +179,8 @@ pub(super) fn heading(cam_b_from_cam_a: &Se3) -> f64 {
 #[derive(Clone, Debug, Default)]
 pub(super) struct Headings {
     candidate: Signature,
+    /// The signature of the frame measured before the candidate.
+    previous: Signature,
     kept: VecDeque<(usize, Signature)>,
 }
 
@@ -184,7 +196,7 @@ pub(super) struct Realignment {
 impl Headings {
     /// Measures the signature of the frame being pushed.
     pub(super) fn measure(&mut self, encoded: &FeatureMaps, channels: usize) {
-        self.candidate = Signature::measure(encoded, channels);
+        self.previous = std::mem::replace(&mut self.candidate, Signature::measure(encoded, channels));
     }
 
     /// The frame being pushed, number `frame`, became a keyframe.
@@ -192,16 +204,37 @@ impl Headings {
         if self.kept.len() == KEPT {
             self.kept.pop_front();
         }
-        self.kept.push_back((frame, std::mem::take(&mut self.candidate)));
+        self.kept.push_back((frame, self.candidate.clone()));
+    }
+
+    /// Whether the frame being pushed shows the scene of the frame measured before it: the best circular
+    /// correlation of their signatures is at least [`COHERENT_SIMILARITY`].
+    pub(super) fn coherent(&self) -> bool {
+        self.previous
+            .similarity(&self.candidate)
+            .is_some_and(|s| s >= COHERENT_SIMILARITY)
+    }
+
+    /// The signature of the frame being pushed.
+    pub(super) fn candidate(&self) -> &Signature {
+        &self.candidate
+    }
+
+    /// The signature of keyframe `frame`, if kept.
+    pub(super) fn kept(&self, frame: usize) -> Option<&Signature> {
+        self.kept.iter().find(|(f, _)| *f == frame).map(|(_, s)| s)
+    }
+
+    /// Forgets the keyframes' signatures (a new segment starts), keeping the frames'.
+    pub(super) fn clear_kept(&mut self) {
+        self.kept.clear();
     }
 
     /// The peak of the normalised circular correlation between the signatures of keyframes `earlier` and
     /// `later` (by frame): near 1 for two pictures of the same place at any heading, near 0 for a picture
     /// unlike the other. `None` when either signature is not kept or is empty.
     pub(super) fn similarity(&self, earlier: usize, later: usize) -> Option<f64> {
-        let find = |frame| self.kept.iter().find(|(f, _)| *f == frame).map(|(_, s)| s);
-        let scores = find(earlier)?.scores(find(later)?);
-        peak(&scores).map(|(_, score)| score)
+        self.kept(earlier)?.similarity(self.kept(later)?)
     }
 
     /// The frame `frame` is no keyframe any more (withdrawn).
@@ -281,28 +314,64 @@ impl Withdrawals {
         if registration.valid < VALID_REPROJECTION_MIN {
             return true;
         }
-        if self.confidences.len() < CONFIDENCE_HISTORY_MIN {
-            return false;
+        match self.median() {
+            Some(median) if self.confidences.len() >= CONFIDENCE_HISTORY_MIN => {
+                registration.confidence < WITHDRAW_CONFIDENCE_RATIO * median
+            }
+            _ => false,
         }
-        let mut sorted: Vec<f64> = self.confidences.iter().copied().collect();
-        sorted.sort_by(f64::total_cmp);
-        let median = sorted[sorted.len() / 2];
-        registration.confidence < WITHDRAW_CONFIDENCE_RATIO * median
     }
 
-    /// Whether a new keyframe with `registration`, whose picture is `unlike()` the newest keyframe's or not, is
-    /// withdrawn; records the decision. `unlike` is asked only of a poorly registered keyframe.
-    pub(super) fn withdraw(&mut self, registration: &Registration, unlike: impl FnOnce() -> bool) -> bool {
-        let poor = self.poor(registration);
-        if poor && self.map_good && self.run < WITHDRAW_LIMIT && unlike() {
-            self.run += 1;
-            return true;
+    /// What becomes of a new keyframe with `registration`, whose picture is `unlike()` the newest keyframe's or
+    /// not; records a keep or a withdrawal. `unlike` is asked only of a poorly registered keyframe before the
+    /// limit. After
+    /// [`Verdict::Exhausted`] nothing is recorded: the caller says what it did ([`Withdrawals::kept`],
+    /// [`Withdrawals::withdrawn`]).
+    pub(super) fn judge(&mut self, registration: &Registration, unlike: impl FnOnce() -> bool) -> Verdict {
+        if self.poor(registration) && self.map_good {
+            if self.run >= WITHDRAW_LIMIT {
+                return Verdict::Exhausted;
+            }
+            if unlike() {
+                self.run += 1;
+                return Verdict::Withdraw;
+            }
         }
-        self.map_good = !poor;
+        self.kept(registration);
+        Verdict::Keep
+    }
+
+    /// A keyframe with `registration` was kept: it ends a run of withdrawals, and the map is good again only
+    /// if it registered well.
+    pub(super) fn kept(&mut self, registration: &Registration) {
+        self.map_good = !self.poor(registration);
         self.run = 0;
         self.remember(registration.confidence);
-        false
     }
+
+    /// One more frame was withdrawn beyond the limit.
+    pub(super) fn withdrawn(&mut self) {
+        self.run += 1;
+    }
+
+    /// The median confidence of the last kept keyframes, once known.
+    pub(super) fn median(&self) -> Option<f64> {
+        let mut sorted: Vec<f64> = self.confidences.iter().copied().collect();
+        sorted.sort_by(f64::total_cmp);
+        sorted.get(sorted.len() / 2).copied()
+    }
+}
+
+/// The withdrawal rule's decision on a new keyframe.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Verdict {
+    /// It stays in the map.
+    Keep,
+    /// It is taken out again.
+    Withdraw,
+    /// It registered poorly after [`WITHDRAW_LIMIT`] frames in a row were withdrawn: the map does not explain
+    /// the pictures any more, whether this one looks like the map or not.
+    Exhausted,
 }
 
 #[cfg(test)]
@@ -418,31 +487,59 @@ mod tests {
     }
 
     #[test]
-    fn withdrawals_stop_after_the_limit_and_wait_for_a_good_registration() {
+    fn withdrawals_stop_at_the_limit_and_wait_for_a_good_registration() {
+        use Verdict::{Exhausted, Keep, Withdraw};
         let (good, poor) = (registration(0.2, 1.0), registration(0.05, 1.0));
         let unlike = || true;
         let mut w = Withdrawals::default();
         // Before initialisation the map is not trusted.
-        assert!(!w.withdraw(&registration(0.2, 0.1), unlike));
+        assert_eq!(w.judge(&registration(0.2, 0.1), unlike), Keep);
         w.initialized([]);
         // The confidence test needs a history; too few valid reprojections does not.
-        assert!(!w.withdraw(&poor, unlike));
-        assert!(w.withdraw(&registration(0.2, 0.3), unlike));
+        assert_eq!(w.judge(&poor, unlike), Keep);
+        assert_eq!(w.judge(&registration(0.2, 0.3), unlike), Withdraw);
         // Initialisation gives the history.
         w.initialized([0.2; CONFIDENCE_HISTORY_MIN]);
+        assert_eq!(w.median(), Some(0.2));
         for _ in 0..WITHDRAW_LIMIT {
-            assert!(w.withdraw(&poor, unlike));
+            assert_eq!(w.judge(&poor, unlike), Withdraw);
         }
-        // The limit: kept, and the map is poor from now on until a frame registers well.
-        assert!(!w.withdraw(&poor, unlike));
-        assert!(!w.withdraw(&registration(0.02, 1.0), unlike));
-        assert!(!w.withdraw(&good, unlike));
-        assert!(w.withdraw(&registration(0.01, 1.0), unlike));
-        assert!(!w.withdraw(&good, unlike));
+        // The limit: nothing is recorded until the caller says what it did.
+        assert_eq!(w.judge(&poor, unlike), Exhausted);
+        assert_eq!(w.judge(&poor, || false), Exhausted);
+        w.withdrawn();
+        assert_eq!(w.judge(&poor, unlike), Exhausted);
+        // Kept: the map is poor from now on until a frame registers well.
+        w.kept(&poor);
+        assert_eq!(w.judge(&registration(0.02, 1.0), unlike), Keep);
+        assert_eq!(w.judge(&good, unlike), Keep);
+        assert_eq!(w.judge(&registration(0.01, 1.0), unlike), Withdraw);
+        assert_eq!(w.judge(&good, unlike), Keep);
         // A poorly registered picture like the newest keyframe's is kept.
-        assert!(!w.withdraw(&registration(0.01, 1.0), || false));
+        assert_eq!(w.judge(&registration(0.01, 1.0), || false), Keep);
         // The similarity is asked only of a poor registration.
-        assert!(!w.withdraw(&good, || unreachable!()));
+        assert_eq!(w.judge(&good, || unreachable!()), Keep);
+    }
+
+    #[test]
+    fn consecutive_pictures_of_a_scene_are_coherent_and_noise_is_not() {
+        let channels = 8;
+        let mut headings = Headings::default();
+        let (a, turned) = maps(channels, 16, 64, 9, 3);
+        headings.measure(&a, channels);
+        // Nothing measured before the first frame.
+        assert!(!headings.coherent());
+        headings.measure(&turned, channels);
+        assert!(headings.coherent());
+        let (noise, _) = maps(channels, 16, 64, 0, 4);
+        headings.measure(&noise, channels);
+        assert!(!headings.coherent());
+        // Keeping a frame leaves its signature for the next comparison; clearing forgets only the keyframes.
+        headings.keep(5);
+        headings.clear_kept();
+        assert!(headings.similarity(5, 5).is_none());
+        headings.measure(&noise, channels);
+        assert!(headings.coherent());
     }
 
     #[test]
@@ -454,15 +551,25 @@ mod tests {
         let mut confidence = 0.2;
         for _ in 0..30 {
             confidence *= 0.95;
-            assert!(
-                !w.withdraw(&registration(confidence, 1.0), unlike),
+            assert_eq!(
+                w.judge(&registration(confidence, 1.0), unlike),
+                Verdict::Keep,
                 "{confidence}"
             );
         }
         // Then a frame at a quarter of the recent median.
-        assert!(w.withdraw(&registration(0.25 * confidence, 1.0), unlike));
+        assert_eq!(
+            w.judge(&registration(0.25 * confidence, 1.0), unlike),
+            Verdict::Withdraw
+        );
         // Withdrawn frames do not enter the history: the next one is measured against the same median.
-        assert!(w.withdraw(&registration(0.28 * confidence, 1.0), unlike));
-        assert!(!w.withdraw(&registration(0.5 * confidence, 1.0), unlike));
+        assert_eq!(
+            w.judge(&registration(0.28 * confidence, 1.0), unlike),
+            Verdict::Withdraw
+        );
+        assert_eq!(
+            w.judge(&registration(0.5 * confidence, 1.0), unlike),
+            Verdict::Keep
+        );
     }
 }

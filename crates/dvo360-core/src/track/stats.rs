@@ -56,6 +56,14 @@ pub struct TrackStats {
     pub frames_withdrawn: usize,
     /// Predictions turned to the heading the image alignment measured ([`super::Recovery::On`]).
     pub headings_realigned: usize,
+    /// Segments started on a fresh map because the map could not be recovered ([`super::Recovery::On`]).
+    pub segments_started: usize,
+    /// Of those, segments joined to an earlier one.
+    pub segments_joined: usize,
+    /// Registrations of keyframes against an ended segment's anchors.
+    pub join_attempts: usize,
+    /// Maps not yet initialised that began again at a frame unlike their keyframes ([`super::Recovery::On`]).
+    pub maps_reseeded: usize,
     /// Edges alive now.
     pub edges: usize,
     /// The most edges any update saw.

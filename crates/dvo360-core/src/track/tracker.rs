@@ -15,6 +15,7 @@
 //! | poses | [`super::poses`] | timestamps and links of every frame |
 //! | health | [`super::health`] | image statistics, registration and state of every frame |
 //! | recovery | [`super::recovery`] | heading signatures of the newest keyframes, the withdrawal rule |
+//! | segments | [`super::segments`] | the segments so far, the anchors of ended ones |
 //! | stats | [`super::stats`] | counters and timings |
 
 use std::time::Instant;
@@ -31,11 +32,13 @@ use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
 use super::patchify::{feature_gradient, image_gradient, select_centres};
 use super::poses::FramePoses;
-use super::recovery::{Headings, UNLIKE_SIMILARITY, Withdrawals};
+use super::recovery::{Headings, UNLIKE_SIMILARITY, Verdict, Withdrawals};
+use super::segments::{Anchors, JOIN_ATTEMPTS, JOIN_FRAMES, Probe, SEGMENTS_KEPT, SegmentInfo};
 use super::stats::{TrackStats, low_confidence};
 use super::update::{Sources, UpdateStage, network_error};
 use crate::ba::{CpuAssembly, Edge, HessianAssembly};
 use crate::camera::Intrinsics;
+use crate::lie::{Se3, Sim3};
 use crate::net::{EdgeGraph, FeatureMaps, FrameRgb, ModelDims, Networks};
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
@@ -53,6 +56,28 @@ pub enum FrameOutcome {
     /// Tracked, registered poorly and withdrawn from the map again ([`Recovery::On`]): posed between the
     /// frames around it.
     Withdrawn,
+    /// Registered poorly after a run of withdrawn frames, showing a coherent scene: the map could not be
+    /// recovered, and the frame is the first keyframe of a new segment on a fresh map ([`Recovery::On`]).
+    Restarted,
+}
+
+/// A change of segments that the last pushed frame made.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SegmentEvent {
+    /// A segment started at this frame on a fresh map.
+    Started {
+        /// Its number (the first segment is 0).
+        segment: usize,
+    },
+    /// A segment registered against an earlier one at this frame and was moved into its frame.
+    Joined {
+        /// Its number.
+        segment: usize,
+        /// The earlier segment's number.
+        to: usize,
+        /// The factor distances in it were multiplied by.
+        scale: f64,
+    },
 }
 
 /// The result of a run: a pose for every frame and the patch points.
@@ -66,6 +91,16 @@ pub struct TrackResult {
     pub stats: TrackStats,
     /// The state of every frame and the spans of degraded and lost frames.
     pub health: HealthReport,
+    /// The segments, in order: one unless recovery started fresh maps ([`FrameOutcome::Restarted`]).
+    pub segments: Vec<SegmentInfo>,
+}
+
+impl TrackResult {
+    /// The separate trajectories: segments with those joined to them, as the frames each covers.
+    #[must_use]
+    pub fn pieces(&self) -> Vec<Vec<usize>> {
+        super::segments::pieces(&self.segments)
+    }
 }
 
 /// The odometry loop. Push frames with [`Tracker::push`], then call [`Tracker::finish`].
@@ -107,6 +142,16 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     withdrawals: Withdrawals,
     /// The registration of a frame withdrawn by the push in progress.
     withdrawn: Option<Registration>,
+    /// The segments so far; the last is live.
+    segments: Vec<SegmentInfo>,
+    /// The anchors of the newest ended segments not joined yet, oldest first.
+    anchors: Vec<Anchors>,
+    /// The pose the live segment's first keyframe takes: where the ended segment's newest keyframe was.
+    origin: Se3,
+    /// Points of ended segments' keyframes.
+    ended_points: Vec<ColouredPoint>,
+    /// The segment change of the push in progress.
+    event: Option<SegmentEvent>,
     stats: TrackStats,
 }
 
@@ -147,6 +192,15 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             headings: Headings::default(),
             withdrawals: Withdrawals::default(),
             withdrawn: None,
+            segments: vec![SegmentInfo {
+                first_frame: 0,
+                end_frame: 0,
+                joined_to: None,
+            }],
+            anchors: Vec::new(),
+            origin: Se3::identity(),
+            ended_points: Vec::new(),
+            event: None,
             stats: TrackStats::default(),
             config,
         })
@@ -185,6 +239,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     pub fn push(&mut self, image: FrameRgb<'_>, timestamp: f64) -> Result<FrameOutcome> {
         self.check_frame(&image, timestamp)?;
         self.pad_health();
+        self.event = None;
         let t = Instant::now();
         let pixels = ImageStats::measure(image.data, image.height, image.width);
         let unusable = pixels.unusable();
@@ -203,7 +258,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let outcome = self.track(image, timestamp)?;
         let registration = match outcome {
             FrameOutcome::Keyframe if self.initialized => Some(self.registration()),
-            FrameOutcome::Withdrawn => self.withdrawn.take(),
+            FrameOutcome::Withdrawn | FrameOutcome::Restarted => self.withdrawn.take(),
             _ => None,
         };
         let cause = unusable.or_else(|| registration.and_then(|r| r.poor()));
@@ -216,6 +271,12 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     #[must_use]
     pub fn transition(&self) -> Option<Transition> {
         self.health.transition()
+    }
+
+    /// The segment change the last pushed frame made, if it made one.
+    #[must_use]
+    pub fn segment_event(&self) -> Option<SegmentEvent> {
+        self.event
     }
 
     /// Records the frames of failed pushes (which have a pose but no health yet) as lost.
@@ -264,11 +325,15 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
         let frame = self.poses.push(timestamp);
         self.stats.frames += 1;
-        let mut predicted = motion::predict(
-            self.keyframes.poses(),
-            &self.config,
-            self.skipped_since_keyframe + 1,
-        );
+        let mut predicted = if n == 0 {
+            self.origin
+        } else {
+            motion::predict(
+                self.keyframes.poses(),
+                &self.config,
+                self.skipped_since_keyframe + 1,
+            )
+        };
         if recovery && self.initialized && n > 0 {
             let newest = (self.keyframes.frames()[n - 1], self.keyframes.pose(n - 1));
             if let Some(r) = self
@@ -284,6 +349,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.stats.timings.bookkeeping += t.elapsed();
 
         if n > 0 && !self.initialized && self.too_little_motion(n)? {
+            if recovery && self.unlike_the_first_keyframes(n, frame) {
+                self.reseed(image, frame)?;
+                return Ok(FrameOutcome::Keyframe);
+            }
             // Chain to the previous frame; the slot is overwritten by the next frame.
             self.poses.reject(frame);
             self.stats.frames_rejected += 1;
@@ -318,13 +387,36 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                             .similarity(newest, frame)
                             .is_none_or(|s| s < UNLIKE_SIMILARITY)
                 };
-                if self.withdrawals.withdraw(&registration, unlike) && self.withdraw(frame) {
+                let verdict = self.withdrawals.judge(&registration, unlike);
+                let verdict = match verdict {
+                    // The map does not explain the pictures any more: a coherent scene starts a new segment,
+                    // noise goes on being withdrawn.
+                    Verdict::Exhausted if self.headings.coherent() => {
+                        if self.restart(image, frame)? {
+                            self.withdrawn = Some(registration);
+                            return Ok(FrameOutcome::Restarted);
+                        }
+                        Verdict::Keep
+                    }
+                    Verdict::Exhausted => {
+                        self.withdrawals.withdrawn();
+                        Verdict::Withdraw
+                    }
+                    other => other,
+                };
+                if verdict == Verdict::Withdraw && self.withdraw(frame) {
                     self.withdrawn = Some(registration);
                     self.skipped_since_keyframe = skipped + 1;
                     return Ok(FrameOutcome::Withdrawn);
                 }
+                if verdict != Verdict::Keep {
+                    self.withdrawals.kept(&registration);
+                }
             }
             self.cull_and_retire();
+            if recovery {
+                self.try_join(frame)?;
+            }
         } else if n + 1 == self.config.init_keyframes {
             self.initialized = true;
             for _ in 0..self.config.init_iterations {
@@ -337,6 +429,198 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             self.withdrawals.initialized(confidences);
         }
         Ok(FrameOutcome::Keyframe)
+    }
+
+    /// Whether frame `frame`, the candidate after the `n` keyframes of a map not yet initialised, shows a
+    /// coherent scene unlike the newest of them: a map begun on a picture nothing else matches (a flash, or
+    /// the last frames of a scene the camera left) would never see motion.
+    fn unlike_the_first_keyframes(&self, n: usize, frame: usize) -> bool {
+        let newest = self.keyframes.frames()[n - 1];
+        let similarity = self
+            .headings
+            .kept(newest)
+            .and_then(|s| s.similarity(self.headings.candidate()));
+        self.headings.coherent() && similarity.is_some_and(|s| s < UNLIKE_SIMILARITY) && frame > newest
+    }
+
+    /// Begins the map not yet initialised again at frame `frame` (§7.12): its keyframes so far are dropped
+    /// and posed like skipped frames, and the frame becomes keyframe 0 at the segment's first pose.
+    fn reseed(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<()> {
+        let t = Instant::now();
+        let m = self.config.patches_per_frame;
+        for &f in self.keyframes.frames() {
+            self.poses.skip(f);
+        }
+        self.stats.keyframes_accepted -= self.keyframes.len();
+        self.stats.maps_reseeded += 1;
+        self.keyframes = Keyframes::new(m);
+        self.graph = PatchGraph::new(self.dims.hidden);
+        self.optimizer.forget();
+        self.headings.clear_kept();
+        self.open_first_keyframe(image, frame)?;
+        self.stats.timings.bookkeeping += t.elapsed();
+        Ok(())
+    }
+
+    /// Frame `frame` (encoded) becomes keyframe 0 of an empty map, at the segment's first pose.
+    fn open_first_keyframe(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<()> {
+        self.patchify(image, 0)?;
+        self.keyframes.open_candidate(frame, self.origin);
+        self.keyframes.init_depths(0, false, &mut self.rng);
+        self.keyframes.accept();
+        self.stats.keyframes_accepted += 1;
+        self.headings.keep(frame);
+        self.connect(1);
+        Ok(())
+    }
+
+    /// Ends the live segment before frame `frame`, the newest keyframe, which registered poorly (§7.12): the
+    /// map's state from before the frame's update is restored, the frames so far keep their poses, the newest
+    /// keyframes are kept as anchors, and the frame becomes the first keyframe of a fresh map at the pose of
+    /// the last keyframe. False, with nothing changed, when the state before the update is not at hand.
+    fn restart(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<bool> {
+        let t = Instant::now();
+        let n = self.keyframes.len();
+        if n < 2 || !self.keyframes.can_remove(n - 1) || !self.optimizer.restore(&mut self.keyframes) {
+            return Ok(false);
+        }
+        let m = self.config.patches_per_frame;
+        self.graph.remove_keyframe(n - 1, m);
+        self.keyframes.withdraw_newest();
+        self.stats.keyframes_accepted -= 1;
+        // The frames before this one keep the poses they resolve to now.
+        let (cam_from_world, sources) =
+            self.poses
+                .resolve(self.keyframes.frames(), self.keyframes.poses(), &self.config);
+        self.poses.freeze(frame, &cam_from_world, &sources);
+        let ended = self.segments.len() - 1;
+        self.segments[ended].end_frame = frame;
+        let confidence = self.withdrawals.median().unwrap_or(0.0);
+        let poses = &self.poses;
+        let newest = self.keyframes.frames()[self.keyframes.len() - 1];
+        let signature = self.headings.kept(newest).cloned().unwrap_or_default();
+        if let Some(anchors) = Anchors::take(
+            ended,
+            frame,
+            &self.keyframes,
+            &self.features,
+            confidence,
+            signature,
+            |f| poses.timestamp(f),
+        ) {
+            if self.anchors.len() == SEGMENTS_KEPT {
+                self.anchors.remove(0);
+            }
+            self.anchors.push(anchors);
+        }
+        self.origin = self.keyframes.pose(self.keyframes.len() - 1);
+        self.ended_points.extend(self.keyframes.points(&self.intrinsics));
+        self.keyframes = Keyframes::new(m);
+        self.graph = PatchGraph::new(self.dims.hidden);
+        self.optimizer.forget();
+        self.headings.clear_kept();
+        self.withdrawals = Withdrawals::default();
+        self.initialized = false;
+        self.skipped_since_keyframe = 0;
+        self.unusable_since_keyframe = false;
+        self.segments.push(SegmentInfo {
+            first_frame: frame,
+            end_frame: frame + 1,
+            joined_to: None,
+        });
+        self.event = Some(SegmentEvent::Started {
+            segment: self.segments.len() - 1,
+        });
+        self.stats.segments_started += 1;
+        // The frame again, as keyframe 0 of the new map.
+        self.open_first_keyframe(image, frame)?;
+        self.stats.timings.bookkeeping += t.elapsed();
+        Ok(true)
+    }
+
+    /// Registers the newest keyframe, frame `frame`, against the anchors of ended segments, newest first, when
+    /// a registration is due (§7.12); on the first that is accepted, moves the live map into that segment's
+    /// frame and scale.
+    fn try_join(&mut self, frame: usize) -> Result<()> {
+        self.anchors
+            .retain(|a| frame - a.end_frame <= JOIN_FRAMES && a.attempts < JOIN_ATTEMPTS);
+        if !self
+            .anchors
+            .iter()
+            .any(|a| a.resembles(self.headings.candidate()))
+        {
+            return Ok(());
+        }
+        let t = Instant::now();
+        // A keyframe a few updates old: its inverse ranges have settled.
+        let n = self.keyframes.len();
+        let newest = n
+            .saturating_sub(3)
+            .max(self.keyframes.patch_offset() / self.config.patches_per_frame);
+        let (patches, colours) = self.keyframes.keyframe_patches(newest);
+        let centre = |kf: usize| {
+            let pose = self.keyframes.pose(kf);
+            -(pose.rotation.inverse() * pose.translation)
+        };
+        let frame = self.keyframes.frames()[newest];
+        let speed = (newest >= 1)
+            .then(|| {
+                let dt =
+                    self.poses.timestamp(frame) - self.poses.timestamp(self.keyframes.frames()[newest - 1]);
+                (centre(newest) - centre(newest - 1)).norm() / dt
+            })
+            .filter(|v| v.is_finite());
+        let probe = Probe {
+            frame,
+            features: &self.features,
+            keyframe: newest,
+            height: self.encoded.height,
+            patches,
+            colours,
+            pose: self.keyframes.pose(newest),
+            time: self.poses.timestamp(frame),
+            speed,
+        };
+        let mut joined = None;
+        for anchors in self.anchors.iter_mut().rev() {
+            if !anchors.resembles(self.headings.candidate()) {
+                continue;
+            }
+            self.stats.join_attempts += 1;
+            if let Some(j) = anchors.register(
+                &mut self.networks,
+                self.dims,
+                &probe,
+                &self.intrinsics,
+                &self.config,
+            )? {
+                joined = Some((anchors.segment, j));
+                break;
+            }
+        }
+        self.stats.timings.bookkeeping += t.elapsed();
+        let Some((to, joined)) = joined else {
+            return Ok(());
+        };
+        self.join(to, &joined.world_old_from_world_new);
+        Ok(())
+    }
+
+    /// Moves the live segment into the frame of segment `to` by `world_old_from_world_new`.
+    fn join(&mut self, to: usize, world_old_from_world_new: &Sim3) {
+        let live = self.segments.len() - 1;
+        self.keyframes.transform(world_old_from_world_new);
+        let first = self.segments[live].first_frame;
+        self.poses.scale_links_from(first, world_old_from_world_new.scale);
+        self.optimizer.forget();
+        self.segments[live].joined_to = Some(to);
+        self.anchors.clear();
+        self.stats.segments_joined += 1;
+        self.event = Some(SegmentEvent::Joined {
+            segment: live,
+            to,
+            scale: world_old_from_world_new.scale,
+        });
     }
 
     /// Withdraws the newest keyframe, frame `frame`, after its update (§7.11): the poses and patches from
@@ -378,7 +662,17 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             points,
             stats: self.stats(),
             health,
+            segments: self.segments_so_far(),
         })
+    }
+
+    /// The segments so far, the live one ending at the last frame pushed.
+    fn segments_so_far(&self) -> Vec<SegmentInfo> {
+        let mut segments = self.segments.clone();
+        if let Some(live) = segments.last_mut() {
+            live.end_frame = self.poses.len();
+        }
+        segments
     }
 
     /// The patch points so far, world frame with their frame's colour: those of removed keyframes as they
@@ -386,7 +680,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// after the final iterations).
     #[must_use]
     pub fn points(&self) -> Vec<ColouredPoint> {
-        self.keyframes.points(&self.intrinsics)
+        let mut points = self.ended_points.clone();
+        points.extend(self.keyframes.points(&self.intrinsics));
+        points
     }
 
     /// The poses so far, as [`Tracker::finish`] would return them without the final iterations.
@@ -408,6 +704,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             points: self.points(),
             stats: self.stats(),
             health,
+            segments: self.segments_so_far(),
         })
     }
 

@@ -30,6 +30,9 @@ struct MatchingNetwork {
     dims: ModelDims,
     /// Channels `encode` actually writes to `fmap`, when it differs from `dims.fmap` (a broken model).
     encoded_fmap: Option<usize>,
+    /// While frames `a..b` are encoded, the descriptors go to other channels: those frames match each other,
+    /// but nothing else (a scene the map cannot explain).
+    moved_channels: Option<(usize, usize)>,
 }
 
 impl Networks for MatchingNetwork {
@@ -43,6 +46,9 @@ impl Networks for MatchingNetwork {
         let (h, w) = (image.height / 4, image.width / 4);
         let black = self
             .black_from
+            .is_some_and(|(a, b)| (a..b).contains(&self.encoded));
+        let moved = self
+            .moved_channels
             .is_some_and(|(a, b)| (a..b).contains(&self.encoded));
         self.encoded += 1;
         let mut gray = vec![0.0f32; h * w];
@@ -72,7 +78,8 @@ impl Networks for MatchingNetwork {
                 let mean = d.iter().sum::<f32>() / d.len() as f32;
                 let norm = (d.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() + 1e-4).sqrt();
                 for (t, v) in d.iter().enumerate() {
-                    out.fmap[t * h * w + y * w + x] = (v - mean) / norm;
+                    let c = if moved { t + 64 } else { t };
+                    out.fmap[c * h * w + y * w + x] = (v - mean) / norm;
                 }
             }
         }
@@ -607,5 +614,130 @@ fn an_encoder_that_breaks_its_widths_is_an_error() {
     assert!(
         message.contains("encoder output fmap (dims.fmap · h · w): expected 8192 entries, found 16384"),
         "{message}"
+    );
+}
+
+/// ATE of `result` over `frames` against the ground truth, aligned by Sim(3) over those frames alone.
+fn ate_over(sequence: &Sequence, trajectory: &Trajectory, frames: &[usize]) -> f64 {
+    let pick = |t: &Trajectory| {
+        Trajectory::new(
+            frames.iter().map(|&f| t.timestamps[f]).collect(),
+            frames.iter().map(|&f| t.poses[f]).collect(),
+        )
+        .unwrap()
+    };
+    evaluate(
+        &pick(&sequence.ground_truth),
+        &pick(trajectory),
+        &EvalOptions::default(),
+    )
+    .unwrap()
+    .ate
+    .rmse
+}
+
+#[test]
+fn a_scene_the_map_cannot_explain_starts_a_segment_of_its_own() {
+    // From frame 40 on the pictures match each other but nothing the map holds.
+    let sequence = render(SceneKind::Room, 11, 90, 512);
+    let network = || MatchingNetwork {
+        moved_channels: Some((40, 90)),
+        ..MatchingNetwork::default()
+    };
+    let config = TrackConfig::preset("fast").unwrap();
+    let (outcomes, result) = track_with_outcomes(&sequence, config.clone(), network());
+    eprintln!("{outcomes:?}\n{:?}\n{:?}", result.segments, result.stats);
+    assert!(all_finite(&result));
+    assert_eq!(result.trajectory.len(), 90);
+    let restart = outcomes
+        .iter()
+        .position(|&o| o == FrameOutcome::Restarted)
+        .expect("a new segment");
+    assert!(
+        outcomes[40..restart]
+            .iter()
+            .all(|&o| o == FrameOutcome::Withdrawn),
+        "{outcomes:?}"
+    );
+    assert_eq!(restart, 40 + dvo360_core::track::WITHDRAW_LIMIT);
+    assert_eq!(result.segments.len(), 2);
+    assert_eq!(result.segments[1].first_frame, restart);
+    assert_eq!(result.segments[1].joined_to, None);
+    assert_eq!(result.stats.segments_started, 1);
+    assert_eq!(result.stats.segments_joined, 0);
+    // Nothing it sees resembles the old map: no registration is even tried.
+    assert_eq!(result.stats.join_attempts, 0);
+    let pieces = result.pieces();
+    assert_eq!(pieces.len(), 2);
+    // Each segment on its own is tracked as well as the clean run over the same frames.
+    let clean = track(&sequence, config, MatchingNetwork::default());
+    let first: Vec<usize> = (0..40).collect();
+    let second: Vec<usize> = (restart..90).collect();
+    for frames in [&first, &second] {
+        let (faulted, clean) = (
+            ate_over(&sequence, &result.trajectory, frames),
+            ate_over(&sequence, &clean.trajectory, frames),
+        );
+        eprintln!("frames {}..: ATE {faulted} m against {clean} m clean", frames[0]);
+        assert!(
+            faulted <= 1.5 * clean + 0.002,
+            "frames {}..: ATE {faulted} m against {clean} m clean",
+            frames[0]
+        );
+    }
+}
+
+/// `sequence`'s frames in the order `order`, one frame interval apart.
+fn reorder(sequence: &Sequence, order: &[usize]) -> Sequence {
+    let dt = sequence.ground_truth.timestamps[1] - sequence.ground_truth.timestamps[0];
+    Sequence {
+        frames: order.iter().map(|&f| sequence.frames[f].clone()).collect(),
+        ground_truth: Trajectory::new(
+            (0..order.len()).map(|i| i as f64 * dt).collect(),
+            order.iter().map(|&f| sequence.ground_truth.poses[f]).collect(),
+        )
+        .unwrap(),
+        size: sequence.size,
+    }
+}
+
+#[test]
+fn a_jump_starts_a_segment_that_is_joined_when_the_camera_comes_back() {
+    // The walk to frame 39, then the camera is 40 frames further on and walks back past where it was. The
+    // first twelve frames after the jump show something the map cannot explain: ten are withdrawn, the next
+    // starts a new segment, whose map begins again on the first frame that matches what follows. Walking
+    // back, one of its keyframes registers against the old map's last keyframes and the segment is joined.
+    let walk = render(SceneKind::Room, 11, 80, 512);
+    let order: Vec<usize> = (0..40).chain((10..80).rev()).collect();
+    let sequence = reorder(&walk, &order);
+    let network = || MatchingNetwork {
+        moved_channels: Some((40, 52)),
+        ..MatchingNetwork::default()
+    };
+    let config = TrackConfig::preset("fast").unwrap();
+    let (outcomes, result) = track_with_outcomes(&sequence, config.clone(), network());
+    eprintln!("{outcomes:?}\n{:?}\n{:?}", result.segments, result.stats);
+    assert!(all_finite(&result));
+    assert_eq!(result.trajectory.len(), order.len());
+    assert!(outcomes.contains(&FrameOutcome::Restarted), "{outcomes:?}");
+    assert_eq!(result.segments.len(), 2);
+    assert_eq!(result.segments[1].joined_to, Some(0));
+    assert_eq!(result.stats.segments_joined, 1);
+    assert_eq!(result.pieces().len(), 1);
+    let clean = track(&sequence, config, MatchingNetwork::default());
+    let kept: Vec<usize> = (0..40).chain(result.segments[1].frames()).collect();
+    let (faulted, clean) = (
+        ate_over(&sequence, &result.trajectory, &kept),
+        ate_over(&sequence, &clean.trajectory, &kept),
+    );
+    let own: Vec<usize> = result.segments[1].frames().collect();
+    eprintln!(
+        "ATE {faulted} m against {clean} m clean; the first 40 frames alone {} m, the new segment alone {} m",
+        ate_over(&sequence, &result.trajectory, &kept[..40]),
+        ate_over(&sequence, &result.trajectory, &own)
+    );
+    assert!(
+        faulted <= 1.5 * clean + 0.002,
+        "ATE {faulted} m against {clean} m clean"
     );
 }
