@@ -152,6 +152,8 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     ended_points: Vec<ColouredPoint>,
     /// The segment change of the push in progress.
     event: Option<SegmentEvent>,
+    /// Whether the live segment's map already began again once before its initialisation.
+    reseeded: bool,
     stats: TrackStats,
 }
 
@@ -201,6 +203,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             origin: Se3::identity(),
             ended_points: Vec::new(),
             event: None,
+            reseeded: false,
             stats: TrackStats::default(),
             config,
         })
@@ -431,10 +434,15 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         Ok(FrameOutcome::Keyframe)
     }
 
-    /// Whether frame `frame`, the candidate after the `n` keyframes of a map not yet initialised, shows a
-    /// coherent scene unlike the newest of them: a map begun on a picture nothing else matches (a flash, or
-    /// the last frames of a scene the camera left) would never see motion.
+    /// Whether frame `frame`, the candidate after the `n` keyframes of a segment's map not yet initialised,
+    /// shows a coherent scene unlike the newest of them: a map that a failed recovery began on a picture
+    /// nothing else matches (the last frames of a scene the camera left) would never see motion. Only once
+    /// per segment after the first: a first map, or one that began again already, waits for motion as the
+    /// reference does.
     fn unlike_the_first_keyframes(&self, n: usize, frame: usize) -> bool {
+        if self.segments.len() < 2 || self.reseeded {
+            return false;
+        }
         let newest = self.keyframes.frames()[n - 1];
         let similarity = self
             .headings
@@ -453,6 +461,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
         self.stats.keyframes_accepted -= self.keyframes.len();
         self.stats.maps_reseeded += 1;
+        self.reseeded = true;
         self.keyframes = Keyframes::new(m);
         self.graph = PatchGraph::new(self.dims.hidden);
         self.optimizer.forget();
@@ -521,6 +530,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.headings.clear_kept();
         self.withdrawals = Withdrawals::default();
         self.initialized = false;
+        self.reseeded = false;
         self.skipped_since_keyframe = 0;
         self.unusable_since_keyframe = false;
         self.segments.push(SegmentInfo {
