@@ -356,10 +356,15 @@ impl Withdrawals {
 
     /// The median confidence of the last kept keyframes, once known.
     pub(super) fn median(&self) -> Option<f64> {
-        let mut sorted: Vec<f64> = self.confidences.iter().copied().collect();
-        sorted.sort_by(f64::total_cmp);
-        sorted.get(sorted.len() / 2).copied()
+        median(self.confidences.iter().copied())
     }
+}
+
+/// The median of `values` (the upper one of an even count); `None` when empty.
+pub(super) fn median(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let mut sorted: Vec<f64> = values.collect();
+    sorted.sort_by(f64::total_cmp);
+    sorted.get(sorted.len() / 2).copied()
 }
 
 /// The withdrawal rule's decision on a new keyframe.

@@ -29,7 +29,7 @@ use super::feature_buffer::FeatureRing;
 use super::health::{Registration, VALID_REPROJECTION_MIN};
 use super::keyframes::Keyframes;
 use super::optimize::BA_LAMBDA;
-use super::recovery::Signature;
+use super::recovery::{Signature, median};
 use super::update::{Sources, UpdateStage};
 use crate::Result;
 use crate::ba::{BaParams, BundleAdjuster, Edge, Observations, Patch, ResidualParams};
@@ -136,6 +136,8 @@ pub(super) struct Probe<'a> {
     /// Its patches and their colours in the live map.
     pub patches: &'a [Patch],
     pub colours: &'a [[u8; 3]],
+    /// Its heading signature.
+    pub signature: &'a Signature,
     /// Its pose in the live map, `cam_from_world`, and its timestamp.
     pub pose: Se3,
     pub time: f64,
@@ -194,7 +196,7 @@ impl Anchors {
     /// probe's time; and the live map's path since the newest anchor at the anchors' speed.
     fn starts(&self, probe: &Probe<'_>) -> Vec<Se3> {
         let a = self.keyframes.len();
-        let centre = |pose: &Se3| -(pose.rotation.inverse() * pose.translation);
+        let centre = |pose: &Se3| pose.inverse().translation;
         let at = |c: nalgebra::Vector3<f64>| Se3::new(probe.pose.rotation, -(probe.pose.rotation * c));
         let last = centre(&self.keyframes.pose(a - 1));
         let mut starts = vec![at(last)];
@@ -213,10 +215,10 @@ impl Anchors {
         starts
     }
 
-    /// Whether a picture with signature `signature` is worth registering: like the newest anchor's.
-    pub(super) fn resembles(&self, signature: &Signature) -> bool {
+    /// Whether `probe` is worth registering: its picture is like the newest anchor's.
+    pub(super) fn resembles(&self, probe: &Probe<'_>) -> bool {
         self.signature
-            .similarity(signature)
+            .similarity(probe.signature)
             .is_some_and(|s| s >= JOIN_SIMILARITY)
     }
 
@@ -391,13 +393,6 @@ fn edge(source: usize, target: usize, patch: usize) -> Edge {
         target: index(target),
         patch: index(patch),
     }
-}
-
-/// The median of `values` (the upper one of an even count); `None` when empty.
-fn median(values: impl Iterator<Item = f64>) -> Option<f64> {
-    let mut sorted: Vec<f64> = values.collect();
-    sorted.sort_by(f64::total_cmp);
-    sorted.get(sorted.len() / 2).copied()
 }
 
 #[cfg(test)]

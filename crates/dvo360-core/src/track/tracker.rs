@@ -489,14 +489,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// the last keyframe. False, with nothing changed, when the state before the update is not at hand.
     fn restart(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<bool> {
         let t = Instant::now();
-        let n = self.keyframes.len();
-        if n < 2 || !self.keyframes.can_remove(n - 1) || !self.optimizer.restore(&mut self.keyframes) {
+        if !self.take_back_newest() {
             return Ok(false);
         }
         let m = self.config.patches_per_frame;
-        self.graph.remove_keyframe(n - 1, m);
-        self.keyframes.withdraw_newest();
-        self.stats.keyframes_accepted -= 1;
         // The frames before this one keep the poses they resolve to now.
         let (cam_from_world, sources) =
             self.poses
@@ -554,46 +550,43 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     fn try_join(&mut self, frame: usize) -> Result<()> {
         self.anchors
             .retain(|a| frame - a.end_frame <= JOIN_FRAMES && a.attempts < JOIN_ATTEMPTS);
-        if !self
-            .anchors
-            .iter()
-            .any(|a| a.resembles(self.headings.candidate()))
-        {
+        if self.anchors.is_empty() {
             return Ok(());
         }
         let t = Instant::now();
         // A keyframe a few updates old: its inverse ranges have settled.
-        let n = self.keyframes.len();
-        let newest = n
+        let kf = self
+            .keyframes
+            .len()
             .saturating_sub(3)
             .max(self.keyframes.patch_offset() / self.config.patches_per_frame);
-        let (patches, colours) = self.keyframes.keyframe_patches(newest);
-        let centre = |kf: usize| {
-            let pose = self.keyframes.pose(kf);
-            -(pose.rotation.inverse() * pose.translation)
+        let frame = self.keyframes.frames()[kf];
+        let Some(signature) = self.headings.kept(frame) else {
+            return Ok(());
         };
-        let frame = self.keyframes.frames()[newest];
-        let speed = (newest >= 1)
+        let (patches, colours) = self.keyframes.keyframe_patches(kf);
+        let centre = |kf: usize| self.keyframes.pose(kf).inverse().translation;
+        let speed = (kf >= 1)
             .then(|| {
-                let dt =
-                    self.poses.timestamp(frame) - self.poses.timestamp(self.keyframes.frames()[newest - 1]);
-                (centre(newest) - centre(newest - 1)).norm() / dt
+                let dt = self.poses.timestamp(frame) - self.poses.timestamp(self.keyframes.frames()[kf - 1]);
+                (centre(kf) - centre(kf - 1)).norm() / dt
             })
             .filter(|v| v.is_finite());
         let probe = Probe {
             frame,
             features: &self.features,
-            keyframe: newest,
+            keyframe: kf,
             height: self.encoded.height,
+            signature,
             patches,
             colours,
-            pose: self.keyframes.pose(newest),
+            pose: self.keyframes.pose(kf),
             time: self.poses.timestamp(frame),
             speed,
         };
         let mut joined = None;
         for anchors in self.anchors.iter_mut().rev() {
-            if !anchors.resembles(self.headings.candidate()) {
+            if !anchors.resembles(&probe) {
                 continue;
             }
             self.stats.join_attempts += 1;
@@ -609,10 +602,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             }
         }
         self.stats.timings.bookkeeping += t.elapsed();
-        let Some((to, joined)) = joined else {
-            return Ok(());
-        };
-        self.join(to, &joined.world_old_from_world_new);
+        if let Some((to, joined)) = joined {
+            self.join(to, &joined.world_old_from_world_new);
+        }
         Ok(())
     }
 
@@ -633,11 +625,25 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         });
     }
 
-    /// Withdraws the newest keyframe, frame `frame`, after its update (§7.11): the poses and patches from
-    /// before its bundle adjustment are restored from the optimiser's rollback copy, its edges and patches dropped, and the frame posed like a skipped
-    /// one. False, with nothing changed, when the state before the adjustment is not at hand.
+    /// Withdraws the newest keyframe, frame `frame`, after its update (§7.11): it is taken back
+    /// ([`Tracker::take_back_newest`]) and the frame posed like a skipped one. False, with nothing changed,
+    /// when the state before the update is not at hand.
     fn withdraw(&mut self, frame: usize) -> bool {
         let t = Instant::now();
+        if !self.take_back_newest() {
+            return false;
+        }
+        self.headings.forget(frame);
+        self.poses.skip(frame);
+        self.stats.frames_withdrawn += 1;
+        self.stats.timings.bookkeeping += t.elapsed();
+        true
+    }
+
+    /// Takes the newest keyframe out of the map after its update: the poses and patches from before the
+    /// update are restored from the optimiser's rollback copy, its edges and patches dropped. False, with
+    /// nothing changed, when the state before the update is not at hand.
+    fn take_back_newest(&mut self) -> bool {
         let n = self.keyframes.len();
         // Its patches are still kept (retirement trails the newest keyframe by three), so it can go.
         if n < 2 || !self.keyframes.can_remove(n - 1) || !self.optimizer.restore(&mut self.keyframes) {
@@ -645,11 +651,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
         self.graph.remove_keyframe(n - 1, self.config.patches_per_frame);
         self.keyframes.withdraw_newest();
-        self.headings.forget(frame);
-        self.poses.skip(frame);
         self.stats.keyframes_accepted -= 1;
-        self.stats.frames_withdrawn += 1;
-        self.stats.timings.bookkeeping += t.elapsed();
         true
     }
 

@@ -324,22 +324,9 @@ fn black_pixels_are_skipped_lost_and_interpolated_without_bending_the_walk() {
         "the first frame after a loss"
     );
     // Over the frames outside the fault, the ATE stays within 1.5 times the clean run's (plus 2 mm).
-    let outside = |t: &Trajectory| {
-        let kept: Vec<usize> = (0..90).filter(|f| !(50..62).contains(f)).collect();
-        Trajectory::new(
-            kept.iter().map(|&f| t.timestamps[f]).collect(),
-            kept.iter().map(|&f| t.poses[f]).collect(),
-        )
-        .unwrap()
-    };
-    let reference = outside(&sequence.ground_truth);
+    let kept: Vec<usize> = (0..90).filter(|f| !(50..62).contains(f)).collect();
     let clean_result = track(&clean, config, MatchingNetwork::default());
-    let ate = |r: &dvo360_core::track::TrackResult| {
-        evaluate(&reference, &r.trajectory, &EvalOptions::default())
-            .unwrap()
-            .ate
-            .rmse
-    };
+    let ate = |r: &dvo360_core::track::TrackResult| ate_over(&sequence, &r.trajectory, &kept);
     let (faulted, clean) = (ate(&result), ate(&clean_result));
     assert!(
         faulted <= 1.5 * clean + 0.002,
@@ -372,20 +359,7 @@ fn frames_that_match_nothing_are_withdrawn_and_interpolated_without_bending_the_
         assert_eq!(health.cause, Some(Cause::LowConfidence), "frame {f}");
     }
     let kept: Vec<usize> = (0..90).filter(|f| !(62..66).contains(f)).collect();
-    let outside = |t: &Trajectory| {
-        Trajectory::new(
-            kept.iter().map(|&f| t.timestamps[f]).collect(),
-            kept.iter().map(|&f| t.poses[f]).collect(),
-        )
-        .unwrap()
-    };
-    let reference = outside(&sequence.ground_truth);
-    let ate = |r: &dvo360_core::track::TrackResult| {
-        evaluate(&reference, &r.trajectory, &EvalOptions::default())
-            .unwrap()
-            .ate
-            .rmse
-    };
+    let ate = |r: &dvo360_core::track::TrackResult| ate_over(&sequence, &r.trajectory, &kept);
     let clean = ate(&track(&sequence, config.clone(), MatchingNetwork::default()));
     let faulted = ate(&result);
     assert!(
@@ -617,7 +591,7 @@ fn an_encoder_that_breaks_its_widths_is_an_error() {
     );
 }
 
-/// ATE of `result` over `frames` against the ground truth, aligned by Sim(3) over those frames alone.
+/// ATE of `trajectory` over `frames` against the ground truth, aligned by Sim(3) over those frames alone.
 fn ate_over(sequence: &Sequence, trajectory: &Trajectory, frames: &[usize]) -> f64 {
     let pick = |t: &Trajectory| {
         Trajectory::new(
