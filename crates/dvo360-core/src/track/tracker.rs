@@ -399,7 +399,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                             self.withdrawn = Some(registration);
                             return Ok(FrameOutcome::Restarted);
                         }
-                        Verdict::Keep
+                        // Kept in this map after all (recorded below).
+                        Verdict::Exhausted
                     }
                     Verdict::Exhausted => {
                         self.withdrawals.withdrawn();
@@ -412,6 +413,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                     self.skipped_since_keyframe = skipped + 1;
                     return Ok(FrameOutcome::Withdrawn);
                 }
+                // A frame the rule meant to take out but that stayed: the rule learns it was kept.
                 if verdict != Verdict::Keep {
                     self.withdrawals.kept(&registration);
                 }
@@ -455,20 +457,24 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// and posed like skipped frames, and the frame becomes keyframe 0 at the segment's first pose.
     fn reseed(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<()> {
         let t = Instant::now();
-        let m = self.config.patches_per_frame;
         for &f in self.keyframes.frames() {
             self.poses.skip(f);
         }
         self.stats.keyframes_accepted -= self.keyframes.len();
         self.stats.maps_reseeded += 1;
         self.reseeded = true;
-        self.keyframes = Keyframes::new(m);
-        self.graph = PatchGraph::new(self.dims.hidden);
-        self.optimizer.forget();
-        self.headings.clear_kept();
+        self.clear_map();
         self.open_first_keyframe(image, frame)?;
         self.stats.timings.bookkeeping += t.elapsed();
         Ok(())
+    }
+
+    /// Empties the map: no keyframes, edges, rollback copy or keyframe signatures.
+    fn clear_map(&mut self) {
+        self.keyframes = Keyframes::new(self.config.patches_per_frame);
+        self.graph = PatchGraph::new(self.dims.hidden);
+        self.optimizer.forget();
+        self.headings.clear_kept();
     }
 
     /// Frame `frame` (encoded) becomes keyframe 0 of an empty map, at the segment's first pose.
@@ -492,7 +498,6 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         if !self.take_back_newest() {
             return Ok(false);
         }
-        let m = self.config.patches_per_frame;
         // The frames before this one keep the poses they resolve to now.
         let (cam_from_world, sources) =
             self.poses
@@ -520,10 +525,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
         self.origin = self.keyframes.pose(self.keyframes.len() - 1);
         self.ended_points.extend(self.keyframes.points(&self.intrinsics));
-        self.keyframes = Keyframes::new(m);
-        self.graph = PatchGraph::new(self.dims.hidden);
-        self.optimizer.forget();
-        self.headings.clear_kept();
+        self.clear_map();
         self.withdrawals = Withdrawals::default();
         self.initialized = false;
         self.reseeded = false;
