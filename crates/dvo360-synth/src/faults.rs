@@ -1,5 +1,6 @@
 //! Faults injected into a rendered sequence, to test how tracking copes with frames it cannot use: black and
-//! saturated frames, a jump (frames dropped), a fast spin, noise frames and a frozen (repeated) frame.
+//! saturated frames, a jump (frames dropped), a fast spin, noise frames, a frozen (repeated) frame and a
+//! textured cover over the lens.
 //!
 //! A [`Fault`] is written `KIND:START:FRAMES` (`black:30:15`: frames 30 to 44 black). An [`Injector`] applies
 //! faults to frames as they are rendered, in order, and keeps the ground truth consistent with what the
@@ -30,11 +31,14 @@ pub enum FaultKind {
     Noise,
     /// The frame before the fault repeated: the picture freezes while the camera moves on.
     Frozen,
+    /// A textured card held over the lens: the same picture of coloured blocks in every frame of the fault,
+    /// unlike the scene but with texture, and like itself from frame to frame.
+    Cover,
 }
 
 impl FaultKind {
     /// Every kind's name, as [`Fault`]'s text form takes it.
-    pub const NAMES: &'static str = "black, saturated, drop, spin, noise, frozen";
+    pub const NAMES: &'static str = "black, saturated, drop, spin, noise, frozen, cover";
 
     /// The kind's name.
     #[must_use]
@@ -46,6 +50,7 @@ impl FaultKind {
             Self::Spin => "spin",
             Self::Noise => "noise",
             Self::Frozen => "frozen",
+            Self::Cover => "cover",
         }
     }
 }
@@ -61,6 +66,7 @@ impl FromStr for FaultKind {
             Self::Spin,
             Self::Noise,
             Self::Frozen,
+            Self::Cover,
         ]
         .into_iter()
         .find(|k| k.name() == text.trim().to_ascii_lowercase())
@@ -187,6 +193,10 @@ impl Injector {
                     frame.rgb.iter_mut().for_each(|v| *v = rng.random());
                 }
                 FaultKind::Frozen => frozen = true,
+                FaultKind::Cover => cover(
+                    &mut frame,
+                    self.seed ^ (fault.start as u64).wrapping_mul(0x85eb_ca6b),
+                ),
                 FaultKind::Spin => {}
             }
         }
@@ -199,6 +209,24 @@ impl Injector {
             self.previous = Some(if turn == 0.0 { clean } else { frame.clone() });
         }
         Some(frame)
+    }
+}
+
+/// Paints `frame` with a card of coloured blocks, each an eighth of the image height across, the same for
+/// every frame of one `seed`.
+fn cover(frame: &mut Frame, seed: u64) {
+    let (w, h) = (frame.width, frame.height);
+    let block = (h / 8).max(1);
+    let (columns, rows) = (w.div_ceil(block), h.div_ceil(block));
+    let mut rng = StdRng::seed_from_u64(seed);
+    let colours: Vec<[u8; 3]> = (0..columns * rows).map(|_| rng.random()).collect();
+    if frame.rgb.len() != 3 * w * h {
+        return;
+    }
+    for (y, row) in frame.rgb.chunks_exact_mut(3 * w).enumerate() {
+        for (x, pixel) in row.chunks_exact_mut(3).enumerate() {
+            pixel.copy_from_slice(&colours[(y / block) * columns + x / block]);
+        }
     }
 }
 
@@ -251,6 +279,7 @@ mod tests {
             "spin:10:3",
             "noise:2:4",
             "frozen:7:6",
+            "cover:9:12",
         ] {
             assert_eq!(parse(text).unwrap().to_string(), text);
         }
@@ -324,6 +353,18 @@ mod tests {
             assert_ne!(f.rgb, clean[i].rgb);
         }
         assert_eq!(out[7].as_ref(), Some(&clean[7]));
+        // A cover is the same textured card in each of its frames, with the frames' own poses.
+        let mut injector_cover = Injector::new(vec![parse("cover:2:2").unwrap()], 9);
+        let covered: Vec<Frame> = (0..4)
+            .map(|i| injector_cover.apply(i, clean[i].clone()).unwrap())
+            .collect();
+        assert_eq!(covered[2].rgb, covered[3].rgb);
+        assert_ne!(covered[2].rgb, clean[2].rgb);
+        assert_eq!(covered[3].world_from_cam, clean[3].world_from_cam);
+        assert_eq!((&covered[1], &covered[0]), (&clean[1], &clean[0]));
+        let card = &covered[2].rgb;
+        let distinct: std::collections::HashSet<&[u8]> = card.chunks_exact(3).collect();
+        assert!(distinct.len() > 50, "{} colours", distinct.len());
         // The same seed gives the same noise.
         let again = Injector::new(injector.faults().to_vec(), 9)
             .apply(4, clean[4].clone())

@@ -5,7 +5,7 @@
 //!
 //! - [`render`]: synthetic 360° sequences — ray-cast equirectangular frames of procedural scenes with
 //!   inverse-range maps and ground-truth motions.
-//! - [`faults`]: faults injected into rendered sequences (black, saturated, dropped, spun, noise and frozen
+//! - [`faults`]: faults injected into rendered sequences (black, saturated, dropped, spun, noise, frozen and covered
 //!   frames) with the ground truth kept consistent.
 //! - [`synthetic`]: seeded bundle-adjustment problems with exact ground truth for tests and benchmarks.
 //!

@@ -83,8 +83,8 @@ pub struct SynthArgs {
     #[arg(long, value_name = "OUT.mp4")]
     video: Option<PathBuf>,
     /// Inject a fault into rendered frames START.. START+FRAMES-1: black, saturated, drop (left out), spin
-    /// (180° over FRAMES frames), noise, frozen (the frame before repeated); repeatable. The frames touched are
-    /// listed in faults.json, numbered as written.
+    /// (180° over FRAMES frames), noise, frozen (the frame before repeated), cover (a textured card over the
+    /// lens); repeatable. The frames touched are listed in faults.json, numbered as written.
     #[arg(long = "fault", value_name = "KIND:START:FRAMES")]
     faults: Vec<Fault>,
 }
