@@ -117,13 +117,18 @@ fn rows(csv: &str) -> Vec<Vec<String>> {
 /// Tracks the walk with `fault`, checks what every faulted run must give, and returns the run, the ground
 /// truth, the faulted frames and the ATE outside them against the clean run's over the same frames.
 fn faulted_run(label: &str, fault: &str) -> (Tracked, Vec<usize>, f64, f64) {
+    faulted_run_ending(label, fault, 0)
+}
+
+/// [`faulted_run`] of a run that ends with exit status `code`.
+fn faulted_run_ending(label: &str, fault: &str, code: i32) -> (Tracked, Vec<usize>, f64, f64) {
     let (clean_dir, clean_estimate) = clean();
     let dir = scratch(label);
     synth(&dir, &[fault], false);
     let rendered_truth = read(&dir.join("groundtruth.tum"));
     let faulted = faulted(&dir);
     let tracked = track(&dir.join("frames"), &dir, &[]);
-    assert!(tracked.output.status.success(), "{fault}");
+    assert_eq!(tracked.output.status.code(), Some(code), "{fault}");
     // Every frame has a finite pose and a state. An image folder is timed by --fps, so after a drop the
     // frames are compared with the ground truth by number.
     assert_eq!(tracked.trajectory.len(), rendered_truth.len(), "{fault}");
@@ -290,6 +295,50 @@ fn noise_frames_are_withdrawn_reported_and_leave_the_rest_of_the_walk_as_it_was(
 }
 
 #[test]
+fn a_card_over_the_lens_ends_the_map_and_the_walk_after_it_is_a_segment_of_its_own() {
+    // Sixteen frames of the same textured card: its first frames register poorly and look like nothing the
+    // map holds, so they are withdrawn until the map counts as lost; the card is a coherent picture, so a new
+    // segment starts on it, waits for motion, and begins again on the first frame of the walk after the card.
+    // That segment never registers against the map before the card (the camera walked on a metre), so the run
+    // ends with two trajectories, each tracked as well as the clean run over the same frames.
+    let (tracked, frames, _, _) = faulted_run_ending("cover", "cover:24:16", 5);
+    assert_eq!(frames, (24..40).collect::<Vec<_>>());
+    assert_eq!(
+        tracked.stats["frames_withdrawn"],
+        dvo360_core::track::WITHDRAW_LIMIT
+    );
+    assert_eq!(tracked.stats["maps_reseeded"], 1);
+    let segments = tracked.stats["segments"].as_array().unwrap();
+    assert_eq!(segments.len(), 2, "{segments:?}");
+    let restart = segments[1]["first_frame"].as_u64().unwrap() as usize;
+    assert_eq!(restart, 24 + dvo360_core::track::WITHDRAW_LIMIT, "{segments:?}");
+    let rows = rows(&tracked.csv);
+    for f in 24..restart {
+        assert_eq!(rows[f][2], if f < 28 { "degraded" } else { "lost" }, "frame {f}");
+        assert_eq!(rows[f][4], "low_confidence", "frame {f}");
+    }
+    let stderr = String::from_utf8_lossy(&tracked.output.stderr);
+    assert!(
+        stderr.contains("frame 24 (t = ")
+            && stderr.contains("trajectory has 2 segments that could not be joined"),
+        "{stderr}"
+    );
+    let (clean_dir, clean_estimate) = clean();
+    let truth = read(&clean_dir.join("groundtruth.tum"));
+    for (first, end) in [(0, restart), (restart, 64)] {
+        let excluded: Vec<usize> = (0..64)
+            .filter(|f| !(first..end).contains(f) || frames.contains(f))
+            .collect();
+        let (ate, clean_ate) = (
+            ate_outside(&truth, &tracked.trajectory, &excluded),
+            ate_outside(&truth, clean_estimate, &excluded),
+        );
+        eprintln!("segment from frame {first}: ATE outside the card {ate:.4} m, clean {clean_ate:.4} m");
+        assert_within_bound(&format!("segment from frame {first}"), ate, clean_ate);
+    }
+}
+
+#[test]
 fn a_fast_spin_is_followed_by_turning_the_prediction_to_the_measured_heading() {
     // 180° in three frames, 60° a frame: far beyond the correlation window, and the motion model then
     // predicts half a frame's turn after the camera has stopped. The predictions are turned to the heading
@@ -315,6 +364,134 @@ fn a_fast_spin_is_followed_by_turning_the_prediction_to_the_measured_heading() {
     let truth = read(&spin.join("groundtruth.tum"));
     let off_ate = ate_outside(&truth, &off.trajectory, &frames);
     assert!(off_ate > 10.0 * ate, "recovery off: {off_ate} m, on: {ate} m");
+}
+
+/// Renders `frames` frames of a walk through `scene` (seed 21, 512×256) into `dir`.
+fn synth_scene(dir: &Path, scene: &str, frames: usize) {
+    assert!(
+        run(dvo360().arg("synth").arg(dir).args([
+            "--scene",
+            scene,
+            "--frames",
+            &frames.to_string(),
+            "--seed",
+            "21",
+            "--size",
+            "512x256",
+        ]))
+        .status
+        .success()
+    );
+}
+
+/// `truth`'s poses at the frames `frames`, timed like `estimate`'s frames (an image folder is timed by --fps).
+fn truth_at(truth: &Trajectory, estimate: &Trajectory, frames: &[usize]) -> Trajectory {
+    Trajectory::new(
+        frames.iter().map(|&f| estimate.timestamps[f]).collect(),
+        frames.iter().map(|&f| truth.poses[f]).collect(),
+    )
+    .unwrap()
+}
+
+/// ATE rmse (Sim(3)) of `estimate` against `truth`.
+fn ate(truth: &Trajectory, estimate: &Trajectory) -> f64 {
+    evaluate(truth, estimate, &EvalOptions::default())
+        .unwrap()
+        .ate
+        .rmse
+}
+
+#[test]
+fn a_cut_to_another_place_ends_in_separate_segments_and_says_so() {
+    // The first 40 frames of the room walk, then 64 frames of a walk down a street: nothing after the cut
+    // resembles the map, so its frames are withdrawn until the map counts as lost, a new segment starts on the
+    // street, and the two can never be joined. The run says so in its exit status, writes each segment as its
+    // own trajectory, and each is tracked as well as the clean run of its walk over the same frames.
+    const CUT: usize = 40;
+    const STREET: usize = 64;
+    let total = CUT + STREET;
+    let (clean_dir, clean_estimate) = clean();
+    let dir = scratch("cut");
+    let street = dir.join("street");
+    synth_scene(&street, "street", STREET);
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in 0..total {
+        let source = if i < CUT {
+            clean_dir.join(format!("frames/{i:06}.png"))
+        } else {
+            street.join(format!("frames/{:06}.png", i - CUT))
+        };
+        std::fs::copy(&source, frames.join(format!("{i:06}.png"))).unwrap();
+    }
+    let tracked = track(&frames, &dir, &[]);
+    assert_eq!(tracked.output.status.code(), Some(5));
+    let stderr = String::from_utf8_lossy(&tracked.output.stderr);
+    assert!(
+        stderr.contains("trajectory has 2 segments that could not be joined"),
+        "{stderr}"
+    );
+    assert_eq!(tracked.trajectory.len(), total);
+    assert_eq!(tracked.stats["trajectories"], 2);
+    let segments = tracked.stats["segments"].as_array().unwrap();
+    assert_eq!(segments.len(), 2, "{segments:?}");
+    assert!(segments.iter().all(|s| s["joined_to"].is_null()), "{segments:?}");
+    let restart = segments[1]["first_frame"].as_u64().unwrap() as usize;
+    assert!(
+        (CUT..CUT + 2 * dvo360_core::track::WITHDRAW_LIMIT).contains(&restart),
+        "{segments:?}"
+    );
+    // Each segment is a trajectory of its own, the first up to the restart.
+    let first = read(&dir.join("est.segment-1.tum"));
+    let second = read(&dir.join("est.segment-2.tum"));
+    assert!(!dir.join("est.segment-3.tum").exists());
+    assert_eq!(first.len(), restart);
+    assert_eq!(second.len(), total - restart);
+    assert_eq!(first.timestamps[..], tracked.trajectory.timestamps[..restart]);
+    assert_eq!(second.timestamps[..], tracked.trajectory.timestamps[restart..]);
+
+    // The room's frames before the cut, against the clean run over the same frames.
+    let room_truth = read(&clean_dir.join("groundtruth.tum"));
+    let before: Vec<usize> = (0..CUT).collect();
+    let room_ate = ate(
+        &truth_at(&room_truth, &tracked.trajectory, &before),
+        &tracked.trajectory,
+    );
+    let room_clean = ate(&truth_at(&room_truth, clean_estimate, &before), clean_estimate);
+    eprintln!("room: ATE {room_ate:.4} m, clean {room_clean:.4} m");
+    assert_within_bound("the room before the cut", room_ate, room_clean);
+    // The street's frames of the new segment, against the street walk tracked on its own from the same frame.
+    let alone = dir.join("alone");
+    std::fs::create_dir_all(alone.join("frames")).unwrap();
+    for i in restart - CUT..STREET {
+        std::fs::copy(
+            street.join(format!("frames/{i:06}.png")),
+            alone.join(format!("frames/{:06}.png", i + CUT - restart)),
+        )
+        .unwrap();
+    }
+    let street_alone = track(&alone.join("frames"), &alone, &[]);
+    assert!(street_alone.output.status.success());
+    // Both timed from the segment's first frame, against the street's ground truth over its frames.
+    let street_truth = read(&street.join("groundtruth.tum"));
+    let since = |t: &Trajectory| {
+        Trajectory::new(
+            t.timestamps.iter().map(|s| s - t.timestamps[0]).collect(),
+            t.poses.clone(),
+        )
+        .unwrap()
+    };
+    let own: Vec<usize> = (restart - CUT..STREET).collect();
+    let second = since(&second);
+    let truth = Trajectory::new(
+        second.timestamps.clone(),
+        own.iter().map(|&f| street_truth.poses[f]).collect(),
+    )
+    .unwrap();
+    let street_ate = ate(&truth, &second);
+    let street_alone = ate(&truth, &since(&street_alone.trajectory));
+    eprintln!("street: ATE {street_ate:.4} m, alone {street_alone:.4} m");
+    assert_within_bound("the street after the cut", street_ate, street_alone);
 }
 
 #[test]

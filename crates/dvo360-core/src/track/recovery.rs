@@ -46,8 +46,9 @@ const CONFIDENCE_HISTORY: usize = 8;
 const CONFIDENCE_HISTORY_MIN: usize = 3;
 /// A picture whose signature's best circular correlation with the newest keyframe's is below this is unlike
 /// it. Consecutive pictures of a walk are at 0.9 and more, whatever their heading, and still at about 0.4
-/// across a jump of six frames in a small room; noise against a scene is at 0.05–0.2.
-pub const UNLIKE_SIMILARITY: f64 = 0.25;
+/// across a jump of six frames in a small room; a textured card held over the lens is at about 0.26 against
+/// the room it hides, noise against a scene at 0.05–0.2.
+pub const UNLIKE_SIMILARITY: f64 = 0.3;
 /// A prediction is re-aligned only when its heading is at least this many feature columns from the
 /// alignment's peak (at 128 columns, about 11°).
 pub const REALIGN_COLUMNS: f64 = 4.0;
@@ -228,6 +229,11 @@ impl Headings {
     /// Forgets the keyframes' signatures (a new segment starts), keeping the frames'.
     pub(super) fn clear_kept(&mut self) {
         self.kept.clear();
+    }
+
+    /// Forgets the keyframes' signatures but keyframe `frame`'s (a map begins again at that keyframe).
+    pub(super) fn keep_only(&mut self, frame: usize) {
+        self.kept.retain(|(f, _)| *f == frame);
     }
 
     /// The peak of the normalised circular correlation between the signatures of keyframes `earlier` and

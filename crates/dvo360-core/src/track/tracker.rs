@@ -311,7 +311,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// The pipeline for a frame that can be tracked.
     fn track(&mut self, image: FrameRgb<'_>, timestamp: f64) -> Result<FrameOutcome> {
         // The candidate keyframe.
-        let n = self.keyframes.len();
+        let mut n = self.keyframes.len();
 
         let t = Instant::now();
         self.encode(&image)?;
@@ -351,11 +351,15 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.keyframes.init_depths(n, self.initialized, &mut self.rng);
         self.stats.timings.bookkeeping += t.elapsed();
 
-        if n > 0 && !self.initialized && self.too_little_motion(n)? {
-            if recovery && self.unlike_the_first_keyframes(n, frame) {
+        if n > 0 && !self.initialized && recovery && self.unlike_the_first_keyframes(n, frame) {
+            if !self.reseed_at_newest(image, frame)? {
                 self.reseed(image, frame)?;
                 return Ok(FrameOutcome::Keyframe);
             }
+            // The candidate goes on as the second keyframe of the map begun again.
+            n = 1;
+        }
+        if n > 0 && !self.initialized && self.too_little_motion(n)? {
             // Chain to the previous frame; the slot is overwritten by the next frame.
             self.poses.reject(frame);
             self.stats.frames_rejected += 1;
@@ -437,20 +441,23 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     }
 
     /// Whether frame `frame`, the candidate after the `n` keyframes of a segment's map not yet initialised,
-    /// shows a coherent scene unlike the newest of them: a map that a failed recovery began on a picture
-    /// nothing else matches (the last frames of a scene the camera left) would never see motion. Only once
-    /// per segment after the first: a first map, or one that began again already, waits for motion as the
-    /// reference does.
+    /// shows a coherent scene (like the frame before it) unlike the first of them whose signature is kept: a map
+    /// that a failed recovery began on a picture nothing else matches (the last frames of a scene the camera
+    /// left, a card held over the lens) would never see motion, or would mix two scenes in one
+    /// initialisation. Asked before the motion probe, which lets a changed picture through as motion. Only
+    /// once per segment after the first: a first map, or one that began again already, waits for motion as
+    /// the reference does.
     fn unlike_the_first_keyframes(&self, n: usize, frame: usize) -> bool {
-        if self.segments.len() < 2 || self.reseeded {
+        if self.segments.len() < 2 || self.reseeded || !self.headings.coherent() {
             return false;
         }
-        let newest = self.keyframes.frames()[n - 1];
-        let similarity = self
-            .headings
-            .kept(newest)
+        let frames = &self.keyframes.frames()[..n];
+        let similarity = frames
+            .iter()
+            .find_map(|&f| self.headings.kept(f))
             .and_then(|s| s.similarity(self.headings.candidate()));
-        self.headings.coherent() && similarity.is_some_and(|s| s < UNLIKE_SIMILARITY) && frame > newest
+        similarity.is_some_and(|s| s < UNLIKE_SIMILARITY)
+            && frames.last().is_some_and(|&newest| frame > newest)
     }
 
     /// Begins the map not yet initialised again at frame `frame` (§7.12): its keyframes so far are dropped
@@ -467,6 +474,48 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.open_first_keyframe(image, frame)?;
         self.stats.timings.bookkeeping += t.elapsed();
         Ok(())
+    }
+
+    /// Begins the map not yet initialised again at its newest keyframe (§7.12) when that keyframe is the frame
+    /// just before `frame` and already shows the new scene (unlike the map's first keyframe, like the
+    /// candidate): the keyframes before it are dropped and posed like skipped frames, it becomes keyframe 0,
+    /// and the candidate is opened again as keyframe 1. The first frame of the new scene then keeps a pose of
+    /// its own. False, with nothing changed, otherwise.
+    fn reseed_at_newest(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<bool> {
+        let n = self.keyframes.len();
+        let frames = self.keyframes.frames();
+        let (first, newest) = (frames[0], frames[n - 1]);
+        let unlike = self
+            .headings
+            .similarity(first, newest)
+            .is_some_and(|s| s < UNLIKE_SIMILARITY);
+        if n < 2 || newest + 1 != frame || !unlike {
+            return Ok(false);
+        }
+        let t = Instant::now();
+        for &f in &frames[..n - 1] {
+            self.poses.skip(f);
+        }
+        self.stats.keyframes_accepted -= n - 1;
+        self.stats.maps_reseeded += 1;
+        self.reseeded = true;
+        let mut keyframes = Keyframes::new(self.config.patches_per_frame);
+        let (patches, colours) = self.keyframes.keyframe_patches(n - 1);
+        keyframes.push_keyframe(newest, self.origin, patches, colours);
+        let features = self.features.tail(n - 1, 1, 0);
+        // The map emptied but for that keyframe.
+        self.keyframes = keyframes;
+        self.features.copy_from(0, &features, 0);
+        self.graph = PatchGraph::new(self.dims.hidden);
+        self.optimizer.forget();
+        self.headings.keep_only(newest);
+        self.connect(1);
+        // The candidate again, after the one keyframe.
+        self.patchify(image, 1)?;
+        self.keyframes.open_candidate(frame, self.origin);
+        self.keyframes.init_depths(1, false, &mut self.rng);
+        self.stats.timings.bookkeeping += t.elapsed();
+        Ok(true)
     }
 
     /// Empties the map: no keyframes, edges, rollback copy or keyframe signatures.
