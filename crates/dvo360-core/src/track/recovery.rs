@@ -11,9 +11,10 @@
 //!   correlation radius per frame, or a motion model carried away by a fault, then starts from a heading the
 //!   update operator can refine.
 //! - **Withdrawal.** A new keyframe that registers far worse than the keyframes before it (a mean update
-//!   confidence under [`WITHDRAW_CONFIDENCE_RATIO`] times their median, or too few valid reprojections), whose
-//!   picture is unlike the newest keyframe's (a signature similarity under [`UNLIKE_SIMILARITY`]: noise, a
-//!   flash, a hand over the lens), while the map before it registered well, is taken out again before it can
+//!   confidence under [`WITHDRAW_CONFIDENCE_RATIO`] times their median, or too few valid reprojections), that
+//!   matches nothing the map holds (under [`MATCH_NOTHING_RATIO`] times the median) or whose picture is unlike
+//!   the newest keyframe's (a signature similarity under [`UNLIKE_SIMILARITY`]: noise, a flash, a hand over the
+//!   lens), while the map before it registered well, is taken out again before it can
 //!   pull the map ([`Withdrawals`]; not after frames skipped as unusable, when the map is stale anyway): the poses and patches from before its updates
 //!   are restored, its edges dropped, and its pose interpolated like a skipped frame's. The next frame is
 //!   predicted from the last good keyframes across the gap. After [`WITHDRAW_LIMIT`] frames in a row are
@@ -39,6 +40,10 @@ pub const COHERENT_SIMILARITY: f64 = 0.5;
 /// half), to about 0.4 on the first frame after a jump of a few frames, and at once to a quarter or less on
 /// frames that match nothing.
 pub const WITHDRAW_CONFIDENCE_RATIO: f64 = 0.3;
+/// A new keyframe whose mean update confidence is below this share of the median matches nothing the map
+/// holds, and is withdrawn whatever its picture looks like to the signature: a textured card held over the lens
+/// falls to 0.15–0.17 of the median at once, while its signature can resemble the room it hides.
+pub const MATCH_NOTHING_RATIO: f64 = 0.2;
 /// Kept keyframes whose confidences the median is taken over.
 const CONFIDENCE_HISTORY: usize = 8;
 /// The confidence test applies once this many keyframes' confidences are known (initialisation gives those
@@ -317,12 +322,15 @@ impl Withdrawals {
     /// Whether `registration` is far worse than the last kept keyframes': too few valid reprojections, or a
     /// confidence under [`WITHDRAW_CONFIDENCE_RATIO`] times their median.
     fn poor(&self, registration: &Registration) -> bool {
-        if registration.valid < VALID_REPROJECTION_MIN {
-            return true;
-        }
+        registration.valid < VALID_REPROJECTION_MIN || self.below(registration, WITHDRAW_CONFIDENCE_RATIO)
+    }
+
+    /// Whether `registration`'s confidence is under `ratio` times the last kept keyframes' median, once that
+    /// is known.
+    fn below(&self, registration: &Registration, ratio: f64) -> bool {
         match self.median() {
             Some(median) if self.confidences.len() >= CONFIDENCE_HISTORY_MIN => {
-                registration.confidence < WITHDRAW_CONFIDENCE_RATIO * median
+                registration.confidence < ratio * median
             }
             _ => false,
         }
@@ -330,7 +338,7 @@ impl Withdrawals {
 
     /// What becomes of a new keyframe with `registration`, whose picture is `unlike()` the newest keyframe's or
     /// not; records a keep or a withdrawal. `unlike` is asked only of a poorly registered keyframe before the
-    /// limit. After
+    /// limit that does not match nothing ([`MATCH_NOTHING_RATIO`]). After
     /// [`Verdict::Exhausted`] nothing is recorded: the caller says what it did ([`Withdrawals::kept`],
     /// [`Withdrawals::withdrawn`]).
     pub(super) fn judge(&mut self, registration: &Registration, unlike: impl FnOnce() -> bool) -> Verdict {
@@ -338,7 +346,7 @@ impl Withdrawals {
             if self.run >= WITHDRAW_LIMIT {
                 return Verdict::Exhausted;
             }
-            if unlike() {
+            if self.below(registration, MATCH_NOTHING_RATIO) || unlike() {
                 self.run += 1;
                 return Verdict::Withdraw;
             }
@@ -526,8 +534,11 @@ mod tests {
         assert_eq!(w.judge(&good, unlike), Keep);
         assert_eq!(w.judge(&registration(0.01, 1.0), unlike), Withdraw);
         assert_eq!(w.judge(&good, unlike), Keep);
-        // A poorly registered picture like the newest keyframe's is kept.
-        assert_eq!(w.judge(&registration(0.01, 1.0), || false), Keep);
+        // A poorly registered picture like the newest keyframe's is kept, unless it matches nothing.
+        assert_eq!(w.judge(&registration(0.05, 1.0), || false), Keep);
+        assert_eq!(w.judge(&good, unlike), Keep);
+        assert_eq!(w.judge(&registration(0.035, 1.0), || false), Withdraw);
+        assert_eq!(w.judge(&good, unlike), Keep);
         // The similarity is asked only of a poor registration.
         assert_eq!(w.judge(&good, || unreachable!()), Keep);
     }
