@@ -313,9 +313,9 @@ fn a_card_over_the_lens_ends_the_map_and_the_walk_after_it_is_a_segment_of_its_o
     let restart = segments[1]["first_frame"].as_u64().unwrap() as usize;
     assert_eq!(restart, 24 + dvo360_core::track::WITHDRAW_LIMIT, "{segments:?}");
     let rows = rows(&tracked.csv);
-    for f in 24..restart {
-        assert_eq!(rows[f][2], if f < 28 { "degraded" } else { "lost" }, "frame {f}");
-        assert_eq!(rows[f][4], "low_confidence", "frame {f}");
+    for (f, row) in rows.iter().enumerate().take(restart).skip(24) {
+        assert_eq!(row[2], if f < 28 { "degraded" } else { "lost" }, "frame {f}");
+        assert_eq!(row[4], "low_confidence", "frame {f}");
     }
     let stderr = String::from_utf8_lossy(&tracked.output.stderr);
     assert!(
