@@ -136,8 +136,8 @@ pub struct SpanStats {
     pub start_s: f64,
     /// Timestamp of its last frame, seconds.
     pub end_s: f64,
-    /// What caused it (`black`, `saturated`, `textureless`, `low_confidence`, `reprojection`,
-    /// `bundle_adjustment`), if a frame of it had a cause.
+    /// What caused it (`black`, `saturated`, `textureless`, `frozen`, `low_confidence`, `reprojection`,
+    /// `bundle_adjustment`, `fast_turn`), if a frame of it had a cause.
     pub cause: Option<Cause>,
 }
 

@@ -256,15 +256,22 @@ fn a_trailing_run_of_black_frames_is_extrapolated_and_reported_as_open() {
 }
 
 #[test]
-fn a_jump_and_a_frozen_picture_leave_the_rest_of_the_walk_as_it_was() {
-    // Six frames left out (the folder's frames are timed by --fps, so the tracker sees one large step), and
-    // the picture frozen for six frames while the camera walks on.
-    for (label, fault) in [("drop", "drop:30:6"), ("frozen", "frozen:30:6")] {
-        let (tracked, frames, ate, clean_ate) = faulted_run(label, fault);
-        assert!(!frames.is_empty(), "{fault}");
-        assert_eq!(tracked.stats["frames"], tracked.trajectory.len());
-        assert_within_bound(fault, ate, clean_ate);
-    }
+fn a_jump_leaves_the_rest_of_the_walk_as_it_was() {
+    // Six frames left out (the folder's frames are timed by --fps, so the tracker sees one large step).
+    let (tracked, frames, ate, clean_ate) = faulted_run("drop", "drop:30:6");
+    assert!(!frames.is_empty());
+    assert_eq!(tracked.stats["frames"], tracked.trajectory.len());
+    assert_within_bound("drop", ate, clean_ate);
+}
+
+#[test]
+fn a_frozen_picture_is_skipped_reported_and_leaves_the_rest_of_the_walk_as_it_was() {
+    // The picture frozen for six frames (each a repeat of frame 29) while the camera walks on: skipped like
+    // a black frame and posed between the frames around the stall.
+    let (tracked, frames, ate, clean_ate) = faulted_run("frozen", "frozen:30:6");
+    assert_eq!(frames, (30..36).collect::<Vec<_>>());
+    assert_lost_over(&tracked, &frames, "frozen");
+    assert_within_bound("frozen", ate, clean_ate);
 }
 
 #[test]
@@ -349,6 +356,24 @@ fn a_fast_spin_is_followed_by_turning_the_prediction_to_the_measured_heading() {
     assert_eq!(frames, [30, 31, 32]);
     let realigned = tracked.stats["headings_realigned"].as_u64().unwrap();
     assert!((3..=6).contains(&realigned), "{realigned} predictions turned");
+    // The turned frames are reported as a degraded span, from the spin's first frame, never as lost.
+    let spans = tracked.stats["health"]["spans"].as_array().unwrap();
+    assert_eq!(spans.len(), 1, "{spans:?}");
+    assert_eq!(
+        (&spans[0]["state"], &spans[0]["first_frame"], &spans[0]["cause"]),
+        (&"degraded".into(), &30.into(), &"fast_turn".into()),
+        "{spans:?}"
+    );
+    let rows = rows(&tracked.csv);
+    for &f in &frames {
+        assert_eq!(rows[f][2], "degraded", "frame {f}");
+        assert_eq!(rows[f][4], "fast_turn", "frame {f}");
+    }
+    let stderr = String::from_utf8_lossy(&tracked.output.stderr);
+    assert!(
+        stderr.contains("frame 30 (t = ") && stderr.contains("tracking degraded (fast turn"),
+        "{stderr}"
+    );
     assert_eq!(tracked.stats["frames_withdrawn"], 0);
     assert!(
         ate <= 2.5 * clean_ate + 0.002,
@@ -361,6 +386,28 @@ fn a_fast_spin_is_followed_by_turning_the_prediction_to_the_measured_heading() {
         &["--set", "recovery=off"],
     );
     assert_eq!(off.stats["headings_realigned"], 0);
+    let truth = read(&spin.join("groundtruth.tum"));
+    let off_ate = ate_outside(&truth, &off.trajectory, &frames);
+    assert!(off_ate > 10.0 * ate, "recovery off: {off_ate} m, on: {ate} m");
+}
+
+#[test]
+fn a_spin_among_the_first_keyframes_is_turned_out_before_the_initial_optimisation() {
+    // The walk initialises at frame 15; a spin at frame 6 would enter the initial optimisation with its
+    // frames a whole turn from their truth (recovery off: 0.13 m). Turned to the measured heading, the frames
+    // that only turned show the probe no motion, initialisation waits for translation, and the walk stays
+    // within the bound (0.0066 against 0.0054 m clean).
+    let (tracked, frames, ate, clean_ate) = faulted_run("spin-early", "spin:6:3");
+    assert_eq!(frames, [6, 7, 8]);
+    let realigned = tracked.stats["headings_realigned"].as_u64().unwrap();
+    assert!(realigned >= 3, "{realigned} predictions turned");
+    assert_within_bound("spin before initialisation", ate, clean_ate);
+    let spin = common::scratch_path("robust", "spin-early");
+    let off = track(
+        &spin.join("frames"),
+        &scratch("spin-early-off"),
+        &["--set", "recovery=off"],
+    );
     let truth = read(&spin.join("groundtruth.tum"));
     let off_ate = ate_outside(&truth, &off.trajectory, &frames);
     assert!(off_ate > 10.0 * ate, "recovery off: {off_ate} m, on: {ate} m");

@@ -196,6 +196,7 @@ impl Injector {
                 FaultKind::Cover => cover(
                     &mut frame,
                     self.seed ^ (fault.start as u64).wrapping_mul(0x85eb_ca6b),
+                    self.seed ^ (index as u64).wrapping_mul(0xc2b2_ae35),
                 ),
                 FaultKind::Spin => {}
             }
@@ -213,8 +214,9 @@ impl Injector {
 }
 
 /// Paints `frame` with a card of coloured blocks, each an eighth of the image height across, the same for
-/// every frame of one `seed`.
-fn cover(frame: &mut Frame, seed: u64) {
+/// every frame of one `seed`, under the sensor noise of a real camera (±`COVER_NOISE` levels, drawn from
+/// `noise_seed`): a card held over the lens is one picture, but never the same frame twice.
+fn cover(frame: &mut Frame, seed: u64, noise_seed: u64) {
     let (w, h) = (frame.width, frame.height);
     let block = (h / 8).max(1);
     let (columns, rows) = (w.div_ceil(block), h.div_ceil(block));
@@ -223,12 +225,20 @@ fn cover(frame: &mut Frame, seed: u64) {
     if frame.rgb.len() != 3 * w * h {
         return;
     }
+    let mut noise = StdRng::seed_from_u64(noise_seed);
     for (y, row) in frame.rgb.chunks_exact_mut(3 * w).enumerate() {
         for (x, pixel) in row.chunks_exact_mut(3).enumerate() {
-            pixel.copy_from_slice(&colours[(y / block) * columns + x / block]);
+            let colour = colours[(y / block) * columns + x / block];
+            for (v, c) in pixel.iter_mut().zip(colour) {
+                let n: i16 = noise.random_range(-COVER_NOISE..=COVER_NOISE);
+                *v = (i16::from(c) + n).clamp(0, 255) as u8;
+            }
         }
     }
 }
+
+/// Amplitude of the sensor noise on a cover, 8-bit levels.
+const COVER_NOISE: i16 = 2;
 
 /// Turns `frame` by `angle` radians about the camera's vertical axis: its columns shift by the nearest whole
 /// number of pixels, and its pose by the angle those columns span exactly.
@@ -353,12 +363,20 @@ mod tests {
             assert_ne!(f.rgb, clean[i].rgb);
         }
         assert_eq!(out[7].as_ref(), Some(&clean[7]));
-        // A cover is the same textured card in each of its frames, with the frames' own poses.
+        // A cover is the same textured card in each of its frames, under sensor noise of at most 2 levels
+        // that differs from frame to frame, with the frames' own poses.
         let mut injector_cover = Injector::new(vec![parse("cover:2:2").unwrap()], 9);
         let covered: Vec<Frame> = (0..4)
             .map(|i| injector_cover.apply(i, clean[i].clone()).unwrap())
             .collect();
-        assert_eq!(covered[2].rgb, covered[3].rgb);
+        assert_ne!(covered[2].rgb, covered[3].rgb);
+        let most = covered[2]
+            .rgb
+            .iter()
+            .zip(&covered[3].rgb)
+            .map(|(a, b)| a.abs_diff(*b))
+            .max();
+        assert!(most.is_some_and(|d| d <= 2 * COVER_NOISE as u8), "{most:?}");
         assert_ne!(covered[2].rgb, clean[2].rgb);
         assert_eq!(covered[3].world_from_cam, clean[3].world_from_cam);
         assert_eq!((&covered[1], &covered[0]), (&clean[1], &clean[0]));

@@ -100,6 +100,23 @@ impl Se3 {
         Self::exp(xi) * *self
     }
 
+    /// The camera pose a fraction `s` of the way from `self` to `other`, both `cam_from_world`: the camera
+    /// centre on the straight line between the two centres, the orientation along the shortest arc between the
+    /// two rotations. Unlike the geodesic `exp(s · log(other · self⁻¹)) · self`, whose centre follows a screw
+    /// about the relative rotation's axis, the centre does not swing out when the camera turned far between the
+    /// two (half a turn puts the geodesic's midpoint off the line by half the distance travelled).
+    #[must_use]
+    pub fn interpolate(&self, other: &Self, s: f64) -> Self {
+        let (a, b) = (self.inverse(), other.inverse());
+        let rotation = (b.rotation * a.rotation.inverse()).powf(s) * a.rotation;
+        let centre = a.translation + (b.translation - a.translation) * s;
+        Self {
+            rotation,
+            translation: centre,
+        }
+        .inverse()
+    }
+
     /// The rotation as a matrix.
     #[must_use]
     pub fn rotation_matrix(&self) -> Matrix3<f64> {
@@ -162,6 +179,43 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn interpolation_moves_the_centre_on_the_line_and_turns_on_the_short_arc() {
+        let mut rng = rng(12);
+        for _ in 0..50 {
+            let (a, b) = (random_se3(&mut rng, 3.0, 5.0), random_se3(&mut rng, 3.0, 5.0));
+            assert!(close(&a.interpolate(&b, 0.0), &a, 1e-11));
+            assert!(close(&a.interpolate(&b, 1.0), &b, 1e-10));
+            let (ca, cb) = (a.inverse().translation, b.inverse().translation);
+            for s in [0.25, 0.5, 0.8] {
+                let p = a.interpolate(&b, s);
+                let centre = p.inverse().translation;
+                assert!((centre - (ca * (1.0 - s) + cb * s)).norm() < 1e-11);
+                // The orientation is the fraction s of the relative rotation's angle from a, the rest from b.
+                let (from_a, to_b) = (p.rotation.angle_to(&a.rotation), p.rotation.angle_to(&b.rotation));
+                let whole = a.rotation.angle_to(&b.rotation);
+                assert!((from_a - s * whole).abs() < 1e-9 && (to_b - (1.0 - s) * whole).abs() < 1e-9);
+            }
+        }
+        // Half a turn about the vertical axis while moving 1 m along x: the midpoint is on the line, where the
+        // geodesic puts it half a metre off it.
+        let a = Se3::identity();
+        let b = Se3::new(
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
+            Vector3::zeros(),
+        );
+        let b = Se3::new(b.rotation, -(b.rotation * Vector3::new(1.0, 0.0, 0.0)));
+        let mid = a.interpolate(&b, 0.5).inverse().translation;
+        assert!((mid - Vector3::new(0.5, 0.0, 0.0)).norm() < 1e-12, "{mid:?}");
+        let geodesic = (Se3::exp(&((b * a.inverse()).log() * 0.5)) * a)
+            .inverse()
+            .translation;
+        assert!(
+            (geodesic - Vector3::new(0.5, 0.0, 0.0)).norm() > 0.4,
+            "{geodesic:?}"
+        );
     }
 
     #[test]

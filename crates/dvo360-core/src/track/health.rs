@@ -3,9 +3,10 @@
 //! per frame (`tracking`, `degraded`, `lost`) with hysteresis, so that one poor frame does not flip the state
 //! back and forth.
 //!
-//! The image check runs before the encoder: a frame that is black, saturated or without texture is not made a
-//! keyframe, none of its patches enter the bundle adjustment, and its pose is interpolated between the frames
-//! around it (or extrapolated by the motion model when no frame follows).
+//! The image check runs before the encoder: a frame that is black, saturated, without texture or a repeat of
+//! the previous frame (a frozen picture) is not made a keyframe, none of its patches enter the bundle
+//! adjustment, and its pose is interpolated between the frames around it (or extrapolated by the motion model
+//! when no frame follows).
 
 use serde::Serialize;
 
@@ -104,6 +105,35 @@ impl ImageStats {
     }
 }
 
+/// Whether a frame repeats the one before it: the RGB samples on the feature grid (every
+/// `SAMPLE_STRIDE`-th pixel of every `SAMPLE_STRIDE`-th row) equal the previous frame's. A stalled feed or a
+/// duplicated frame repeats exactly; a camera standing still does not (sensor noise, compression), and no
+/// rendered sequence of the renderer repeats a frame unless a fault says so.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Repeats {
+    previous: Vec<u8>,
+    current: Vec<u8>,
+}
+
+impl Repeats {
+    /// Samples an 8-bit RGB image of `height` × `width` pixels and says whether it repeats the previous one
+    /// sampled (of the same size; the first frame repeats nothing).
+    pub(super) fn check(&mut self, rgb: &[u8], height: usize, width: usize) -> bool {
+        self.current.clear();
+        if rgb.len() >= 3 * height * width {
+            for y in (SAMPLE_STRIDE / 2..height).step_by(SAMPLE_STRIDE) {
+                for x in (SAMPLE_STRIDE / 2..width).step_by(SAMPLE_STRIDE) {
+                    let i = 3 * (y * width + x);
+                    self.current.extend_from_slice(&rgb[i..i + 3]);
+                }
+            }
+        }
+        let repeated = !self.current.is_empty() && self.current == self.previous;
+        std::mem::swap(&mut self.current, &mut self.previous);
+        repeated
+    }
+}
+
 /// The tracking state of a frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -145,6 +175,11 @@ pub enum Cause {
     Reprojection,
     /// The bundle adjustment failed (a system that was not positive definite, or a rolled-back result).
     BundleAdjustment,
+    /// The picture repeats the previous frame's exactly: the feed stalled while the camera went on.
+    Frozen,
+    /// The camera turned faster than the update can follow: the prediction was turned to the heading the
+    /// pictures measure (§7.11). The frame is degraded, but a run of such frames is never counted as lost.
+    FastTurn,
 }
 
 impl Cause {
@@ -158,6 +193,8 @@ impl Cause {
             Self::LowConfidence => "low update confidence",
             Self::Reprojection => "few valid reprojections",
             Self::BundleAdjustment => "bundle adjustment failed",
+            Self::Frozen => "frozen picture (a repeat of the previous frame)",
+            Self::FastTurn => "fast turn (prediction turned to the measured heading)",
         }
     }
 
@@ -171,13 +208,18 @@ impl Cause {
             Self::LowConfidence => "low_confidence",
             Self::Reprojection => "reprojection",
             Self::BundleAdjustment => "bundle_adjustment",
+            Self::Frozen => "frozen",
+            Self::FastTurn => "fast_turn",
         }
     }
 
     /// Whether the frame was unusable from its pixels alone (and so skipped).
     #[must_use]
     pub fn is_unusable(self) -> bool {
-        matches!(self, Self::Black | Self::Saturated | Self::Textureless)
+        matches!(
+            self,
+            Self::Black | Self::Saturated | Self::Textureless | Self::Frozen
+        )
     }
 }
 
@@ -188,7 +230,7 @@ pub enum PoseSource {
     /// Optimised: a keyframe, or a culled keyframe relative to the keyframe before it.
     #[default]
     Tracked,
-    /// On the geodesic between the posed frames around it (probe-rejected or skipped frames).
+    /// Between the posed frames around it (probe-rejected or skipped frames).
     Interpolated,
     /// Extrapolated by the motion model (skipped frames that no posed frame follows), or copied from the first
     /// posed frame (skipped frames before it).
@@ -354,6 +396,14 @@ impl HealthMonitor {
                 self.poor_run = 0;
                 self.good_run = 0;
                 HealthState::Lost
+            }
+            Some(Cause::FastTurn) => {
+                self.good_run = 0;
+                if previous == HealthState::Lost {
+                    HealthState::Lost
+                } else {
+                    HealthState::Degraded
+                }
             }
             Some(_) => {
                 self.poor_run += 1;
@@ -553,6 +603,44 @@ mod tests {
         );
         assert_eq!(m.frames().len(), 19);
         assert_eq!(m.transition(), None, "frame 18 stays lost");
+    }
+
+    #[test]
+    fn a_repeated_picture_is_frozen_and_a_changed_one_is_not() {
+        let (h, w) = (32, 64);
+        let mut repeats = Repeats::default();
+        let mut picture: Vec<u8> = (0..3 * h * w).map(|i| (i * 7 % 251) as u8).collect();
+        assert!(!repeats.check(&picture, h, w), "the first frame repeats nothing");
+        assert!(repeats.check(&picture, h, w));
+        assert!(repeats.check(&picture, h, w));
+        // One sampled pixel changes: not a repeat; the next frame is compared with the changed one.
+        picture[3 * (2 * w + 2)] ^= 1;
+        assert!(!repeats.check(&picture, h, w));
+        assert!(repeats.check(&picture, h, w));
+        // A short buffer is no frame, and repeats nothing.
+        assert!(!repeats.check(&[0; 5], h, w));
+        assert!(!repeats.check(&[0; 5], h, w));
+        assert!(Cause::Frozen.is_unusable() && !Cause::FastTurn.is_unusable());
+    }
+
+    #[test]
+    fn fast_turns_are_degraded_but_never_lost() {
+        let mut m = HealthMonitor::default();
+        let image = ImageStats::default();
+        let turn = Some(Cause::FastTurn);
+        let causes = [None, turn, turn, turn, turn, turn, turn, None, None, None];
+        let states: Vec<HealthState> = causes.iter().map(|&c| m.record(image, c, None)).collect();
+        use HealthState::{Degraded as D, Tracking as T};
+        assert_eq!(states, [T, D, D, D, D, D, D, D, D, T]);
+        assert_eq!(m.spans().len(), 1);
+        assert_eq!((m.spans()[0].first, m.spans()[0].last), (1, 8));
+        assert_eq!(m.spans()[0].cause, turn);
+        // Poorly registered frames around a turn still count up to a loss, the turn neither adds nor resets.
+        let poor = Some(Cause::LowConfidence);
+        let causes = [poor, poor, turn, poor, poor, poor];
+        let states: Vec<HealthState> = causes.iter().map(|&c| m.record(image, c, None)).collect();
+        assert_eq!(states.last(), Some(&HealthState::Lost));
+        assert_eq!(m.record(image, turn, None), HealthState::Lost);
     }
 
     #[test]

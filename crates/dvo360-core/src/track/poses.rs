@@ -151,8 +151,9 @@ impl FramePoses {
         (cam_from_world, sources)
     }
 
-    /// Places each run of frames without a pose of their own (probe-rejected with `interpolate`, skipped) on the
-    /// geodesic between the posed frames around it, by timestamp. A run that no posed frame follows keeps the
+    /// Places each run of frames without a pose of their own (probe-rejected with `interpolate`, skipped)
+    /// between the posed frames around it, by timestamp ([`Se3::interpolate`]: the centre on the line, the
+    /// orientation on the short arc). A run that no posed frame follows keeps the
     /// last pose (probe-rejected frames, or the candidate of a failed push) or, from its first skipped frame
     /// on, is extrapolated by the motion model; a run before the first posed frame takes that frame's pose.
     fn place_unposed(
@@ -178,10 +179,9 @@ impl FramePoses {
             match (f.checked_sub(1), follows) {
                 (Some(start), true) => {
                     let (a, b) = (cam_from_world[start], cam_from_world[end]);
-                    let step = (b * a.inverse()).log();
                     let (ta, tb) = (self.timestamps[start], self.timestamps[end]);
                     for (pose, &t) in cam_from_world[f..end].iter_mut().zip(&self.timestamps[f..end]) {
-                        *pose = Se3::exp(&(step * ((t - ta) / (tb - ta)))) * a;
+                        *pose = a.interpolate(&b, (t - ta) / (tb - ta));
                     }
                 }
                 (None, true) => {

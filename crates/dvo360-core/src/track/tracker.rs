@@ -31,7 +31,7 @@ use rand::rngs::StdRng;
 use super::config::{PatchSelection, Recovery, TrackConfig, UnusableFrames};
 use super::feature_buffer::FeatureRing;
 use super::graph::PatchGraph;
-use super::health::{Cause, HealthMonitor, HealthReport, ImageStats, Registration, Transition};
+use super::health::{Cause, HealthMonitor, HealthReport, ImageStats, Registration, Repeats, Transition};
 use super::keyframes::{ColouredPoint, Keyframes};
 use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
@@ -141,6 +141,10 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     unusable_since_keyframe: bool,
     /// Whether a bundle adjustment of the frame being pushed failed or was rolled back.
     ba_failed: bool,
+    /// Whether the prediction of the frame being pushed was turned to the measured heading.
+    turned: bool,
+    /// Whether a frame repeats the one before it.
+    repeats: Repeats,
     /// Heading signatures for re-aligning predictions.
     headings: Headings,
     /// The withdrawal rule's state.
@@ -209,6 +213,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             ended_points: Vec::new(),
             event: None,
             reseeded: false,
+            turned: false,
+            repeats: Repeats::default(),
             stats: TrackStats::default(),
             config,
         })
@@ -250,7 +256,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.event = None;
         let t = Instant::now();
         let pixels = ImageStats::measure(image.data, image.height, image.width);
-        let unusable = pixels.unusable();
+        let repeated = self.repeats.check(image.data, image.height, image.width);
+        let unusable = pixels.unusable().or_else(|| repeated.then_some(Cause::Frozen));
         self.stats.timings.bookkeeping += t.elapsed();
         if unusable.is_some() && self.config.unusable_frames == UnusableFrames::Skip {
             let frame = self.poses.push(timestamp);
@@ -263,13 +270,16 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             return Ok(FrameOutcome::Skipped);
         }
         self.ba_failed = false;
+        self.turned = false;
         let outcome = self.track(image, timestamp)?;
         let registration = match outcome {
             FrameOutcome::Keyframe if self.initialized => Some(self.registration()),
             FrameOutcome::Withdrawn | FrameOutcome::Restarted => self.withdrawn.take(),
             _ => None,
         };
-        let cause = unusable.or_else(|| registration.and_then(|r| r.poor()));
+        let cause = unusable
+            .or_else(|| registration.and_then(|r| r.poor()))
+            .or_else(|| self.turned.then_some(Cause::FastTurn));
         self.health.record(pixels, cause, registration);
         Ok(outcome)
     }
@@ -342,7 +352,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 self.skipped_since_keyframe + 1,
             )
         };
-        if recovery && self.initialized && n > 0 {
+        // Before initialisation too: a spin among the first keyframes would enter the initial optimisation a
+        // whole turn from its truth (§7.11).
+        if recovery && n > 0 {
             let newest = (self.keyframes.frames()[n - 1], self.keyframes.pose(n - 1));
             if let Some(r) = self
                 .headings
@@ -350,6 +362,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             {
                 predicted = r.pose;
                 self.stats.headings_realigned += 1;
+                self.turned = true;
             }
         }
         self.keyframes.open_candidate(frame, predicted);
