@@ -403,12 +403,18 @@ fn a_sudden_exposure_jump_yields_finite_poses() {
     );
 }
 
-/// Tracks a 12-frame walk whose frames 1..5 repeat frame 0 (no motion, so the probe rejects them), posing the
-/// rejected frames as `mode` says (probe threshold 0.5 feature pixels); returns each frame's outcome and the result.
+/// Tracks a 12-frame walk whose frames 1..5 show frame 0 again under one grey level of sensor noise (a camera
+/// standing still, so the probe rejects them), posing the rejected frames as `mode` says (probe threshold 0.5
+/// feature pixels); returns each frame's outcome and the result.
 fn track_with_still_frames(mode: RejectedFrames) -> (Vec<FrameOutcome>, dvo360_core::track::TrackResult) {
     let mut sequence = render(SceneKind::Room, 2, 12, 256);
     for i in 1..5 {
-        sequence.frames[i] = sequence.frames[0].clone();
+        // A deterministic pattern of -1, 0, +1 that differs from frame to frame.
+        sequence.frames[i] = sequence.frames[0]
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| v.saturating_add_signed(((k * 7 + i * 13) % 3) as i8 - 1))
+            .collect();
     }
     let mut config = TrackConfig::preset("fast").unwrap();
     config.rejected_frames = mode;
@@ -443,11 +449,50 @@ fn still_frames_are_rejected_by_the_probe_and_interpolated() {
     let (a, b) = (cam_from_world[0], cam_from_world[end]);
     let step = (b * a.inverse()).log();
     assert!(step.norm() > 1e-3, "keyframe {end} did not move: {step:?}");
-    // Every rejected frame between them lies on the geodesic, at its share of the time (timestamps are evenly spaced).
+    // Every rejected frame between them is placed at its share of the time (timestamps are evenly spaced).
     for (f, pose) in cam_from_world.iter().enumerate().take(end).skip(1) {
-        let expected = Se3::exp(&(step * (f as f64 / end as f64))) * a;
+        let expected = a.interpolate(&b, f as f64 / end as f64);
         let error = (*pose * expected.inverse()).log().norm();
         assert!(error < 1e-9, "frame {f} of 0..{end}: {error}");
+    }
+}
+
+#[test]
+fn repeated_frames_are_skipped_as_frozen_and_posed_between_the_frames_around_them() {
+    // Frames 21..26 repeat frame 20 exactly, as a stalled feed does while the camera walks on.
+    let mut sequence = render(SceneKind::Room, 11, 40, 256);
+    for i in 21..26 {
+        sequence.frames[i] = sequence.frames[20].clone();
+    }
+    let (outcomes, result) = track_with_outcomes(
+        &sequence,
+        TrackConfig::preset("fast").unwrap(),
+        MatchingNetwork::default(),
+    );
+    assert!(
+        outcomes[21..26].iter().all(|&o| o == FrameOutcome::Skipped),
+        "{outcomes:?}"
+    );
+    assert!(
+        outcomes[..21]
+            .iter()
+            .chain(&outcomes[26..])
+            .all(|&o| o != FrameOutcome::Skipped)
+    );
+    let lost: Vec<_> = result
+        .health
+        .spans
+        .iter()
+        .filter(|s| s.state == HealthState::Lost)
+        .map(|s| (s.first, s.last, s.cause))
+        .collect();
+    assert_eq!(lost, [(21, 25, Some(Cause::Frozen))]);
+    for f in 21..26 {
+        assert_eq!(
+            result.health.frames[f].pose,
+            PoseSource::Interpolated,
+            "frame {f}"
+        );
     }
 }
 
