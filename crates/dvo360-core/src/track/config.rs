@@ -18,6 +18,23 @@ pub enum PatchSelection {
     Random,
 }
 
+/// Where on the frame the patch centres' candidates are drawn (docs/pipeline.md §4.2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PatchDensity {
+    /// The reference: uniformly over the rows and columns of the equirectangular grid, so that per solid
+    /// angle the poles get far more than the horizon (a row near a pole covers a sliver of the sphere).
+    #[default]
+    Grid,
+    /// Uniformly over the sphere between ±[`SPHERE_LATITUDE_DEG`] latitude: the row follows the arcsine of a
+    /// uniform draw, so each solid angle gets its share and the stretched rows near the poles (the sky, the
+    /// ground under the camera, a holder or a vehicle) get none.
+    Sphere,
+}
+
+/// Latitude limit of [`PatchDensity::Sphere`], degrees.
+pub const SPHERE_LATITUDE_DEG: f64 = 75.0;
+
 /// What the correlation does at the ±π seam.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -141,6 +158,8 @@ pub struct TrackConfig {
     pub motion_damping: f64,
     /// Patch centre choice.
     pub patch_selection: PatchSelection,
+    /// Where the patch centres' candidates are drawn.
+    pub patch_density: PatchDensity,
     /// Before initialisation a frame is a keyframe only if the median probe flow reaches this (feature pixels, in
     /// the units of `flow_thresholds`).
     pub motion_probe_threshold: f64,
@@ -190,6 +209,7 @@ impl Default for TrackConfig {
             motion_model: MotionModel::DampedLinear,
             motion_damping: 0.5,
             patch_selection: PatchSelection::FeatureGradient,
+            patch_density: PatchDensity::Grid,
             motion_probe_threshold: 2.0,
             init_keyframes: 8,
             init_iterations: 12,
@@ -358,6 +378,7 @@ mod tests {
     fn fields_round_trip_through_set() {
         let mut c = TrackConfig::preset("fast").unwrap();
         c.patch_selection = PatchSelection::Random;
+        c.patch_density = PatchDensity::Sphere;
         c.residual_mode = ResidualMode::Reference;
         c.feature_buffer = FeatureBuffer::Reference;
         c.rejected_frames = RejectedFrames::Chain;
@@ -372,7 +393,7 @@ mod tests {
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 24);
+        assert_eq!(names.len(), 25);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
@@ -398,7 +419,7 @@ mod tests {
 
     #[test]
     fn every_choice_reads_back_its_own_name_in_any_case() {
-        let choices: [(&str, &[&str], &str); 10] = [
+        let choices: [(&str, &[&str], &str); 11] = [
             (
                 "motion_model",
                 &["damped_linear", "constant"],
@@ -429,6 +450,7 @@ mod tests {
             ("feature_precision", &["f32", "bf16"], "f32 or bf16"),
             ("unusable_frames", &["skip", "track"], "skip or track"),
             ("recovery", &["on", "off"], "on or off"),
+            ("patch_density", &["grid", "sphere"], "grid or sphere"),
         ];
         for (field, names, expected) in choices {
             let mut seen = Vec::new();
@@ -482,7 +504,7 @@ mod tests {
             e,
             "unknown configuration field \"colour\": expected one of patches_per_frame, patch_lifetime, \
              optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
-             motion_damping, patch_selection, motion_probe_threshold, init_keyframes, init_iterations, \
+             motion_damping, patch_selection, patch_density, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
              rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta, unusable_frames, \
              recovery"

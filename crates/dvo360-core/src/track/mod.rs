@@ -42,8 +42,8 @@ mod tracker;
 mod update;
 
 pub use config::{
-    CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, MotionModel, PRESETS, PatchSelection,
-    REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig, UnusableFrames,
+    CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, MotionModel, PRESETS, PatchDensity,
+    PatchSelection, REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig, UnusableFrames,
 };
 pub use health::{
     BLACK_LUMA, Cause, FrameHealth, HealthReport, HealthState, ImageStats, LOST_AFTER, PoseSource,

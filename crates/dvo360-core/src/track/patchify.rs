@@ -3,7 +3,7 @@
 use rand::RngExt;
 use rand::rngs::StdRng;
 
-use super::config::PatchSelection;
+use super::config::{PatchDensity, PatchSelection, SPHERE_LATITUDE_DEG};
 use super::correlation::{PATCH, PATCH_PIXELS};
 use super::features::FeatureMap;
 
@@ -52,11 +52,29 @@ pub fn image_gradient(rgb: &[u8], height: usize, width: usize, row: usize, colum
     sum / 16.0
 }
 
+/// A row of an equirectangular grid of `height` rows drawn by `density`: uniformly among rows `1..h−2`
+/// ([`PatchDensity::Grid`]), or with the density of the sphere's area between ±[`SPHERE_LATITUDE_DEG`]
+/// ([`PatchDensity::Sphere`]: the sine of the latitude uniform; row centres at latitude `π (½ − (r + ½)/h)`),
+/// then kept to rows `1..h−2`.
+fn draw_row(density: PatchDensity, height: usize, rng: &mut StdRng) -> usize {
+    match density {
+        PatchDensity::Grid => rng.random_range(1..height - 1),
+        PatchDensity::Sphere => {
+            let limit = SPHERE_LATITUDE_DEG.to_radians().sin();
+            let latitude = rng.random_range(-limit..=limit).asin();
+            let row = (0.5 - latitude / std::f64::consts::PI) * height as f64 - 0.5;
+            (row.round().max(0.0) as usize).clamp(1, height - 2)
+        }
+    }
+}
+
 /// Chooses `count` patch centres `(column, row)` on an `h × w` feature grid, rows `1..h−2` and columns
-/// `1..w−2`, by `selection`. Gradient selections draw `3 · count` candidates and keep the highest scores
-/// (ties keep the earlier draw); `score` is called only for them.
+/// `1..w−2`, by `selection`, their candidates drawn by `density`. Gradient selections draw `3 · count`
+/// candidates and keep the highest scores (ties keep the earlier draw); `score` is called only for them.
+#[allow(clippy::too_many_arguments)]
 pub fn select_centres(
     selection: PatchSelection,
+    density: PatchDensity,
     count: usize,
     height: usize,
     width: usize,
@@ -65,7 +83,10 @@ pub fn select_centres(
     out: &mut Vec<(usize, usize)>,
 ) {
     out.clear();
-    let draw = |rng: &mut StdRng| (rng.random_range(1..width - 1), rng.random_range(1..height - 1));
+    let draw = |rng: &mut StdRng| {
+        let column = rng.random_range(1..width - 1);
+        (column, draw_row(density, height, rng))
+    };
     match selection {
         PatchSelection::Random => out.extend((0..count).map(|_| draw(rng))),
         PatchSelection::FeatureGradient | PatchSelection::ImageGradient => {
@@ -122,6 +143,7 @@ mod tests {
         let mut out = Vec::new();
         select_centres(
             PatchSelection::FeatureGradient,
+            PatchDensity::Grid,
             20,
             16,
             32,
@@ -140,6 +162,7 @@ mod tests {
         let mut again = Vec::new();
         select_centres(
             PatchSelection::FeatureGradient,
+            PatchDensity::Grid,
             20,
             16,
             32,
@@ -150,6 +173,7 @@ mod tests {
         assert_eq!(out, again);
         select_centres(
             PatchSelection::Random,
+            PatchDensity::Grid,
             7,
             16,
             32,
@@ -158,6 +182,42 @@ mod tests {
             &mut out,
         );
         assert_eq!(out.len(), 7);
+    }
+
+    #[test]
+    fn sphere_density_draws_each_solid_angle_alike_within_its_latitudes() {
+        // 64 rows: row r's centre is at latitude 180° (½ − (r + ½)/64).
+        let (h, w, n) = (64, 128, 20_000);
+        let latitude = |row: usize| 180.0 * (0.5 - (row as f64 + 0.5) / h as f64);
+        let mut out = Vec::new();
+        select_centres(
+            PatchSelection::Random,
+            PatchDensity::Sphere,
+            n,
+            h,
+            w,
+            &mut rng(8),
+            |_, _, _| unreachable!(),
+            &mut out,
+        );
+        // No centre beyond the limit (half a row of rounding).
+        let step = 180.0 / h as f64;
+        assert!(
+            out.iter()
+                .all(|&(_, y)| latitude(y).abs() <= SPHERE_LATITUDE_DEG + 0.5 * step)
+        );
+        // The rows whose centres are within ±30° (21..=42) take the draws between their outer edges, at
+        // ±30.94°: the sphere's share of that band is sin 30.94° / sin 75° = 0.534 (the grid's would be
+        // 22/62 = 0.355), ± 0.015 (four standard deviations of 20 000 draws).
+        let near = out.iter().filter(|&&(_, y)| latitude(y).abs() < 30.0).count() as f64 / n as f64;
+        let first = (0..h).find(|&r| latitude(r) < 30.0).unwrap();
+        let edge = 180.0 * (0.5 - first as f64 / h as f64);
+        let expected = edge.to_radians().sin() / SPHERE_LATITUDE_DEG.to_radians().sin();
+        assert!((near - expected).abs() < 0.015, "{near} against {expected}");
+        // North and south alike, and the columns uniform as before.
+        let north = out.iter().filter(|&&(_, y)| latitude(y) > 0.0).count() as f64 / n as f64;
+        assert!((north - 0.5).abs() < 0.015, "{north}");
+        assert!(out.iter().all(|&(x, _)| (1..w - 1).contains(&x)));
     }
 
     #[test]

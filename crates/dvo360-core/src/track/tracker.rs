@@ -624,6 +624,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let level0 = self.features.fill_pyramid(n, &self.encoded)?;
         select_centres(
             self.config.patch_selection,
+            self.config.patch_density,
             self.config.patches_per_frame,
             h,
             w,
