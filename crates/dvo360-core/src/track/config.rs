@@ -73,7 +73,8 @@ pub enum FeatureBuffer {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RejectedFrames {
-    /// On the geodesic between the accepted frames around them, by timestamp.
+    /// Between the accepted frames around them, by timestamp: the centre on the line between theirs, the
+    /// orientation on the shortest arc.
     #[default]
     Interpolate,
     /// The reference: the pose of the frame before (identity link).

@@ -1,7 +1,8 @@
 //! A pose for every frame (docs/pipeline.md §7.9): keyframes carry their own, a culled keyframe hangs off the keyframe
-//! before it, a frame rejected by the motion probe is chained to the frame before it or placed on the geodesic
-//! between its neighbours ([`RejectedFrames`]); a frame skipped as unusable (§7.10) is placed on the geodesic
-//! between the posed frames around it, or extrapolated by the motion model when none follows.
+//! before it, a frame rejected by the motion probe is chained to the frame before it or placed between its
+//! neighbours ([`RejectedFrames`]); a frame skipped as unusable (§7.10) is placed between the posed frames around
+//! it, or extrapolated by the motion model when none follows. Placing between two poses moves the camera centre
+//! on the line between theirs and turns along the shortest arc ([`crate::lie::Se3::interpolate`]).
 
 use super::config::{MotionModel, RejectedFrames, TrackConfig};
 use super::health::PoseSource;
