@@ -39,12 +39,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// and posed like skipped frames, and the frame becomes keyframe 0 at the segment's first pose.
     pub(super) fn reseed(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<()> {
         let t = Instant::now();
-        for &f in self.keyframes.frames() {
-            self.poses.skip(f);
-        }
-        self.stats.keyframes_accepted -= self.keyframes.len();
-        self.stats.maps_reseeded += 1;
-        self.reseeded = true;
+        self.drop_for_reseed(self.keyframes.len());
         self.clear_map();
         self.open_first_keyframe(image, frame)?;
         self.stats.timings.bookkeeping += t.elapsed();
@@ -68,12 +63,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             return Ok(false);
         }
         let t = Instant::now();
-        for &f in &frames[..n - 1] {
-            self.poses.skip(f);
-        }
-        self.stats.keyframes_accepted -= n - 1;
-        self.stats.maps_reseeded += 1;
-        self.reseeded = true;
+        self.drop_for_reseed(n - 1);
         let mut keyframes = Keyframes::new(self.config.patches_per_frame);
         let (patches, colours) = self.keyframes.keyframe_patches(n - 1);
         keyframes.push_keyframe(newest, self.origin, patches, colours);
@@ -91,6 +81,17 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.keyframes.init_depths(1, false, &mut self.rng);
         self.stats.timings.bookkeeping += t.elapsed();
         Ok(true)
+    }
+
+    /// The first `count` keyframes of the map not yet initialised are dropped as it begins again: their frames
+    /// are posed like skipped ones and no longer count as accepted keyframes.
+    fn drop_for_reseed(&mut self, count: usize) {
+        for &f in &self.keyframes.frames()[..count] {
+            self.poses.skip(f);
+        }
+        self.stats.keyframes_accepted -= count;
+        self.stats.maps_reseeded += 1;
+        self.reseeded = true;
     }
 
     /// Empties the map: no keyframes, edges, rollback copy or keyframe signatures.
