@@ -171,6 +171,36 @@ pub enum Error {
         /// The parser's message.
         message: String,
     },
+    /// A pose-graph vertex index that does not exist.
+    #[error("pose-graph vertex {index} is out of range (there are {len})")]
+    VertexOutOfRange {
+        /// The offending index.
+        index: usize,
+        /// Number of vertices.
+        len: usize,
+    },
+    /// A pose graph without a fixed vertex: Sim(3) pose-graph costs are invariant to a similarity of the
+    /// whole graph, so at least one vertex must be held to remove that gauge freedom.
+    #[error(
+        "pose graph with {vertices} vertices has no fixed vertex: \
+         fix at least one to remove the Sim(3) gauge freedom"
+    )]
+    NoFixedVertex {
+        /// Number of vertices.
+        vertices: usize,
+    },
+    /// A pose-graph vertex or edge with a value it cannot take.
+    #[error("pose-graph {what} {index}: {value}: expected {expected}")]
+    InvalidPoseGraphInput {
+        /// Which input: `vertex scale`, `edge information`, `edge kernel width`, `edge to` ...
+        what: &'static str,
+        /// Position of the vertex or edge.
+        index: usize,
+        /// The value given.
+        value: String,
+        /// What is accepted.
+        expected: &'static str,
+    },
     /// A pluggable backend (the networks, the GPU assembly) failed; its own error is the source.
     #[error("{backend} backend failed")]
     Backend {

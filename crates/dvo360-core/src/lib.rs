@@ -30,6 +30,8 @@ mod error;
 pub mod eval;
 pub mod lie;
 pub mod net;
+/// Sim(3) pose-graph optimisation of keyframe poses with loop closures (Levenberg–Marquardt, profile Cholesky).
+pub mod pose_graph;
 pub mod synthetic;
 pub mod track;
 pub mod trajectory;

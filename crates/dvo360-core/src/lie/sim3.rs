@@ -148,6 +148,22 @@ impl Sim3 {
         adj[(6, 6)] = 1.0;
         adj
     }
+
+    /// The adjoint of the Lie algebra for `(τ, ω, σ)` tangents, `ad(ξ) η = [ξ, η]`:
+    /// `[[σI + [ω]×, [τ]×, −τ], [0, [ω]×, 0], [0, 0, 0]]`, the derivative of [`Sim3::adjoint`] at the
+    /// identity, so that `Adj(exp(ξ)) = exp(ad(ξ))`.
+    #[must_use]
+    pub fn ad(xi: &Sim3Tangent) -> SMatrix<f64, 7, 7> {
+        let tau = xi.fixed_rows::<3>(0).into_owned();
+        let omega_hat = hat(&xi.fixed_rows::<3>(3).into_owned());
+        let mut ad = SMatrix::<f64, 7, 7>::zeros();
+        ad.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(omega_hat + Matrix3::identity() * xi[6]));
+        ad.fixed_view_mut::<3, 3>(0, 3).copy_from(&hat(&tau));
+        ad.fixed_view_mut::<3, 1>(0, 6).copy_from(&(-tau));
+        ad.fixed_view_mut::<3, 3>(3, 3).copy_from(&omega_hat);
+        ad
+    }
 }
 
 impl Mul for Sim3 {
@@ -236,6 +252,19 @@ mod tests {
             let lhs = s * Sim3::exp(&xi) * s.inverse();
             let rhs = Sim3::exp(&(s.adjoint() * xi));
             assert!((lhs.matrix() - rhs.matrix()).norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn ad_is_the_bracket_and_exponentiates_to_the_adjoint() {
+        let mut rng = rng(25);
+        for _ in 0..30 {
+            let x = random_tangent(&mut rng, 1.0);
+            let y = random_tangent(&mut rng, 1.0);
+            let bracket = generator(&x) * generator(&y) - generator(&y) * generator(&x);
+            assert!((generator(&(Sim3::ad(&x) * y)) - bracket).norm() < 1e-12);
+            let adj = Sim3::exp(&x).adjoint();
+            assert!((Sim3::ad(&x).exp() - adj).norm() < 1e-10 * (1.0 + adj.norm()));
         }
     }
 
