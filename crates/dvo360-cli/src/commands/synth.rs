@@ -31,7 +31,7 @@ pub struct SynthArgs {
     /// outdoor) or random (a random procedural world).
     #[arg(long, default_value = "room")]
     scene: String,
-    /// Motion: easy, hard, handheld, helmet, drone, car, spin, stopgo, or a TUM file of world_from_cam
+    /// Motion: easy, hard, handheld, helmet, drone, car, spin, stopgo, loop, or a TUM file of world_from_cam
     /// poses in the scene's frame (y down, ground at y = 0), interpolated at the frame times from its first
     /// timestamp on.
     #[arg(long, default_value = "easy")]

@@ -40,11 +40,15 @@ pub enum MotionKind {
     Spin,
     /// Stops and starts: standing still at the start and for 0.5–2.5 s between walks of 2–6 s.
     StopGo,
+    /// A steady walk around the scene's loop (about 1 m/s, no stops) while the camera turns slowly about the
+    /// vertical, 90–270° per lap: every place is passed again once a lap, at another heading. The motion of
+    /// the loop-closure sequences.
+    Loop,
 }
 
 impl MotionKind {
     /// Every motion, in the order of [`MotionKind::NAMES`].
-    pub const ALL: [Self; 8] = [
+    pub const ALL: [Self; 9] = [
         Self::Easy,
         Self::Hard,
         Self::Handheld,
@@ -53,9 +57,10 @@ impl MotionKind {
         Self::Car,
         Self::Spin,
         Self::StopGo,
+        Self::Loop,
     ];
     /// The accepted names.
-    pub const NAMES: &'static str = "easy, hard, handheld, helmet, drone, car, spin, stopgo";
+    pub const NAMES: &'static str = "easy, hard, handheld, helmet, drone, car, spin, stopgo, loop";
 
     /// The motion's name.
     #[must_use]
@@ -69,6 +74,7 @@ impl MotionKind {
             Self::Car => "car",
             Self::Spin => "spin",
             Self::StopGo => "stopgo",
+            Self::Loop => "loop",
         }
     }
 }
@@ -269,6 +275,8 @@ pub struct ProceduralMotion {
     pub(super) gate: Option<Gate>,
     spins: Spins,
     follow_heading: bool,
+    /// A steady turn about the vertical, rad/s (the loop motion's).
+    yaw_rate: f64,
 }
 
 impl ProceduralMotion {
@@ -284,6 +292,7 @@ impl ProceduralMotion {
         let step = (10.0, 12.5);
         let mut height = scene.camera_height();
         let (mut pitch0, mut gate, mut spins, mut follow_heading) = (0.0, None, Spins::default(), false);
+        let mut yaw_rate = 0.0;
         let (speed, speed_waves, lateral, vertical, yaw, pitch, roll): (f64, _, _, _, _, _, _) = match kind {
             MotionKind::Easy => (
                 r.random_range(1.0..1.3),
@@ -389,6 +398,21 @@ impl ProceduralMotion {
                     waves(r, &[(0.03, (0.5, 1.5)), (0.005, step)]),
                 )
             }
+            MotionKind::Loop => {
+                let speed = r.random_range(0.9..1.2f64).min(scene.max_speed());
+                let per_lap =
+                    r.random_range(0.5 * PI..1.5 * PI) * if r.random_bool(0.5) { 1.0 } else { -1.0 };
+                yaw_rate = per_lap * speed / walk.length();
+                (
+                    speed,
+                    waves(r, &[(0.05, (0.3, 0.8))]),
+                    waves(r, &[(0.08, (0.2, 0.6))]),
+                    waves(r, &[(0.02, step), (0.01, (0.3, 0.7))]),
+                    waves(r, &[(0.15, (0.15, 0.35))]),
+                    waves(r, &[(0.03, (0.5, 1.5)), (0.005, step)]),
+                    waves(r, &[(0.03, (0.5, 1.5)), (0.005, step)]),
+                )
+            }
         };
         Self {
             kind,
@@ -407,6 +431,7 @@ impl ProceduralMotion {
             gate,
             spins,
             follow_heading,
+            yaw_rate,
         }
     }
 
@@ -460,7 +485,7 @@ impl Motion for ProceduralMotion {
         } else {
             0.0
         };
-        let yaw = self.yaw0 + heading + sum(&self.yaw, time) + self.spins.at(time);
+        let yaw = self.yaw0 + heading + self.yaw_rate * progress + sum(&self.yaw, time) + self.spins.at(time);
         let rotation = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw)
             * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), self.pitch0 + sum(&self.pitch, time))
             * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), sum(&self.roll, time));

@@ -176,3 +176,37 @@ fn drones_fly_between_the_camera_height_and_the_headroom() {
         );
     }
 }
+
+#[test]
+fn a_loop_comes_back_to_its_start_at_another_heading() {
+    for (kind, seed) in [(SceneKind::Room, 1), (SceneKind::Hall, 2), (SceneKind::Street, 3)] {
+        let scene = Scene::new(kind, seed);
+        let m = ProceduralMotion::new(&scene, MotionKind::Loop, seed);
+        let start = m.world_from_cam(0.0);
+        // The steady pace with its small wave averages out over a lap: search the closest pass near one lap's
+        // time.
+        let fps = 30.0;
+        let s = steps(&m, fps, 60);
+        let pace = s.iter().map(|p| p.1).sum::<f64>() / s.len() as f64 * fps;
+        let lap = scene.walk().length() / pace;
+        let (mut best, mut at) = (f64::INFINITY, 0.0);
+        for i in 0..=600 {
+            let t = lap * (0.8 + 0.4 * f64::from(i) / 600.0);
+            let d = (m.world_from_cam(t).translation - start.translation).norm();
+            if d < best {
+                (best, at) = (d, t);
+            }
+        }
+        assert!(best < 0.35, "{kind}: closest return {best} m");
+        let turn = (start.rotation.inverse() * m.world_from_cam(at).rotation)
+            .angle()
+            .to_degrees();
+        assert!(
+            (45.0..=180.0).contains(&turn),
+            "{kind}: heading at the return differs by {turn}°"
+        );
+        // Steady, never a stop, and no quick turn.
+        let s = steps(&m, fps, 600);
+        assert!(s.iter().all(|p| p.1 > 0.01 && p.0.to_degrees() < 3.0));
+    }
+}
