@@ -106,7 +106,7 @@ def test_track_agrees_with_dvo360_track(result: dvo360_rs.TrackResult, cli_traje
     stats = result.stats
     assert stats["frames"] == FRAMES and stats["ba"] == "cpu" and stats["initialized"]
     assert stats["config"]["patches_per_frame"] == "48" and stats["model"].endswith("das128")
-    modules = {"read", "encoder", "patchify", "correlation", "update", "ba", "bookkeeping"}
+    modules = {"read", "encoder", "patchify", "correlation", "update", "ba", "bookkeeping", "loops"}
     assert set(stats["timing_ms"]) == modules and set(stats["timing_ms_per_frame"]) == modules
     # One schema: the keys of `dvo360 track --stats`, at every level.
     cli_stats = json.loads((cli_trajectory.parent / "cli-stats.json").read_text())

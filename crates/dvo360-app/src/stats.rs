@@ -64,6 +64,9 @@ pub struct RunStats {
     pub maps_reseeded: usize,
     /// Frames per tracking state and pose source, and the spans of degraded and lost frames.
     pub health: Health,
+    /// Loop closure (`loops = on`): candidates verified, loops closed, the memory, and every candidate with
+    /// its score and what became of it.
+    pub loops: LoopStats,
     /// Whether the initial optimisation ran.
     pub initialized: bool,
     /// Edges alive at the end.
@@ -93,6 +96,24 @@ pub struct RunStats {
     pub evaluation: Option<Evaluation>,
     /// Why the evaluation failed, if it did.
     pub evaluation_error: Option<String>,
+}
+
+/// The loop closure of a run.
+#[derive(Clone, Debug, Serialize)]
+pub struct LoopStats {
+    /// Candidates registered against the remembered keyframes of the place they resemble.
+    pub attempts: usize,
+    /// Loops closed.
+    pub closed: usize,
+    /// Keyframes remembered at the end.
+    pub remembered_keyframes: usize,
+    /// Bytes they hold.
+    pub memory_bytes: usize,
+    /// Every candidate verified, in order: the probe's and the candidate's frames, their signature
+    /// similarity, whether the candidate was near in the estimated trajectory, the registration's
+    /// confidence, whether the loop was closed or why not, and the correction at the probe
+    /// (`[position, rotation_deg, scale]`).
+    pub candidates: Vec<dvo360_core::track::LoopRecord>,
 }
 
 /// The tracking health of a run.
@@ -190,6 +211,8 @@ pub struct Timing {
     pub ba: f64,
     /// Everything else.
     pub bookkeeping: f64,
+    /// Loop closure.
+    pub loops: f64,
 }
 
 impl Timing {
@@ -203,6 +226,7 @@ impl Timing {
             update: ms(t.update),
             ba: ms(t.bundle_adjustment),
             bookkeeping: ms(t.bookkeeping),
+            loops: ms(t.loops),
         }
     }
 }
@@ -245,6 +269,13 @@ impl RunStats {
             join_attempts: stats.join_attempts,
             maps_reseeded: stats.maps_reseeded,
             health: Health::new(&result.health, &result.trajectory.timestamps),
+            loops: LoopStats {
+                attempts: stats.loop_attempts,
+                closed: stats.loops_closed,
+                remembered_keyframes: stats.loop_keyframes,
+                memory_bytes: stats.loop_bytes,
+                candidates: result.loops.clone(),
+            },
             initialized: stats.initialized,
             edges: stats.edges,
             max_edges: stats.max_edges,
@@ -361,6 +392,7 @@ mod tests {
             "join_attempts",
             "maps_reseeded",
             "health",
+            "loops",
             "initialized",
             "edges",
             "max_edges",

@@ -52,7 +52,7 @@ pub struct BatchArgs {
 pub fn run(args: &BatchArgs) -> Result<ExitCode> {
     let items = batch::plan(&args.inputs)?;
     // The configuration of the batch is checked before the first item, so that a typo does not fail them all.
-    batch::load_config(&args.setup.config, &args.setup.overrides)?;
+    batch::load_config(&args.setup.config, &args.setup.overrides())?;
     let roots = dvo360_onnx::locate::search_roots();
     let model = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)
         .context("finding the default model (pass --model DIR)")?;
@@ -68,7 +68,7 @@ pub fn run(args: &BatchArgs) -> Result<ExitCode> {
         model,
         roots,
         config: args.setup.config.clone(),
-        set: args.setup.overrides.clone(),
+        set: args.setup.overrides(),
         max_size: args.max_size.0,
         provider: args.setup.provider,
         backend,

@@ -96,6 +96,10 @@ pub struct TrackerArgs {
     /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
     #[arg(long = "set", value_name = "FIELD=VALUE")]
     pub overrides: Vec<String>,
+    /// Close loops: a keyframe that passes a place seen long before is registered against it and a pose
+    /// graph corrects the whole trajectory (the same as `--set loops=on`).
+    #[arg(long)]
+    pub loops: bool,
     /// Bundle-adjustment assembly: the CPU, the GPU (any adapter, CPU adapters included), or the GPU when a
     /// hardware adapter exists.
     #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
@@ -106,6 +110,14 @@ pub struct TrackerArgs {
 }
 
 impl TrackerArgs {
+    /// The `--set` overrides, with `loops=on` first when `--loops` was given (a later `--set` wins).
+    #[must_use]
+    pub fn overrides(&self) -> Vec<String> {
+        let mut overrides: Vec<String> = self.loops.then(|| "loops=on".to_owned()).into_iter().collect();
+        overrides.extend(self.overrides.iter().cloned());
+        overrides
+    }
+
     /// The bundle-adjustment backend `--ba` asks for; a fall-back to the CPU is said on stderr.
     ///
     /// # Errors
@@ -156,7 +168,7 @@ pub fn parse_max_size(text: &str) -> std::result::Result<MaxSize, String> {
 
 /// Tracks the input and writes the outputs.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
-    let config = load_config(&args.setup.config, &args.setup.overrides)?;
+    let config = load_config(&args.setup.config, &args.setup.overrides())?;
     args.outputs().check()?;
     let roots = dvo360_onnx::locate::search_roots();
     let model_dir = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)

@@ -20,6 +20,11 @@ pub fn classic() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/classic")
 }
 
+/// The shipped learned model.
+pub fn das128() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/das128")
+}
+
 /// Runs `command`, printing its stdout and stderr for a failing test's log.
 pub fn run(command: &mut Command) -> Output {
     let output = command.output().expect("dvo360 runs");

@@ -132,6 +132,18 @@ pub enum Recovery {
     Off,
 }
 
+/// Loop closure (docs/pipeline.md §7.13).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Loops {
+    /// Odometry only, as the reference.
+    #[default]
+    Off,
+    /// Keyframes that pass a place seen long before are registered against it, and a Sim(3) pose graph over
+    /// every keyframe corrects the map.
+    On,
+}
+
 /// Feature columns of the reference's training size (1024×512): where both [`FlowThresholds`] agree.
 pub const REFERENCE_FEATURE_WIDTH: usize = 256;
 
@@ -193,6 +205,8 @@ pub struct TrackConfig {
     pub unusable_frames: UnusableFrames,
     /// Withdrawal of poorly registered keyframes and heading re-alignment of the prediction.
     pub recovery: Recovery,
+    /// Loop closure.
+    pub loops: Loops,
 }
 
 /// The preset names [`TrackConfig::preset`] accepts.
@@ -226,6 +240,7 @@ impl Default for TrackConfig {
             early_exit_delta: 0.0,
             unusable_frames: UnusableFrames::Skip,
             recovery: Recovery::On,
+            loops: Loops::Off,
         }
     }
 }
@@ -388,18 +403,19 @@ mod tests {
         c.early_exit_delta = 0.125;
         c.unusable_frames = UnusableFrames::Track;
         c.recovery = Recovery::Off;
+        c.loops = Loops::On;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 25);
+        assert_eq!(names.len(), 26);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
         );
-        assert_eq!(names.last(), Some(&"recovery"));
+        assert_eq!(names.last(), Some(&"loops"));
     }
 
     #[test]
@@ -420,7 +436,7 @@ mod tests {
 
     #[test]
     fn every_choice_reads_back_its_own_name_in_any_case() {
-        let choices: [(&str, &[&str], &str); 11] = [
+        let choices: [(&str, &[&str], &str); 12] = [
             (
                 "motion_model",
                 &["damped_linear", "constant"],
@@ -451,6 +467,7 @@ mod tests {
             ("feature_precision", &["f32", "bf16"], "f32 or bf16"),
             ("unusable_frames", &["skip", "track"], "skip or track"),
             ("recovery", &["on", "off"], "on or off"),
+            ("loops", &["off", "on"], "off or on"),
             ("patch_density", &["grid", "sphere"], "grid or sphere"),
         ];
         for (field, names, expected) in choices {
@@ -508,7 +525,7 @@ mod tests {
              motion_damping, patch_selection, patch_density, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
              rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta, unusable_frames, \
-             recovery"
+             recovery, loops"
         );
         assert!(c.set("patches_per_frame", "0").is_err());
         let e = c.set("seed", "-1").unwrap_err().to_string();

@@ -32,8 +32,11 @@ pub(super) struct Keyframes {
     patch_base: usize,
     /// Number of live keyframes `n`.
     n: usize,
-    /// World points of retired patches, as they were at retirement.
+    /// World points of retired patches, as they were at retirement (moved since only by similarities).
     points: Vec<ColouredPoint>,
+    /// The keyframe each retired point belongs to (retired keyframes keep their numbers: culling only removes
+    /// keyframes whose patches are kept).
+    hosts: Vec<usize>,
 }
 
 impl Keyframes {
@@ -235,6 +238,27 @@ impl Keyframes {
         }
     }
 
+    /// Moves each keyframe `k` by its own similarity `world_new_from_world[k]` (a loop closure's correction,
+    /// one per keyframe): its pose composes with it, its kept patches' inverse ranges divide by its scale, its
+    /// retired points are mapped.
+    pub(super) fn correct(&mut self, world_new_from_world: &[Sim3]) {
+        for (pose, c) in self.poses.iter_mut().zip(world_new_from_world) {
+            *pose = c.act_pose(&pose.inverse()).inverse();
+        }
+        let m = self.patches_per_frame.max(1);
+        for (k, patch) in self.patches.iter_mut().enumerate() {
+            if let Some(c) = world_new_from_world.get(self.patch_base + k / m) {
+                patch.inverse_range /= c.scale;
+            }
+        }
+        for ((point, _), &host) in self.points.iter_mut().zip(&self.hosts) {
+            if let Some(c) = world_new_from_world.get(host) {
+                let p = c.act(&nalgebra::Vector3::from(*point));
+                *point = [p.x, p.y, p.z];
+            }
+        }
+    }
+
     /// Whether keyframe `k` may be culled: its patches are still kept.
     pub(super) fn can_remove(&self, k: usize) -> bool {
         k > self.patch_base
@@ -261,7 +285,9 @@ impl Keyframes {
         }
         let mut points = std::mem::take(&mut self.points);
         for kf in self.patch_base..first {
+            let before = points.len();
             self.append_points(kf, intrinsics, &mut points);
+            self.hosts.resize(self.hosts.len() + points.len() - before, kf);
         }
         self.points = points;
         let drop = (first - self.patch_base) * self.patches_per_frame;
@@ -382,6 +408,43 @@ mod tests {
                 "{mapped:?} {q:?}"
             );
             assert_eq!(c, d);
+        }
+    }
+    #[test]
+    fn each_keyframe_moves_by_its_own_correction_with_its_patches_and_points() {
+        let (mut keyframes, intrinsics) = four();
+        keyframes.retire_patches(2, &intrinsics);
+        let before = keyframes.points(&intrinsics);
+        let corrections: Vec<Sim3> = (0..4)
+            .map(|i| {
+                Sim3::new(
+                    1.0 + 0.1 * f64::from(i),
+                    nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.05 * f64::from(i), 0.0),
+                    nalgebra::Vector3::new(0.2 * f64::from(i), 0.0, -0.1),
+                )
+            })
+            .collect();
+        let poses = keyframes.poses().to_vec();
+        keyframes.correct(&corrections);
+        for (k, c) in corrections.iter().enumerate() {
+            let expected = c.act_pose(&poses[k].inverse());
+            let got = keyframes.pose(k).inverse();
+            assert!(
+                (got.translation - expected.translation).norm() < 1e-12,
+                "keyframe {k}"
+            );
+            assert!(got.rotation.angle_to(&expected.rotation) < 1e-12, "keyframe {k}");
+        }
+        // Every point, retired (keyframes 0 and 1) or kept (2 and 3, recomputed from the moved pose and the
+        // divided inverse range), is where its keyframe's correction maps it: two patches per keyframe.
+        let after = keyframes.points(&intrinsics);
+        assert_eq!(before.len(), after.len());
+        for (i, ((p, _), (q, _))) in before.iter().zip(&after).enumerate() {
+            let mapped = corrections[i / 2].act(&nalgebra::Vector3::from(*p));
+            assert!(
+                (mapped - nalgebra::Vector3::from(*q)).norm() < 1e-9,
+                "point {i}: {mapped:?} {q:?}"
+            );
         }
     }
 }

@@ -20,7 +20,9 @@
 //!
 //! [`health`](HealthReport) gives every frame a state (`tracking`, `degraded`, `lost`) from its pixels and its
 //! registration. With [`Recovery::On`] a map that cannot be recovered gives way to a new segment, joined to the
-//! ended one by a similarity when a keyframe registers against both ([`SegmentInfo`]).
+//! ended one by a similarity when a keyframe registers against both ([`SegmentInfo`]). With [`Loops::On`] a
+//! keyframe that passes a place seen long before closes a loop: a Sim(3) pose graph over every keyframe
+//! corrects the map ([`LoopRecord`]).
 
 mod config;
 mod config_serde;
@@ -31,6 +33,7 @@ pub mod features;
 pub mod graph;
 mod health;
 mod keyframes;
+mod loops;
 mod motion;
 mod optimize;
 pub mod patchify;
@@ -42,15 +45,21 @@ mod tracker;
 mod update;
 
 pub use config::{
-    CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, MotionModel, PRESETS, PatchDensity,
-    PatchSelection, REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig, UnusableFrames,
+    CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, Loops, MotionModel, PRESETS,
+    PatchDensity, PatchSelection, REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig,
+    UnusableFrames,
 };
 pub use health::{
-    BLACK_LUMA, Cause, FrameHealth, HealthReport, HealthState, ImageStats, LOST_AFTER, PoseSource,
-    RECOVER_AFTER, Registration, SATURATED_LUMA, Span, TEXTURE_MIN, Transition, UNUSABLE_SHARE,
+    BLACK_LUMA, Cause, FrameHealth, HealthReport, HealthState, ImageStats, LOST_AFTER,
+    PoseSource, RECOVER_AFTER, Registration, SATURATED_LUMA, Span, TEXTURE_MIN, Transition, UNUSABLE_SHARE,
     VALID_REPROJECTION_MIN,
 };
 pub use keyframes::ColouredPoint;
+pub use loops::{
+    LOOP_DETOUR, LOOP_EVERY, LOOP_MAX_DRIFT, LOOP_MAX_SCALE, LOOP_MAX_TURN_DEG, LOOP_MEMORY_BYTES,
+    LOOP_MIN_GAP, LOOP_NEAR_SIMILARITY, LOOP_NEAR_STEPS, LOOP_PROBE_AGE, LOOP_SIMILARITY, LoopRecord,
+    LoopRejection,
+};
 pub use recovery::{
     COHERENT_SIMILARITY, MATCH_NOTHING_RATIO, UNLIKE_SIMILARITY, WITHDRAW_CONFIDENCE_RATIO, WITHDRAW_LIMIT,
 };

@@ -89,6 +89,16 @@ impl FramePoses {
         }
     }
 
+    /// Every culled keyframe keeps its relative pose at the scale `scale_of(frame)` of the correction that moved
+    /// the keyframes around it (a loop closure, §7.13).
+    pub(super) fn scale_links(&mut self, scale_of: impl Fn(usize) -> f64) {
+        for (frame, link) in self.links.iter_mut().enumerate() {
+            if let Link::Relative(_, delta) = link {
+                delta.translation *= scale_of(frame);
+            }
+        }
+    }
+
     /// The trajectory of every frame, given the live keyframes' frame numbers and poses (`cam_from_world`),
     /// and where each frame's pose came from.
     pub(super) fn trajectory(

@@ -112,6 +112,11 @@ impl Signature {
         Self { columns: w, values }
     }
 
+    /// Bytes it holds.
+    pub(super) fn bytes(&self) -> usize {
+        std::mem::size_of_val(self.values.as_slice())
+    }
+
     /// The peak of the normalised circular correlation with `later` ([`Signature::scores`]); `None` when
     /// either is empty.
     pub(super) fn similarity(&self, later: &Self) -> Option<f64> {

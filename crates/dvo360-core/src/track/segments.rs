@@ -120,8 +120,21 @@ pub(super) struct Anchors {
     signature: Signature,
     /// Registrations tried so far.
     pub attempts: usize,
+    /// Where registrations start.
+    starts: Starts,
     update: UpdateStage,
     adjuster: BundleAdjuster,
+}
+
+/// Where the registrations of a probe against anchors start ([`Anchors::starts`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Starts {
+    /// The probe's map began where the anchors' ended: at the newest anchor, carried on by the anchors'
+    /// velocity, and along the probe map's path (joining segments).
+    Continuation,
+    /// The probe passes the anchors' place again, in the same map but at another time: at each anchor's
+    /// position (loop closure).
+    Revisit,
 }
 
 /// A keyframe of the live segment to register against anchors.
@@ -150,6 +163,8 @@ pub(super) struct Probe<'a> {
 pub(super) struct Joined {
     /// Maps the live segment's world into the anchors' world.
     pub world_old_from_world_new: Sim3,
+    /// The accepted registration's mean confidence against the anchors.
+    pub confidence: f64,
 }
 
 /// One start's result.
@@ -176,28 +191,55 @@ impl Anchors {
     ) -> Option<Self> {
         let tail = keyframes.tail(JOIN_ANCHORS)?;
         let first = keyframes.len() - JOIN_ANCHORS;
-        Some(Self {
+        let times = tail.frames().iter().map(|&f| time_of(f)).collect();
+        let features = features.tail(first, JOIN_ANCHORS, 1);
+        Some(Self::new(
             segment,
             end_frame,
-            times: tail.frames().iter().map(|&f| time_of(f)).collect(),
-            keyframes: tail,
-            features: features.tail(first, JOIN_ANCHORS, 1),
+            (tail, features, times),
+            confidence,
+            signature,
+            Starts::Continuation,
+        ))
+    }
+
+    /// Anchors from their parts: `keyframes` (`a` of them) with their `features` in slots `0..a` and a spare
+    /// slot `a` for the probe, and their timestamps.
+    pub(super) fn new(
+        segment: usize,
+        end_frame: usize,
+        (keyframes, features, times): (Keyframes, FeatureRing, Vec<f64>),
+        confidence: f64,
+        signature: Signature,
+        starts: Starts,
+    ) -> Self {
+        Self {
+            segment,
+            end_frame,
+            keyframes,
+            features,
+            times,
             confidence,
             signature,
             attempts: 0,
+            starts,
             update: UpdateStage::default(),
             adjuster: BundleAdjuster::new(),
-        })
+        }
     }
 
     /// Where registrations of `probe` start, `cam_from_world` in the anchors' frame, all with the probe's
-    /// rotation (the live map began at the newest anchor's pose, and rotation does not depend on scale): at the
-    /// newest anchor's position (a camera that barely moved); where the anchors' velocity carries it by the
-    /// probe's time; and the live map's path since the newest anchor at the anchors' speed.
+    /// rotation (the live map began at the newest anchor's pose, and rotation does not depend on scale). For a
+    /// continuation: at the newest anchor's position (a camera that barely moved); where the anchors' velocity
+    /// carries it by the probe's time; and the live map's path since the newest anchor at the anchors' speed.
+    /// For a revisit: at each anchor's position.
     fn starts(&self, probe: &Probe<'_>) -> Vec<Se3> {
         let a = self.keyframes.len();
         let centre = |pose: &Se3| pose.inverse().translation;
         let at = |c: nalgebra::Vector3<f64>| Se3::new(probe.pose.rotation, -(probe.pose.rotation * c));
+        if self.starts == Starts::Revisit {
+            return (0..a).map(|i| at(centre(&self.keyframes.pose(i)))).collect();
+        }
         let last = centre(&self.keyframes.pose(a - 1));
         let mut starts = vec![at(last)];
         if a >= 2 {
@@ -382,6 +424,7 @@ impl Anchors {
             * Sim3::from_se3(&probe.pose);
         Some(Joined {
             world_old_from_world_new,
+            confidence: first.registration.confidence,
         })
     }
 }

@@ -22,6 +22,8 @@ pub struct Timings {
     pub bundle_adjustment: Duration,
     /// Everything else: motion model, edges, keyframe culling, trajectory.
     pub bookkeeping: Duration,
+    /// Loop closure: candidates, their registrations and the pose graph ([`super::Loops::On`]).
+    pub loops: Duration,
 }
 
 impl Timings {
@@ -34,6 +36,7 @@ impl Timings {
             + self.update
             + self.bundle_adjustment
             + self.bookkeeping
+            + self.loops
     }
 }
 
@@ -64,6 +67,14 @@ pub struct TrackStats {
     pub join_attempts: usize,
     /// Maps not yet initialised that began again at a frame unlike their keyframes ([`super::Recovery::On`]).
     pub maps_reseeded: usize,
+    /// Loop candidates registered against the keyframes of the place they resemble ([`super::Loops::On`]).
+    pub loop_attempts: usize,
+    /// Of those, loops closed.
+    pub loops_closed: usize,
+    /// Keyframes the loop closer remembers now.
+    pub loop_keyframes: usize,
+    /// Bytes they hold.
+    pub loop_bytes: usize,
     /// Edges alive now.
     pub edges: usize,
     /// The most edges any update saw.

@@ -21,6 +21,7 @@
 //! What the tracker does when the map cannot explain the pictures (a keyframe taken back out, a new segment, a
 //! map begun again, a join) is in its submodule `map_recovery`.
 
+mod loop_closure;
 mod map_recovery;
 
 use std::time::Instant;
@@ -28,11 +29,12 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
-use super::config::{PatchSelection, Recovery, TrackConfig, UnusableFrames};
+use super::config::{Loops, PatchSelection, Recovery, TrackConfig, UnusableFrames};
 use super::feature_buffer::FeatureRing;
 use super::graph::PatchGraph;
 use super::health::{Cause, HealthMonitor, HealthReport, ImageStats, Registration, Repeats, Transition};
 use super::keyframes::{ColouredPoint, Keyframes};
+use super::loops::{LoopCloser, LoopRecord};
 use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
 use super::patchify::{feature_gradient, image_gradient, select_centres};
@@ -98,6 +100,8 @@ pub struct TrackResult {
     pub health: HealthReport,
     /// The segments, in order: one unless recovery started fresh maps ([`FrameOutcome::Restarted`]).
     pub segments: Vec<SegmentInfo>,
+    /// Every loop candidate verified, closed or not ([`Loops::On`]).
+    pub loops: Vec<LoopRecord>,
 }
 
 impl TrackResult {
@@ -163,6 +167,8 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     event: Option<SegmentEvent>,
     /// Whether the live segment's map already began again once before its initialisation.
     reseeded: bool,
+    /// Remembered keyframes and loop edges ([`Loops::On`]).
+    loops: LoopCloser,
     stats: TrackStats,
 }
 
@@ -215,6 +221,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             reseeded: false,
             turned: false,
             repeats: Repeats::default(),
+            loops: LoopCloser::default(),
             stats: TrackStats::default(),
             config,
         })
@@ -240,6 +247,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         stats.edges = self.graph.len();
         stats.initialized = self.initialized;
         stats.feature_bytes = self.features.bytes();
+        stats.loop_keyframes = self.loops.remembered();
+        stats.loop_bytes = self.loops.bytes();
         stats
     }
 
@@ -393,6 +402,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         if recovery {
             self.headings.keep(frame);
         }
+        self.keep_signature(frame);
         self.connect(n + 1);
         self.stats.timings.bookkeeping += t.elapsed();
 
@@ -444,6 +454,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             if recovery {
                 self.try_join(frame)?;
             }
+            if self.config.loops == Loops::On {
+                self.close_loop()?;
+            }
         } else if n + 1 == self.config.init_keyframes {
             self.initialized = true;
             for _ in 0..self.config.init_iterations {
@@ -478,6 +491,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             stats: self.stats(),
             health,
             segments: self.segments_so_far(),
+            loops: self.loops.records().to_vec(),
         })
     }
 
@@ -520,6 +534,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             stats: self.stats(),
             health,
             segments: self.segments_so_far(),
+            loops: self.loops.records().to_vec(),
         })
     }
 
@@ -771,8 +786,16 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let n = self.keyframes.len();
         let oldest = n.saturating_sub(self.config.removal_window);
         self.graph.retain(|i, _, _| i >= oldest);
-        self.keyframes
-            .retire_patches(oldest.min(n.saturating_sub(3)), &self.intrinsics);
+        let retire = oldest.min(n.saturating_sub(3));
+        if self.config.loops == Loops::On {
+            let kept = self.keyframes.patch_offset() / self.config.patches_per_frame;
+            let poses = &self.poses;
+            self.loops
+                .remember(&self.keyframes, &self.features, (kept, retire), |f| {
+                    poses.timestamp(f)
+                });
+        }
+        self.keyframes.retire_patches(retire, &self.intrinsics);
         self.stats.timings.bookkeeping += t.elapsed();
     }
 }

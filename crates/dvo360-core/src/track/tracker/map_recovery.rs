@@ -74,6 +74,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.graph = PatchGraph::new(self.dims.hidden);
         self.optimizer.forget();
         self.headings.keep_only(newest);
+        self.loops.clear();
         self.connect(1);
         // The candidate again, after the one keyframe.
         self.patchify(image, 1)?;
@@ -100,6 +101,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.graph = PatchGraph::new(self.dims.hidden);
         self.optimizer.forget();
         self.headings.clear_kept();
+        self.loops.clear();
     }
 
     /// Frame `frame` (encoded) becomes keyframe 0 of an empty map, at the segment's first pose.
@@ -110,6 +112,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.keyframes.accept();
         self.stats.keyframes_accepted += 1;
         self.headings.keep(frame);
+        self.keep_signature(frame);
         self.connect(1);
         Ok(())
     }
@@ -261,6 +264,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             return false;
         }
         self.headings.forget(frame);
+        self.loops.forget(frame);
         self.poses.skip(frame);
         self.stats.frames_withdrawn += 1;
         self.stats.timings.bookkeeping += t.elapsed();

@@ -1,0 +1,120 @@
+//! Loop closure (`dvo360 track --loops`) on rendered walks: a lap of the room that passes its start again at
+//! another heading closes a loop and corrects the trajectory; a long walk through a corridor of one texture that
+//! never comes back closes none.
+//!
+//! These runs use the shipped learned model `models/das128` with `fast` at 256×128 and the CPU bundle
+//! adjustment: loop closure is a feature of the learned front end (the classic model's own drift at this size
+//! is too large for its registrations to pass). The bounds leave room for the rounding of other CPUs: the lap
+//! measured 0.202 m without and 0.077 m with loop closure.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+
+mod common;
+
+use common::{das128, dvo360, run};
+
+fn scratch(label: &str) -> std::path::PathBuf {
+    common::scratch("loops", label)
+}
+
+/// Renders `frames` frames of `motion` through `scene` at 10 frames/s, 256×128, seed `seed`, into `dir`.
+fn synth(dir: &Path, scene: &str, motion: &str, frames: usize, seed: u64) {
+    assert!(
+        run(dvo360().arg("synth").arg(dir).args([
+            "--scene",
+            scene,
+            "--motion",
+            motion,
+            "--frames",
+            &frames.to_string(),
+            "--fps",
+            "10",
+            "--seed",
+            &seed.to_string(),
+            "--size",
+            "256x128",
+        ]))
+        .status
+        .success()
+    );
+}
+
+/// Tracks the walk in `dir` with das128, `fast`, the CPU bundle adjustment and `extra` flags; the statistics.
+fn track(dir: &Path, label: &str, extra: &[&str]) -> serde_json::Value {
+    let stats = dir.join(format!("{label}.json"));
+    let output = run(dvo360()
+        .arg("track")
+        .arg(dir.join("frames"))
+        .args(["--fps", "10", "--config", "fast", "--ba", "cpu", "--quiet"])
+        .args(extra)
+        .arg("--model")
+        .arg(das128())
+        .arg("--gt")
+        .arg(dir.join("groundtruth.tum"))
+        .arg("--out")
+        .arg(dir.join(format!("{label}.tum")))
+        .arg("--stats")
+        .arg(&stats));
+    assert!(output.status.success());
+    serde_json::from_str(&std::fs::read_to_string(stats).unwrap()).unwrap()
+}
+
+fn ate(stats: &serde_json::Value) -> f64 {
+    stats["evaluation"]["ate"]["rmse"].as_f64().unwrap()
+}
+
+#[test]
+fn a_lap_that_passes_its_start_again_closes_a_loop_and_halves_the_error() {
+    // 200 frames, 22 m: the room's walk loop is 13.6 m, so the second lap passes the first one's places,
+    // turned by the motion's slow yaw.
+    let dir = scratch("lap");
+    synth(&dir, "room", "loop", 200, 7);
+    let odometry = track(&dir, "odometry", &[]);
+    assert_eq!(odometry["loops"]["attempts"], 0);
+    assert_eq!(odometry["config"]["loops"], "off");
+    let closed = track(&dir, "closed", &["--loops"]);
+    assert_eq!(closed["config"]["loops"], "on");
+    let loops = &closed["loops"];
+    let count = loops["closed"].as_u64().unwrap();
+    assert!(count >= 1, "{loops}");
+    let candidates = loops["candidates"].as_array().unwrap();
+    let accepted: Vec<&serde_json::Value> = candidates.iter().filter(|c| c["accepted"] == true).collect();
+    assert_eq!(accepted.len() as u64, count);
+    for c in &accepted {
+        // The second lap (from frame 122 on) against the first lap's start.
+        let (probe, old) = (c["frame"].as_u64().unwrap(), c["candidate"].as_u64().unwrap());
+        assert!(probe > 110 && old < 60, "{c}");
+        assert!(c["confidence"].as_f64().unwrap() > 0.0 && c["rejected"].is_null());
+        assert_eq!(c["correction"].as_array().unwrap().len(), 3);
+    }
+    assert!(loops["remembered_keyframes"].as_u64().unwrap() > 0);
+    assert!(loops["memory_bytes"].as_u64().unwrap() > 0);
+    assert!(closed["timing_ms"]["loops"].as_f64().unwrap() > 0.0);
+    assert_eq!(closed["frames"], 200);
+    let (before, after) = (ate(&odometry), ate(&closed));
+    assert!(
+        after < 0.6 * before,
+        "ATE {after} m with loops, {before} m without"
+    );
+}
+
+#[test]
+fn a_corridor_walk_that_never_comes_back_closes_no_loop() {
+    // 300 frames, 30 m down a corridor and back up its other side, 4.4 m from the way out: walls of one
+    // texture all along, and no place passed twice.
+    let dir = scratch("corridor");
+    synth(&dir, "corridor", "easy", 300, 5);
+    let stats = track(&dir, "closed", &["--set", "loops=on"]);
+    let loops = &stats["loops"];
+    assert_eq!(loops["closed"], 0, "{loops}");
+    assert!(loops["remembered_keyframes"].as_u64().unwrap() > 0, "{loops}");
+    assert!(
+        loops["candidates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["accepted"] == false && !c["rejected"].is_null())
+    );
+}

@@ -1,0 +1,732 @@
+//! Loop closure (docs/pipeline.md §7.13): a keyframe that passes a place the map saw long before, at any
+//! heading, is registered against the keyframes of that place, and a Sim(3) pose graph over every keyframe
+//! spreads the correction along the way back.
+//!
+//! - **Memory.** A keyframe leaving the optimisation window (its patches about to be retired) is remembered:
+//!   its number, its patches with their inverse ranges, its features and its heading signature
+//!   ([`super::recovery::Signature`]: a turn about the vertical only shifts it circularly, so its best circular
+//!   correlation compares places whatever the heading). The memory holds at most [`LOOP_MEMORY_BYTES`]; when
+//!   full, every second entry is forgotten, so the remembered keyframes stay spread along the path.
+//! - **Candidates.** Once [`LOOP_EVERY`] keyframes have settled since the last probe, the keyframe
+//!   [`LOOP_PROBE_AGE`] behind the one culling may remove (out of its reach, its inverse ranges settled) is the
+//!   probe. Remembered keyframes at least [`LOOP_MIN_GAP`] keyframes older than the probe's window, from which
+//!   the estimated path to the probe is at least [`LOOP_DETOUR`] times their distance (the camera went away and
+//!   came back), are candidates when their signature's similarity with the probe's is at least
+//!   [`LOOP_SIMILARITY`], or at least [`LOOP_NEAR_SIMILARITY`] when the estimated trajectory puts them within
+//!   [`LOOP_NEAR_STEPS`] keyframe steps of the probe (the second source, proximity). The most similar is
+//!   verified.
+//! - **Verification.** The candidate and its remembered neighbours are anchors ([`super::segments::Anchors`]
+//!   with [`Starts::Revisit`]): the probe's features are correlated with their patches and its patches with
+//!   their frames, the update operator runs, and a bundle adjustment moves the probe's pose and the inverse
+//!   ranges, from a start at each anchor's position. It is accepted on the tests that join segments
+//!   (convergence, confidence against the map's median, one scale for the probe's patches in both, every start
+//!   ending at one pose), and when the correction it implies is plausible for the path since the candidate
+//!   (at most [`LOOP_MAX_DRIFT`] of it in position, [`LOOP_MAX_TURN_DEG`] in rotation, a scale within
+//!   [`LOOP_MAX_SCALE`]).
+//! - **Correction.** The similarity `C` that maps the probe's pose in the map onto its registered pose gives a
+//!   loop edge `S_i⁻¹ C S_p` from each anchor `i` to the probe `p` (its scale unweighted:
+//!   [`loop_information`]); odometry edges join consecutive keyframes as the map has them now. The pose graph ([`crate::pose_graph`]) over every keyframe of the map, the first
+//!   fixed, with every loop edge accepted so far, gives each keyframe a correction, which moves its pose, its
+//!   kept patches, its retired points and its remembered patches. Frames that are no keyframes follow the
+//!   keyframe they are linked to.
+
+use serde::Serialize;
+
+use super::feature_buffer::FeatureRing;
+use super::keyframes::Keyframes;
+use super::recovery::Signature;
+use super::segments::{Anchors, Starts};
+use crate::ba::Patch;
+use crate::lie::{Se3, Sim3};
+use crate::pose_graph::{GraphEdge, Information, Kernel, PoseGraph, PoseGraphParams};
+use crate::{Error, Result};
+
+/// Bytes the memory of remembered keyframes holds at most (their features dominate: about 3 MB a keyframe at
+/// 512×256 in bfloat16).
+pub const LOOP_MEMORY_BYTES: usize = 384 << 20;
+/// A probe is chosen once this many keyframes have settled since the last one.
+pub const LOOP_EVERY: usize = 1;
+/// The probe is this many keyframes behind the one culling may remove (`keyframe_index` behind the newest).
+pub const LOOP_PROBE_AGE: usize = 2;
+/// A candidate is at least this many keyframes older than the probe's window (the window's own keyframes are
+/// joined to it by the odometry).
+pub const LOOP_MIN_GAP: usize = 2;
+/// ... and the estimated path from it to the probe is at least this many times their distance: the camera went
+/// away and came back (a keyframe just behind the window of a straight walk is no loop).
+pub const LOOP_DETOUR: f64 = 3.0;
+/// Signature similarity of a candidate found by appearance alone.
+pub const LOOP_SIMILARITY: f64 = 0.8;
+/// Signature similarity of a candidate near the probe in the estimated trajectory.
+pub const LOOP_NEAR_SIMILARITY: f64 = 0.4;
+/// "Near": within this many median keyframe steps of the probe.
+pub const LOOP_NEAR_STEPS: f64 = 6.0;
+/// The position correction at the probe, at most this share of the path since the candidate.
+pub const LOOP_MAX_DRIFT: f64 = 0.25;
+/// The rotation correction at the probe, at most this (degrees).
+pub const LOOP_MAX_TURN_DEG: f64 = 30.0;
+/// The scale correction at the probe, within `[1 / this, this]`.
+pub const LOOP_MAX_SCALE: f64 = 4.0;
+/// Weight of a loop edge's position and rotation against an odometry edge's 1.
+const LOOP_WEIGHT: f64 = 10.0;
+
+/// The information of a loop edge: [`LOOP_WEIGHT`] on position and rotation, none on scale. The registration's
+/// scale, the ratio of the probe's inverse ranges in the two registrations, is noisy (on the rendered loops it
+/// swung by ±20 % between two closures ten frames apart, and weighting it undid half the correction); the
+/// positions around the loop fix the scale drift through the odometry edges.
+fn loop_information() -> Information {
+    let mut diagonal = nalgebra::SVector::<f64, 7>::repeat(LOOP_WEIGHT);
+    diagonal[6] = 0.0;
+    Information::Diagonal(diagonal)
+}
+
+/// What became of one verified loop candidate; `--stats` lists them all.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct LoopRecord {
+    /// The probe's frame.
+    pub frame: usize,
+    /// The candidate's frame.
+    pub candidate: usize,
+    /// Their signatures' similarity.
+    pub similarity: f64,
+    /// Whether the candidate was near the probe in the estimated trajectory.
+    pub near: bool,
+    /// The registration's mean confidence, when one passed verification.
+    pub confidence: Option<f64>,
+    /// Whether the loop was closed.
+    pub accepted: bool,
+    /// Why not, when it was not.
+    pub rejected: Option<LoopRejection>,
+    /// The correction at the probe, in position (map units), rotation (degrees) and scale, when the
+    /// registration passed.
+    pub correction: Option<[f64; 3]>,
+}
+
+/// Why a loop candidate was not closed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoopRejection {
+    /// The registration against the candidate's keyframes did not pass its tests.
+    Registration,
+    /// The registration passed, but the correction it implies is larger than drift along the path explains.
+    Implausible,
+    /// The pose graph did not solve.
+    Graph,
+}
+
+/// A remembered keyframe.
+struct Entry {
+    /// Its keyframe number in the map.
+    keyframe: usize,
+    frame: usize,
+    time: f64,
+    patches: Vec<Patch>,
+    colours: Vec<[u8; 3]>,
+    features: FeatureRing,
+    signature: Signature,
+    bytes: usize,
+}
+
+/// An accepted loop edge, by frames (keyframe numbers of live keyframes move when one is culled).
+struct LoopEdge {
+    anchor: usize,
+    probe: usize,
+    /// `S_anchor⁻¹ S_probe`.
+    measurement: Sim3,
+}
+
+/// The loop closer's state: signatures of live keyframes, remembered keyframes, accepted loop edges, records.
+pub(super) struct LoopCloser {
+    /// Bytes the memory may hold.
+    budget: usize,
+    /// `(frame, signature)` of keyframes not yet remembered.
+    signatures: Vec<(usize, Signature)>,
+    entries: Vec<Entry>,
+    bytes: usize,
+    edges: Vec<LoopEdge>,
+    records: Vec<LoopRecord>,
+    /// The frame of the last probe.
+    last_probe: Option<usize>,
+}
+
+impl Default for LoopCloser {
+    fn default() -> Self {
+        Self::with_budget(LOOP_MEMORY_BYTES)
+    }
+}
+
+/// A candidate chosen for verification.
+pub(super) struct Candidate {
+    /// Positions in the memory of the candidate and its neighbours, oldest first.
+    entries: Vec<usize>,
+    similarity: f64,
+    near: bool,
+}
+
+impl LoopCloser {
+    /// An empty loop closer whose memory holds at most `budget` bytes.
+    pub(super) fn with_budget(budget: usize) -> Self {
+        Self {
+            budget,
+            signatures: Vec::new(),
+            entries: Vec::new(),
+            bytes: 0,
+            edges: Vec::new(),
+            records: Vec::new(),
+            last_probe: None,
+        }
+    }
+
+    /// Records the signature of a new keyframe, frame `frame`.
+    pub(super) fn keep(&mut self, frame: usize, signature: Signature) {
+        self.signatures.push((frame, signature));
+    }
+
+    /// Forgets the signature of frame `frame` (a keyframe withdrawn again).
+    pub(super) fn forget(&mut self, frame: usize) {
+        self.signatures.retain(|(f, _)| *f != frame);
+    }
+
+    /// Forgets everything of the map (a new segment, a map begun again); the records stay.
+    pub(super) fn clear(&mut self) {
+        let records = std::mem::take(&mut self.records);
+        *self = Self {
+            records,
+            ..Self::with_budget(self.budget)
+        };
+    }
+
+    /// The records so far.
+    pub(super) fn records(&self) -> &[LoopRecord] {
+        &self.records
+    }
+
+    /// Bytes the memory holds.
+    pub(super) fn bytes(&self) -> usize {
+        self.bytes
+    }
+
+    /// Keyframes remembered.
+    pub(super) fn remembered(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Remembers keyframes `first..end` of `keyframes` (their patches are kept still, their slots in
+    /// `features` hold their features), before their patches are retired.
+    pub(super) fn remember(
+        &mut self,
+        keyframes: &Keyframes,
+        features: &FeatureRing,
+        (first, end): (usize, usize),
+        time_of: impl Fn(usize) -> f64,
+    ) {
+        for kf in first..end {
+            let frame = keyframes.frames()[kf];
+            let Some(at) = self.signatures.iter().position(|(f, _)| *f == frame) else {
+                continue;
+            };
+            // Signatures of keyframes culled before they were remembered go with it.
+            let signature = self
+                .signatures
+                .drain(..=at)
+                .next_back()
+                .map(|(_, s)| s)
+                .unwrap_or_default();
+            let (patches, colours) = keyframes.keyframe_patches(kf);
+            let features = features.tail(kf, 1, 0);
+            let bytes = features.bytes()
+                + std::mem::size_of_val(patches)
+                + std::mem::size_of_val(colours)
+                + signature.bytes();
+            self.bytes += bytes;
+            self.entries.push(Entry {
+                keyframe: kf,
+                frame,
+                time: time_of(frame),
+                patches: patches.to_vec(),
+                colours: colours.to_vec(),
+                features,
+                signature,
+                bytes,
+            });
+        }
+        while self.bytes > self.budget && self.entries.len() > 1 {
+            let mut k = 0;
+            self.entries.retain(|_| {
+                k += 1;
+                k % 2 == 1
+            });
+            self.bytes = self.entries.iter().map(|e| e.bytes).sum();
+        }
+    }
+
+    /// The probe due now, keyframe number, if any: [`LOOP_PROBE_AGE`] behind the keyframe culling may remove
+    /// (`keyframe_index` behind the newest of `n`), with its patches kept (`first_kept` on) and its signature
+    /// known, once [`LOOP_EVERY`] keyframes have settled since the last probe.
+    pub(super) fn due(
+        &self,
+        n: usize,
+        keyframe_index: usize,
+        first_kept: usize,
+        keyframes: &Keyframes,
+    ) -> Option<usize> {
+        if self.entries.is_empty() {
+            return None;
+        }
+        let kf = n.checked_sub(keyframe_index + LOOP_PROBE_AGE + 1)?;
+        let frames = &keyframes.frames()[..=kf];
+        let settled = frames
+            .iter()
+            .rev()
+            .take_while(|&&f| self.last_probe.is_none_or(|last| f > last))
+            .count();
+        (settled >= LOOP_EVERY && kf >= first_kept && self.signature_of(frames[kf]).is_some()).then_some(kf)
+    }
+
+    /// Keyframe frame `frame` was the probe (verified or not).
+    pub(super) fn probed(&mut self, frame: usize) {
+        self.last_probe = Some(frame);
+    }
+
+    /// The signature of live keyframe `frame`.
+    pub(super) fn signature_of(&self, frame: usize) -> Option<&Signature> {
+        self.signatures.iter().find(|(f, _)| *f == frame).map(|(_, s)| s)
+    }
+
+    /// The candidate for probe keyframe `probe` of `keyframes`, if one passes the appearance or proximity
+    /// test; `window` is the optimisation window's length.
+    pub(super) fn candidate(&self, keyframes: &Keyframes, probe: usize, window: usize) -> Option<Candidate> {
+        let signature = self.signature_of(keyframes.frames()[probe])?;
+        let oldest = probe.checked_sub(window + LOOP_MIN_GAP)?;
+        let centre = |kf: usize| keyframes.pose(kf).inverse().translation;
+        let steps: Vec<f64> = (1..=probe)
+            .map(|k| (centre(k) - centre(k - 1)).norm())
+            .filter(|d| d.is_finite())
+            .collect();
+        let step = super::recovery::median(steps.iter().copied()).unwrap_or(0.0);
+        let here = centre(probe);
+        // The path from keyframe k to the probe: `path[probe] - path[k]`.
+        let mut path = vec![0.0; probe + 1];
+        for k in 1..=probe {
+            let d = (centre(k) - centre(k - 1)).norm();
+            path[k] = path[k - 1] + if d.is_finite() { d } else { 0.0 };
+        }
+        let mut best: Option<(usize, f64, bool)> = None;
+        for (at, entry) in self.entries.iter().enumerate() {
+            if entry.keyframe > oldest {
+                break;
+            }
+            let distance = (centre(entry.keyframe) - here).norm();
+            if path[probe] - path[entry.keyframe] < LOOP_DETOUR * distance {
+                continue;
+            }
+            let Some(similarity) = entry.signature.similarity(signature) else {
+                continue;
+            };
+            let near = step > 0.0 && distance <= LOOP_NEAR_STEPS * step;
+            let passes = similarity >= LOOP_SIMILARITY || (near && similarity >= LOOP_NEAR_SIMILARITY);
+            if passes && best.is_none_or(|(_, s, _)| similarity > s) {
+                best = Some((at, similarity, near));
+            }
+        }
+        let (at, similarity, near) = best?;
+        let last = self
+            .entries
+            .iter()
+            .rposition(|e| e.keyframe <= oldest)
+            .unwrap_or(at);
+        let entries = (at.saturating_sub(1)..=(at + 1).min(last)).collect();
+        Some(Candidate {
+            entries,
+            similarity,
+            near,
+        })
+    }
+
+    /// Anchors of `candidate` for a registration, at the keyframes' current poses in `keyframes`; `confidence`
+    /// is the map's median registration confidence.
+    pub(super) fn anchors(
+        &self,
+        candidate: &Candidate,
+        keyframes: &Keyframes,
+        confidence: f64,
+    ) -> Option<Anchors> {
+        let chosen: Vec<&Entry> = candidate
+            .entries
+            .iter()
+            .filter_map(|&k| self.entries.get(k))
+            .collect();
+        let first = chosen.first()?;
+        let mut store = Keyframes::new(first.patches.len());
+        let mut features = first.features.tail(0, 1, chosen.len());
+        for (slot, entry) in chosen.iter().enumerate() {
+            store.push_keyframe(
+                entry.frame,
+                keyframes.pose(entry.keyframe),
+                &entry.patches,
+                &entry.colours,
+            );
+            if slot > 0 {
+                features.copy_from(slot, &entry.features, 0);
+            }
+        }
+        let times = chosen.iter().map(|e| e.time).collect();
+        let signature = chosen
+            .get(chosen.len() / 2)
+            .map(|e| e.signature.clone())
+            .unwrap_or_default();
+        Some(Anchors::new(
+            0,
+            0,
+            (store, features, times),
+            confidence,
+            signature,
+            Starts::Revisit,
+        ))
+    }
+
+    /// The keyframe numbers of `candidate`'s entries.
+    pub(super) fn anchor_keyframes(&self, candidate: &Candidate) -> Vec<usize> {
+        candidate
+            .entries
+            .iter()
+            .filter_map(|&k| self.entries.get(k).map(|e| e.keyframe))
+            .collect()
+    }
+
+    /// Records a candidate that did not pass verification.
+    pub(super) fn reject(
+        &mut self,
+        frame: usize,
+        candidate: &Candidate,
+        rejected: LoopRejection,
+        passed: Option<(f64, [f64; 3])>,
+    ) {
+        let candidate_frame = self.frame_of(candidate);
+        self.records.push(LoopRecord {
+            frame,
+            candidate: candidate_frame,
+            similarity: candidate.similarity,
+            near: candidate.near,
+            confidence: passed.map(|p| p.0),
+            accepted: false,
+            rejected: Some(rejected),
+            correction: passed.map(|p| p.1),
+        });
+    }
+
+    fn frame_of(&self, candidate: &Candidate) -> usize {
+        let middle = candidate.entries.get(candidate.entries.len() / 2).copied();
+        middle.and_then(|k| self.entries.get(k)).map_or(0, |e| e.frame)
+    }
+
+    /// Closes the loop of `candidate` at probe keyframe `probe`, whose registration gave the similarity
+    /// `world_old_from_world_new` (`C`) with mean confidence `confidence`: checks the correction is plausible,
+    /// solves the pose graph over every keyframe of `keyframes` with the new loop edges and every earlier one,
+    /// and returns one correction `world_new_from_world` per keyframe. `None` (recorded) when the loop is not
+    /// closed.
+    pub(super) fn close(
+        &mut self,
+        keyframes: &Keyframes,
+        probe: usize,
+        candidate: &Candidate,
+        world_old_from_world_new: &Sim3,
+        confidence: f64,
+    ) -> Option<Vec<Sim3>> {
+        let n = keyframes.len();
+        let frame = keyframes.frames()[probe];
+        let world_from_cam = |kf: usize| Sim3::from_se3(&keyframes.pose(kf).inverse());
+        let anchors = self.anchor_keyframes(candidate);
+        let correction = correction_at(world_old_from_world_new, &keyframes.pose(probe));
+        let path: f64 = (anchors.first().copied().unwrap_or(probe) + 1..=probe)
+            .map(|k| (world_from_cam(k).translation - world_from_cam(k - 1).translation).norm())
+            .sum();
+        let plausible = correction[0] <= LOOP_MAX_DRIFT * path
+            && correction[1] <= LOOP_MAX_TURN_DEG
+            && (1.0 / LOOP_MAX_SCALE..=LOOP_MAX_SCALE).contains(&correction[2]);
+        if !plausible {
+            self.reject(
+                frame,
+                candidate,
+                LoopRejection::Implausible,
+                Some((confidence, correction)),
+            );
+            return None;
+        }
+        let probe_pose = *world_old_from_world_new * world_from_cam(probe);
+        let added: Vec<LoopEdge> = anchors
+            .iter()
+            .map(|&a| LoopEdge {
+                anchor: keyframes.frames()[a],
+                probe: frame,
+                measurement: world_from_cam(a).inverse() * probe_pose,
+            })
+            .collect();
+        let vertices: Vec<Sim3> = (0..n).map(world_from_cam).collect();
+        let solved = solve(keyframes, &vertices, self.edges.iter().chain(&added));
+        let Ok(solved) = solved else {
+            self.reject(
+                frame,
+                candidate,
+                LoopRejection::Graph,
+                Some((confidence, correction)),
+            );
+            return None;
+        };
+        self.edges.extend(added);
+        self.records.push(LoopRecord {
+            frame,
+            candidate: self.frame_of(candidate),
+            similarity: candidate.similarity,
+            near: candidate.near,
+            confidence: Some(confidence),
+            accepted: true,
+            rejected: None,
+            correction: Some(correction),
+        });
+        let corrections: Vec<Sim3> = solved
+            .iter()
+            .zip(&vertices)
+            .map(|(new, old)| *new * old.inverse())
+            .collect();
+        for entry in &mut self.entries {
+            if let Some(c) = corrections.get(entry.keyframe) {
+                for p in &mut entry.patches {
+                    p.inverse_range /= c.scale;
+                }
+            }
+        }
+        Some(corrections)
+    }
+}
+
+/// The correction `C` makes at a keyframe at `cam_from_world`: how far it moves the camera's centre (map
+/// units), how far it turns it (degrees) and its scale.
+fn correction_at(world_old_from_world_new: &Sim3, cam_from_world: &Se3) -> [f64; 3] {
+    let centre = cam_from_world.inverse().translation;
+    let moved = (world_old_from_world_new.act(&centre) - centre).norm();
+    [
+        moved,
+        world_old_from_world_new.rotation.angle().to_degrees(),
+        world_old_from_world_new.scale,
+    ]
+}
+
+/// The pose graph over `vertices` (`world_from_cam` of every keyframe of `keyframes`, the first fixed):
+/// odometry edges between consecutive keyframes as they are, and `loops`. Loop edges whose keyframes are gone
+/// are left out.
+fn solve<'a>(
+    keyframes: &Keyframes,
+    vertices: &[Sim3],
+    loops: impl Iterator<Item = &'a LoopEdge>,
+) -> Result<Vec<Sim3>> {
+    let mut graph = PoseGraph::new(vertices.to_vec())?;
+    graph.fix(0)?;
+    for k in 1..vertices.len() {
+        graph.add_edge(GraphEdge {
+            from: k - 1,
+            to: k,
+            measurement: vertices[k - 1].inverse() * vertices[k],
+            information: Information::Scalar(1.0),
+            kernel: Kernel::None,
+        })?;
+    }
+    let index = |frame: usize| keyframes.frames().binary_search(&frame).ok();
+    for edge in loops {
+        let (Some(from), Some(to)) = (index(edge.anchor), index(edge.probe)) else {
+            continue;
+        };
+        graph.add_edge(GraphEdge {
+            from,
+            to,
+            measurement: edge.measurement,
+            information: loop_information(),
+            kernel: Kernel::None,
+        })?;
+    }
+    let report = graph.optimize(&PoseGraphParams::default())?;
+    if !report.final_cost.is_finite() {
+        return Err(Error::NonFinite {
+            what: "pose graph cost",
+            index: 0,
+        });
+    }
+    Ok(graph.vertices().to_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::net::{FeatureMaps, ModelDims};
+    use crate::track::config::FeaturePrecision;
+    use nalgebra::{UnitQuaternion, Vector3};
+    use rand::rngs::StdRng;
+    use rand::{RngExt, SeedableRng};
+
+    const M: usize = 2;
+
+    /// The heading signature of a random matching map `seed`, turned by `shift` columns.
+    fn signature(seed: u64, shift: usize) -> Signature {
+        let (channels, h, w) = (16, 8, 32);
+        let mut rng = StdRng::seed_from_u64(seed);
+        let base: Vec<f32> = (0..channels * h * w)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let mut fmap = vec![0.0; base.len()];
+        for row in 0..channels * h {
+            for x in 0..w {
+                fmap[row * w + (x + shift) % w] = base[row * w + x];
+            }
+        }
+        let maps = FeatureMaps {
+            height: h,
+            width: w,
+            fmap,
+            imap: Vec::new(),
+        };
+        Signature::measure(&maps, channels)
+    }
+
+    /// `n` keyframes at `centre(k)` (camera looking along +z), frame `3 k`, each with the signature
+    /// `signature(k)`, all remembered but the newest `kept`; and a loop closer of `budget` bytes.
+    fn walk(
+        n: usize,
+        kept: usize,
+        centre: impl Fn(usize) -> Vector3<f64>,
+        signature: impl Fn(usize) -> Signature,
+        budget: usize,
+    ) -> (Keyframes, LoopCloser) {
+        let mut keyframes = Keyframes::new(M);
+        let patch = Patch {
+            x: 1.0,
+            y: 1.0,
+            inverse_range: 0.5,
+        };
+        let mut loops = LoopCloser::with_budget(budget);
+        for k in 0..n {
+            let pose = Se3::new(UnitQuaternion::identity(), -centre(k));
+            keyframes.push_keyframe(3 * k, pose, &[patch; M], &[[0; 3]; M]);
+            loops.keep(3 * k, signature(k));
+        }
+        let features = FeatureRing::new(n, ModelDims::REFERENCE, M, FeaturePrecision::Bf16);
+        loops.remember(&keyframes, &features, (0, n - kept), |f| f as f64 / 30.0);
+        (keyframes, loops)
+    }
+
+    fn circle(k: usize) -> Vector3<f64> {
+        // 40 keyframes a lap of radius 2: keyframe 40 is back at keyframe 0.
+        let a = std::f64::consts::TAU * k as f64 / 40.0;
+        Vector3::new(2.0 * a.cos(), 0.0, 2.0 * a.sin())
+    }
+
+    #[test]
+    fn a_full_memory_forgets_every_second_keyframe_and_stays_spread_along_the_path() {
+        let (_, unlimited) = walk(20, 0, circle, |k| signature(k as u64, 0), usize::MAX);
+        assert_eq!(unlimited.remembered(), 20);
+        let each = unlimited.bytes() / 20;
+        let (_, loops) = walk(20, 0, circle, |k| signature(k as u64, 0), 6 * each);
+        assert!(
+            loops.bytes() <= 6 * each,
+            "{} bytes over {}",
+            loops.bytes(),
+            6 * each
+        );
+        let kept: Vec<usize> = loops.entries.iter().map(|e| e.keyframe).collect();
+        // 20 → 10 → 5 entries, every fourth keyframe.
+        assert_eq!(kept, [0, 4, 8, 12, 16]);
+    }
+
+    #[test]
+    fn a_probe_back_at_an_old_place_finds_it_at_another_heading() {
+        // Keyframe 41 passes keyframe 1's place again, turned by 11 columns; every other picture differs.
+        let picture = |k: usize| {
+            if k == 41 {
+                signature(1, 11)
+            } else {
+                signature(k as u64, 0)
+            }
+        };
+        let (keyframes, loops) = walk(50, 10, circle, picture, usize::MAX);
+        let found = loops.candidate(&keyframes, 41, 10).expect("a candidate");
+        assert!(found.similarity > 0.99 && found.near, "{:.3}", found.similarity);
+        assert_eq!(loops.anchor_keyframes(&found), [0, 1, 2]);
+        // The other probes pass places of the first lap too, but resemble nothing they passed.
+        for probe in (40..50).filter(|&p| p != 41) {
+            assert!(loops.signature_of(keyframes.frames()[probe]).is_some());
+            assert!(loops.candidate(&keyframes, probe, 10).is_none(), "probe {probe}");
+        }
+    }
+
+    #[test]
+    fn a_straight_walk_has_no_loop_however_alike_its_pictures() {
+        // Every picture alike (a corridor of one texture), but the walk never comes back.
+        let straight = |k: usize| Vector3::new(0.0, 0.0, 0.3 * k as f64);
+        let (keyframes, loops) = walk(50, 10, straight, |_| signature(3, 0), usize::MAX);
+        for probe in 40..50 {
+            assert!(loops.candidate(&keyframes, probe, 10).is_none(), "probe {probe}");
+        }
+        // The same pictures on a lap: the place passed again is a candidate.
+        let (keyframes, loops) = walk(50, 10, circle, |_| signature(3, 0), usize::MAX);
+        assert!(loops.candidate(&keyframes, 41, 10).is_some());
+    }
+
+    #[test]
+    fn a_probe_is_due_every_settled_keyframe_out_of_reach_of_culling() {
+        let (keyframes, mut loops) = walk(30, 8, circle, |k| signature(k as u64, 0), usize::MAX);
+        // Keyframe index 4: culling may remove keyframe 26 of 30; the probe is keyframe 23.
+        assert_eq!(loops.due(30, 4, 22, &keyframes), Some(23));
+        // Its patches retired already: none.
+        assert_eq!(loops.due(30, 4, 24, &keyframes), None);
+        loops.probed(keyframes.frames()[23]);
+        assert_eq!(loops.due(30, 4, 22, &keyframes), None);
+        assert_eq!(loops.due(31, 4, 22, &keyframes), Some(24));
+    }
+
+    #[test]
+    fn implausible_corrections_are_refused_and_recorded() {
+        let (keyframes, mut loops) = walk(50, 8, circle, |k| signature(k as u64, 0), usize::MAX);
+        let candidate = Candidate {
+            entries: vec![0, 1, 2],
+            similarity: 0.9,
+            near: true,
+        };
+        // The lap is 12.6 m long: moving the probe 5 m is more than drift explains.
+        let far = Sim3::new(1.0, UnitQuaternion::identity(), Vector3::new(5.0, 0.0, 0.0));
+        assert!(loops.close(&keyframes, 41, &candidate, &far, 0.8).is_none());
+        let turned = Sim3::new(
+            1.0,
+            UnitQuaternion::from_euler_angles(0.0, 0.7, 0.0),
+            Vector3::zeros(),
+        );
+        assert!(loops.close(&keyframes, 41, &candidate, &turned, 0.8).is_none());
+        let records = loops.records();
+        assert_eq!(records.len(), 2);
+        assert!(
+            records
+                .iter()
+                .all(|r| r.rejected == Some(LoopRejection::Implausible) && !r.accepted)
+        );
+        assert_eq!((records[0].frame, records[0].candidate), (123, 3));
+
+        // A small correction closes the loop: the probe moves onto the registered pose, keyframe 0 stays.
+        let small = Sim3::new(
+            1.02,
+            UnitQuaternion::from_euler_angles(0.0, 0.01, 0.0),
+            Vector3::new(0.1, 0.0, 0.05),
+        );
+        let corrections = loops
+            .close(&keyframes, 41, &candidate, &small, 0.8)
+            .expect("closed");
+        assert_eq!(corrections.len(), 50);
+        let moved = |k: usize| corrections[k].act(&circle(k));
+        assert!((moved(0) - circle(0)).norm() < 1e-9);
+        let target = small.act(&circle(41));
+        assert!((moved(41) - target).norm() < 0.02, "{:?} {:?}", moved(41), target);
+        // The keyframes between share the correction out: it grows along the lap rather than landing on the
+        // last odometry edge.
+        let shift = |k: usize| (moved(k) - circle(k)).norm();
+        let along: Vec<f64> = [10, 20, 30, 36, 41].into_iter().map(shift).collect();
+        assert!(along.windows(2).all(|w| w[0] < w[1]), "{along:?}");
+        assert!(along[3] > 0.3 * along[4], "{along:?}");
+        assert!(loops.records()[2].accepted);
+    }
+}
