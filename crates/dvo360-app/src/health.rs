@@ -32,6 +32,26 @@ pub fn open_span_message(report: &HealthReport) -> Option<String> {
     (span.last + 1 == report.frames.len()).then(|| format!("{} at the end of the input", span_words(span)))
 }
 
+/// The lines reporting the jumps found on the trajectory once the run ended ([`Cause::Jump`]): one per frame,
+/// `frame 30 (t = 1.000 s): degraded (jump ...)`; `timestamps` has one entry per frame.
+#[must_use]
+pub fn jump_messages(report: &HealthReport, timestamps: &[f64]) -> Vec<String> {
+    report
+        .frames
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.cause == Some(Cause::Jump))
+        .map(|(i, f)| {
+            let t = timestamps.get(i).copied().unwrap_or(f64::NAN);
+            format!(
+                "frame {i} (t = {t:.3} s): {} ({})",
+                f.state.name(),
+                Cause::Jump.describe()
+            )
+        })
+        .collect()
+}
+
 fn span_words(span: &Span) -> String {
     let frames = span.frames();
     let plural = if frames == 1 { "" } else { "s" };
@@ -114,6 +134,22 @@ mod tests {
         assert_eq!(
             transition_message(&end, 1.2333),
             "frame 37 (t = 1.233 s): lost from frame 22 to 36 (15 frames), now degraded"
+        );
+    }
+
+    #[test]
+    fn each_jump_gets_a_line() {
+        let mut report = HealthReport {
+            frames: vec![FrameHealth::default(); 4],
+            spans: Vec::new(),
+        };
+        assert!(jump_messages(&report, &[0.0, 0.5, 1.0, 1.5]).is_empty());
+        report.mark_jumps(&[2]);
+        assert_eq!(
+            jump_messages(&report, &[0.0, 0.5, 1.0, 1.5]),
+            [
+                "frame 2 (t = 1.000 s): degraded (jump (the camera moved several times as far as around it: frames missing?))"
+            ]
         );
     }
 

@@ -158,7 +158,7 @@ pub struct SpanStats {
     /// Timestamp of its last frame, seconds.
     pub end_s: f64,
     /// What caused it (`black`, `saturated`, `textureless`, `frozen`, `low_confidence`, `reprojection`,
-    /// `bundle_adjustment`, `fast_turn`), if a frame of it had a cause.
+    /// `bundle_adjustment`, `fast_turn`, `jump`), if a frame of it had a cause.
     pub cause: Option<Cause>,
 }
 

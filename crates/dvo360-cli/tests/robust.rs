@@ -258,10 +258,48 @@ fn a_trailing_run_of_black_frames_is_extrapolated_and_reported_as_open() {
 #[test]
 fn a_jump_leaves_the_rest_of_the_walk_as_it_was() {
     // Six frames left out (the folder's frames are timed by --fps, so the tracker sees one large step).
+    // The step is found on the trajectory once the run ends: frame 30 is a degraded span of its own,
+    // caused by a jump, in the statistics, the frame table and on stderr.
     let (tracked, frames, ate, clean_ate) = faulted_run("drop", "drop:30:6");
-    assert!(!frames.is_empty());
+    assert_eq!(frames, [30]);
     assert_eq!(tracked.stats["frames"], tracked.trajectory.len());
     assert_within_bound("drop", ate, clean_ate);
+    let spans = tracked.stats["health"]["spans"].as_array().unwrap();
+    let jumps: Vec<(u64, u64)> = spans
+        .iter()
+        .filter(|s| s["cause"] == "jump")
+        .map(|s| {
+            (
+                s["first_frame"].as_u64().unwrap(),
+                s["last_frame"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(jumps, [(30, 30)], "{spans:?}");
+    let rows: Vec<Vec<&str>> = tracked
+        .csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!((rows[30][2], rows[30][4]), ("degraded", "jump"));
+    let stderr = String::from_utf8_lossy(&tracked.output.stderr);
+    assert!(
+        stderr.contains("frame 30 (t = 1.000 s): degraded (jump"),
+        "{stderr}"
+    );
+    // The clean walk has none.
+    let clean: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(clean().0.join("stats.json")).unwrap()).unwrap();
+    assert!(
+        clean["health"]["spans"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s["cause"] != "jump"),
+        "{}",
+        clean["health"]
+    );
 }
 
 #[test]

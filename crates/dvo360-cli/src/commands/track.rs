@@ -297,6 +297,9 @@ impl Run<'_> {
         if let Some(line) = dvo360_app::health::open_span_message(&result.health) {
             eprintln!("dvo360: {line}");
         }
+        for line in dvo360_app::health::jump_messages(&result.health, &result.trajectory.timestamps) {
+            eprintln!("dvo360: {line}");
+        }
         let wall = started.elapsed();
         let info = RunInfo {
             input: Some(&self.args.input),

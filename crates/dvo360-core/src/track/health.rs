@@ -180,6 +180,10 @@ pub enum Cause {
     /// The camera turned faster than the update can follow: the prediction was turned to the heading the
     /// pictures measure (§7.11). The frame is degraded, but a run of such frames is never counted as lost.
     FastTurn,
+    /// The camera moved several times as far from the frame before as between the frames around it: frames
+    /// are missing (a dropped chunk of a recording, a cut). Found on the trajectory once the run ends
+    /// ([`HealthReport::mark_jumps`]); the frame is degraded.
+    Jump,
 }
 
 impl Cause {
@@ -195,6 +199,7 @@ impl Cause {
             Self::BundleAdjustment => "bundle adjustment failed",
             Self::Frozen => "frozen picture (a repeat of the previous frame)",
             Self::FastTurn => "fast turn (prediction turned to the measured heading)",
+            Self::Jump => "jump (the camera moved several times as far as around it: frames missing?)",
         }
     }
 
@@ -210,6 +215,7 @@ impl Cause {
             Self::BundleAdjustment => "bundle_adjustment",
             Self::Frozen => "frozen",
             Self::FastTurn => "fast_turn",
+            Self::Jump => "jump",
         }
     }
 
@@ -489,7 +495,90 @@ pub struct HealthReport {
     pub spans: Vec<Span>,
 }
 
+/// A frame's step from the frame before is a jump when it is at least this many times the median step around it
+/// ([`jumps`]). Steps of a walk vary by less than 1.5 times from frame to frame; six frames left out of a
+/// 30 frames/s walk make one step seven times the others.
+pub const JUMP_FACTOR: f64 = 4.0;
+/// The steps around a frame are those of the frames within this many before and after it.
+const JUMP_WINDOW: usize = 8;
+/// The median step around a frame counts as at least this share of the whole trajectory's median step, so that
+/// the first step after a stop is no jump.
+const JUMP_FLOOR: f64 = 0.25;
+
+/// The frames of a trajectory, by camera centre of every frame, whose step from the frame before is at least
+/// [`JUMP_FACTOR`] times the median of the other steps within [`JUMP_WINDOW`] frames (floored at
+/// [`JUMP_FLOOR`] of the median of all steps). Non-finite centres take no part.
+#[must_use]
+pub fn jumps(centres: &[nalgebra::Vector3<f64>]) -> Vec<usize> {
+    let steps: Vec<Option<f64>> = centres
+        .windows(2)
+        .map(|c| Some((c[1] - c[0]).norm()).filter(|d| d.is_finite()))
+        .collect();
+    let moving = |s: &[Option<f64>]| {
+        s.iter()
+            .flatten()
+            .copied()
+            .filter(|&d| d > 0.0)
+            .collect::<Vec<f64>>()
+    };
+    let Some(overall) = super::recovery::median(moving(&steps).into_iter()) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for (i, step) in steps.iter().enumerate() {
+        let Some(step) = *step else { continue };
+        let (lo, hi) = (
+            i.saturating_sub(JUMP_WINDOW),
+            (i + JUMP_WINDOW + 1).min(steps.len()),
+        );
+        let around: Vec<f64> = moving(&steps[lo..i])
+            .into_iter()
+            .chain(moving(&steps[i + 1..hi]))
+            .collect();
+        let Some(local) = super::recovery::median(around.into_iter()) else {
+            continue;
+        };
+        if step >= JUMP_FACTOR * local.max(JUMP_FLOOR * overall) {
+            out.push(i + 1);
+        }
+    }
+    out
+}
+
 impl HealthReport {
+    /// Marks the frames `jumps` ([`jumps`]) with [`Cause::Jump`]: a frame tracked well becomes a degraded span
+    /// of its own, a frame already in a span gives it its cause if it had none.
+    pub fn mark_jumps(&mut self, jumps: &[usize]) {
+        for &frame in jumps {
+            let Some(health) = self.frames.get_mut(frame) else {
+                continue;
+            };
+            if health.state == HealthState::Tracking {
+                health.state = HealthState::Degraded;
+                health.cause = Some(Cause::Jump);
+                let at = self.spans.partition_point(|s| s.first < frame);
+                self.spans.insert(
+                    at,
+                    Span {
+                        state: HealthState::Degraded,
+                        first: frame,
+                        last: frame,
+                        cause: Some(Cause::Jump),
+                    },
+                );
+            } else {
+                health.cause = health.cause.or(Some(Cause::Jump));
+                if let Some(span) = self
+                    .spans
+                    .iter_mut()
+                    .find(|s| s.first <= frame && frame <= s.last)
+                {
+                    span.cause = span.cause.or(Some(Cause::Jump));
+                }
+            }
+        }
+    }
+
     /// Frames in `state`.
     #[must_use]
     pub fn count(&self, state: HealthState) -> usize {
@@ -667,5 +756,50 @@ mod tests {
         assert_eq!(report.count(HealthState::Lost), 2);
         assert_eq!(report.count(HealthState::Degraded), 1);
         assert_eq!(report.posed_by(PoseSource::Tracked), 4);
+    }
+
+    #[test]
+    fn a_step_several_times_those_around_it_is_a_jump_and_a_stop_is_not() {
+        let walk = |steps: &[f64]| {
+            let mut centres = vec![nalgebra::Vector3::zeros()];
+            for &d in steps {
+                let last = centres[centres.len() - 1];
+                centres.push(last + nalgebra::Vector3::new(d, 0.0, 0.0));
+            }
+            centres
+        };
+        // A walk with 15 % wobble, and one step seven times as long (six frames left out) at frame 31.
+        let mut steps: Vec<f64> = (0..60)
+            .map(|i| 0.017 * (1.0 + 0.15 * (f64::from(i) * 0.7).sin()))
+            .collect();
+        assert!(jumps(&walk(&steps)).is_empty());
+        steps[30] = 0.118;
+        assert_eq!(jumps(&walk(&steps)), [31]);
+        // Standing still, then walking off; a slow start: no jump.
+        let stop_go: Vec<f64> = (0..60)
+            .map(|i| if (20..30).contains(&i) { 0.0 } else { 0.02 })
+            .chain((0..10).map(|i| 0.002 * f64::from(i)))
+            .collect();
+        assert!(jumps(&walk(&stop_go)).is_empty());
+
+        let mut report = HealthReport {
+            frames: vec![FrameHealth::default(); 62],
+            spans: vec![Span {
+                state: HealthState::Lost,
+                first: 40,
+                last: 44,
+                cause: None,
+            }],
+        };
+        for f in &mut report.frames[40..=44] {
+            f.state = HealthState::Lost;
+        }
+        report.mark_jumps(&[31, 42]);
+        assert_eq!(report.frames[31].state, HealthState::Degraded);
+        assert_eq!(report.frames[31].cause, Some(Cause::Jump));
+        assert_eq!(report.spans.len(), 2);
+        assert_eq!((report.spans[0].first, report.spans[0].last), (31, 31));
+        assert_eq!(report.spans[1].cause, Some(Cause::Jump));
+        assert_eq!(report.frames[42].state, HealthState::Lost);
     }
 }

@@ -50,7 +50,7 @@ pub use config::{
     UnusableFrames,
 };
 pub use health::{
-    BLACK_LUMA, Cause, FrameHealth, HealthReport, HealthState, ImageStats, LOST_AFTER,
+    BLACK_LUMA, Cause, FrameHealth, HealthReport, HealthState, ImageStats, JUMP_FACTOR, LOST_AFTER,
     PoseSource, RECOVER_AFTER, Registration, SATURATED_LUMA, Span, TEXTURE_MIN, Transition, UNUSABLE_SHARE,
     VALID_REPROJECTION_MIN,
 };

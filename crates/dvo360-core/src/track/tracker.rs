@@ -554,10 +554,23 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         for (health, source) in frames.iter_mut().zip(sources) {
             health.pose = source;
         }
-        let report = HealthReport {
+        let mut report = HealthReport {
             frames,
             spans: self.health.spans().to_vec(),
         };
+        // Within each segment: a new segment begins at a scale of its own.
+        let centres: Vec<nalgebra::Vector3<f64>> = trajectory.poses.iter().map(|p| p.translation).collect();
+        for segment in self.segments_so_far() {
+            let range = segment.frames();
+            let Some(part) = centres.get(range.clone()) else {
+                continue;
+            };
+            let jumps: Vec<usize> = super::health::jumps(part)
+                .into_iter()
+                .map(|f| f + range.start)
+                .collect();
+            report.mark_jumps(&jumps);
+        }
         Ok((trajectory, report))
     }
 
