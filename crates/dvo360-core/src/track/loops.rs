@@ -401,15 +401,26 @@ impl LoopCloser {
         rejected: LoopRejection,
         passed: Option<(f64, [f64; 3])>,
     ) {
-        let candidate_frame = self.frame_of(candidate);
+        self.record(frame, candidate, Some(rejected), passed);
+    }
+
+    /// Records what became of `candidate` at the probe's frame `frame`: closed (`rejected` none) or why not,
+    /// with the registration's confidence and the correction when it passed.
+    fn record(
+        &mut self,
+        frame: usize,
+        candidate: &Candidate,
+        rejected: Option<LoopRejection>,
+        passed: Option<(f64, [f64; 3])>,
+    ) {
         self.records.push(LoopRecord {
             frame,
-            candidate: candidate_frame,
+            candidate: self.frame_of(candidate),
             similarity: candidate.similarity,
             near: candidate.near,
             confidence: passed.map(|p| p.0),
-            accepted: false,
-            rejected: Some(rejected),
+            accepted: rejected.is_none(),
+            rejected,
             correction: passed.map(|p| p.1),
         });
     }
@@ -473,16 +484,7 @@ impl LoopCloser {
             return None;
         };
         self.edges.extend(added);
-        self.records.push(LoopRecord {
-            frame,
-            candidate: self.frame_of(candidate),
-            similarity: candidate.similarity,
-            near: candidate.near,
-            confidence: Some(confidence),
-            accepted: true,
-            rejected: None,
-            correction: Some(correction),
-        });
+        self.record(frame, candidate, None, Some((confidence, correction)));
         let corrections: Vec<Sim3> = solved
             .iter()
             .zip(&vertices)
