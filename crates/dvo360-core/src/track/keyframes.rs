@@ -226,16 +226,7 @@ impl Keyframes {
     /// Moves every keyframe, kept patch and retired point by the similarity `world_new_from_world`: poses
     /// compose with it, inverse ranges divide by its scale, points are mapped.
     pub(super) fn transform(&mut self, world_new_from_world: &Sim3) {
-        for pose in &mut self.poses {
-            *pose = world_new_from_world.act_pose(&pose.inverse()).inverse();
-        }
-        for patch in &mut self.patches {
-            patch.inverse_range /= world_new_from_world.scale;
-        }
-        for (point, _) in &mut self.points {
-            let p = world_new_from_world.act(&nalgebra::Vector3::from(*point));
-            *point = [p.x, p.y, p.z];
-        }
+        self.correct(&vec![*world_new_from_world; self.poses.len()]);
     }
 
     /// Moves each keyframe `k` by its own similarity `world_new_from_world[k]` (a loop closure's correction,

@@ -293,23 +293,22 @@ impl LoopCloser {
     }
 
     /// The candidate for probe keyframe `probe` of `keyframes`, if one passes the appearance or proximity
-    /// test; `window` is the optimisation window's length.
+    /// test; `window` is the removal window (keyframes whose patches the probe's edges still reach).
     pub(super) fn candidate(&self, keyframes: &Keyframes, probe: usize, window: usize) -> Option<Candidate> {
         let signature = self.signature_of(keyframes.frames()[probe])?;
         let oldest = probe.checked_sub(window + LOOP_MIN_GAP)?;
         let centre = |kf: usize| keyframes.pose(kf).inverse().translation;
-        let steps: Vec<f64> = (1..=probe)
-            .map(|k| (centre(k) - centre(k - 1)).norm())
-            .filter(|d| d.is_finite())
+        // Each keyframe's step from the one before (`None` where not finite), the median step, and the path
+        // from keyframe k to the probe, `path[probe] - path[k]`.
+        let steps: Vec<Option<f64>> = (1..=probe)
+            .map(|k| Some((centre(k) - centre(k - 1)).norm()).filter(|d| d.is_finite()))
             .collect();
-        let step = super::recovery::median(steps.iter().copied()).unwrap_or(0.0);
-        let here = centre(probe);
-        // The path from keyframe k to the probe: `path[probe] - path[k]`.
+        let step = super::recovery::median(steps.iter().flatten().copied()).unwrap_or(0.0);
         let mut path = vec![0.0; probe + 1];
-        for k in 1..=probe {
-            let d = (centre(k) - centre(k - 1)).norm();
-            path[k] = path[k - 1] + if d.is_finite() { d } else { 0.0 };
+        for (k, d) in steps.iter().enumerate() {
+            path[k + 1] = path[k] + d.unwrap_or(0.0);
         }
+        let here = centre(probe);
         let mut best: Option<(usize, f64, bool)> = None;
         for (at, entry) in self.entries.iter().enumerate() {
             if entry.keyframe > oldest {
