@@ -22,7 +22,8 @@
 //!   (convergence, confidence against the map's median, one scale for the probe's patches in both, every start
 //!   ending at one pose), and when the correction it implies is plausible for the path since the candidate
 //!   (at most [`LOOP_MAX_DRIFT`] of it in position, [`LOOP_MAX_TURN_DEG`] in rotation, a scale within
-//!   [`LOOP_MAX_SCALE`]).
+//!   [`LOOP_MAX_SCALE`]), when the candidate's near scene can locate the probe against that path
+//!   ([`LOOP_MAX_REACH`]) and the registered probe is close to the candidate's place ([`LOOP_MAX_BASELINE`]).
 //! - **Correction.** The similarity `C` that maps the probe's pose in the map onto its registered pose gives a
 //!   loop edge `S_i⁻¹ C S_p` from each anchor `i` to the probe `p` (its scale unweighted:
 //!   [`loop_information`]); odometry edges join consecutive keyframes as the map has them now. The pose graph ([`crate::pose_graph`]) over every keyframe of the map, the first
@@ -66,6 +67,19 @@ pub const LOOP_MAX_DRIFT: f64 = 0.25;
 pub const LOOP_MAX_TURN_DEG: f64 = 30.0;
 /// The scale correction at the probe, within `[1 / this, this]`.
 pub const LOOP_MAX_SCALE: f64 = 4.0;
+/// The registered probe's distance from the candidate, at most this many times the range of the candidate's
+/// nearer patches (the quarter with the largest inverse ranges): a revisit sees the same near scene, from
+/// close to where the candidate saw it. Two places of an open field a lap apart can register (the far scene
+/// and a ground of one texture look alike from both), but never this close.
+pub const LOOP_MAX_BASELINE: f64 = 1.0;
+/// The range of the candidate's nearer patches, at most this share of the path from the candidate to the
+/// probe: a registration locates the probe to a fraction of the range of the scene it sees, which must be
+/// small against the drift it corrects. In an open field whose nearest features are far against the lap,
+/// a place cannot be told from one a lap's width away.
+pub const LOOP_MAX_REACH: f64 = 0.25;
+/// The inverse-range quantile of the candidate's patches that [`LOOP_MAX_BASELINE`] and [`LOOP_MAX_REACH`] are
+/// measured with.
+const LOOP_NEAR_QUANTILE: f64 = 0.75;
 /// Weight of a loop edge's position and rotation against an odometry edge's 1.
 const LOOP_WEIGHT: f64 = 10.0;
 
@@ -99,6 +113,22 @@ pub struct LoopRecord {
     /// The correction at the probe, in position (map units), rotation (degrees) and scale, when the
     /// registration passed.
     pub correction: Option<[f64; 3]>,
+    /// The registered probe's distance from the candidate over the range of the candidate's nearer patches
+    /// ([`LOOP_MAX_BASELINE`]), when the registration passed.
+    pub baseline: Option<f64>,
+    /// The range of the candidate's nearer patches over the estimated path from it to the probe
+    /// ([`LOOP_MAX_REACH`]), when the registration passed.
+    pub reach: Option<f64>,
+}
+
+/// What a registration that passed gave: its confidence, the correction at the probe, the baseline and the
+/// reach ([`LoopRecord`]).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Registered {
+    confidence: f64,
+    correction: [f64; 3],
+    baseline: f64,
+    reach: f64,
 }
 
 /// Why a loop candidate was not closed.
@@ -398,7 +428,7 @@ impl LoopCloser {
         frame: usize,
         candidate: &Candidate,
         rejected: LoopRejection,
-        passed: Option<(f64, [f64; 3])>,
+        passed: Option<Registered>,
     ) {
         self.record(frame, candidate, Some(rejected), passed);
     }
@@ -410,23 +440,47 @@ impl LoopCloser {
         frame: usize,
         candidate: &Candidate,
         rejected: Option<LoopRejection>,
-        passed: Option<(f64, [f64; 3])>,
+        passed: Option<Registered>,
     ) {
         self.records.push(LoopRecord {
             frame,
             candidate: self.frame_of(candidate),
             similarity: candidate.similarity,
             near: candidate.near,
-            confidence: passed.map(|p| p.0),
+            confidence: passed.map(|p| p.confidence),
             accepted: rejected.is_none(),
             rejected,
-            correction: passed.map(|p| p.1),
+            correction: passed.map(|p| p.correction),
+            baseline: passed.map(|p| p.baseline),
+            reach: passed.map(|p| p.reach),
         });
     }
 
-    fn frame_of(&self, candidate: &Candidate) -> usize {
+    /// The remembered candidate itself (the middle of its entries).
+    fn middle(&self, candidate: &Candidate) -> Option<&Entry> {
         let middle = candidate.entries.get(candidate.entries.len() / 2).copied();
-        middle.and_then(|k| self.entries.get(k)).map_or(0, |e| e.frame)
+        middle.and_then(|k| self.entries.get(k))
+    }
+
+    fn frame_of(&self, candidate: &Candidate) -> usize {
+        self.middle(candidate).map_or(0, |e| e.frame)
+    }
+
+    /// The range of `candidate`'s nearer patches: at the [`LOOP_NEAR_QUANTILE`] of their inverse ranges
+    /// (map units; infinite when it has no patch in front).
+    fn near_range(&self, candidate: &Candidate) -> f64 {
+        let Some(entry) = self.middle(candidate) else {
+            return f64::INFINITY;
+        };
+        let mut inverse: Vec<f64> = entry
+            .patches
+            .iter()
+            .map(|p| p.inverse_range)
+            .filter(|d| d.is_finite() && *d > 0.0)
+            .collect();
+        inverse.sort_by(f64::total_cmp);
+        let at = (inverse.len().saturating_sub(1) as f64 * LOOP_NEAR_QUANTILE).round() as usize;
+        inverse.get(at).map_or(f64::INFINITY, |d| 1.0 / d)
     }
 
     /// Closes the loop of `candidate` at probe keyframe `probe`, whose registration gave the similarity
@@ -450,19 +504,26 @@ impl LoopCloser {
         let path: f64 = (anchors.first().copied().unwrap_or(probe) + 1..=probe)
             .map(|k| (world_from_cam(k).translation - world_from_cam(k - 1).translation).norm())
             .sum();
+        let probe_pose = *world_old_from_world_new * world_from_cam(probe);
+        let range = self.near_range(candidate);
+        let place = self.middle(candidate).map_or(f64::INFINITY, |e| {
+            (probe_pose.translation - world_from_cam(e.keyframe).translation).norm()
+        });
+        let registered = Registered {
+            confidence,
+            correction,
+            baseline: place / range,
+            reach: range / path,
+        };
         let plausible = correction[0] <= LOOP_MAX_DRIFT * path
             && correction[1] <= LOOP_MAX_TURN_DEG
-            && (1.0 / LOOP_MAX_SCALE..=LOOP_MAX_SCALE).contains(&correction[2]);
+            && (1.0 / LOOP_MAX_SCALE..=LOOP_MAX_SCALE).contains(&correction[2])
+            && registered.baseline <= LOOP_MAX_BASELINE
+            && registered.reach <= LOOP_MAX_REACH;
         if !plausible {
-            self.reject(
-                frame,
-                candidate,
-                LoopRejection::Implausible,
-                Some((confidence, correction)),
-            );
+            self.reject(frame, candidate, LoopRejection::Implausible, Some(registered));
             return None;
         }
-        let probe_pose = *world_old_from_world_new * world_from_cam(probe);
         let added: Vec<LoopEdge> = anchors
             .iter()
             .map(|&a| LoopEdge {
@@ -474,16 +535,11 @@ impl LoopCloser {
         let vertices: Vec<Sim3> = (0..n).map(world_from_cam).collect();
         let solved = solve(keyframes, &vertices, self.edges.iter().chain(&added));
         let Ok(solved) = solved else {
-            self.reject(
-                frame,
-                candidate,
-                LoopRejection::Graph,
-                Some((confidence, correction)),
-            );
+            self.reject(frame, candidate, LoopRejection::Graph, Some(registered));
             return None;
         };
         self.edges.extend(added);
-        self.record(frame, candidate, None, Some((confidence, correction)));
+        self.record(frame, candidate, None, Some(registered));
         let corrections: Vec<Sim3> = solved
             .iter()
             .zip(&vertices)
@@ -683,6 +739,32 @@ mod tests {
     }
 
     #[test]
+    fn a_place_whose_nearest_patches_are_far_against_the_lap_closes_no_loop() {
+        // An open field: the candidate's patches 10 m away, on a 12.9 m lap. The registration cannot tell its
+        // place from one a lap's width away, however small the correction.
+        let (keyframes, mut loops) = walk(50, 8, circle, |k| signature(k as u64, 0), usize::MAX);
+        for entry in &mut loops.entries {
+            for p in &mut entry.patches {
+                p.inverse_range = 0.1;
+            }
+        }
+        let candidate = Candidate {
+            entries: vec![0, 1, 2],
+            similarity: 0.9,
+            near: true,
+        };
+        let small = Sim3::new(1.0, UnitQuaternion::identity(), Vector3::new(0.1, 0.0, 0.0));
+        assert!(loops.close(&keyframes, 41, &candidate, &small, 0.8).is_none());
+        let record = loops.records()[0];
+        assert_eq!(record.rejected, Some(LoopRejection::Implausible));
+        assert!(record.reach.is_some_and(|r| r > LOOP_MAX_REACH), "{record:?}");
+        assert!(
+            record.baseline.is_some_and(|b| b < LOOP_MAX_BASELINE),
+            "{record:?}"
+        );
+    }
+
+    #[test]
     fn implausible_corrections_are_refused_and_recorded() {
         let (keyframes, mut loops) = walk(50, 8, circle, |k| signature(k as u64, 0), usize::MAX);
         let candidate = Candidate {
@@ -699,8 +781,16 @@ mod tests {
             Vector3::zeros(),
         );
         assert!(loops.close(&keyframes, 41, &candidate, &turned, 0.8).is_none());
+        // 2.5 m is within what drift explains on that lap, but registers the probe 2.5 m from the candidate,
+        // whose patches are 2 m away: no revisit of its place.
+        let aside = Sim3::new(1.0, UnitQuaternion::identity(), Vector3::new(0.0, 2.5, 0.0));
+        assert!(loops.close(&keyframes, 41, &candidate, &aside, 0.8).is_none());
         let records = loops.records();
-        assert_eq!(records.len(), 2);
+        assert_eq!(records.len(), 3);
+        let baseline = records[2]
+            .baseline
+            .expect("a registration that passed has a baseline");
+        assert!((baseline - 1.25).abs() < 1e-9, "{baseline}");
         assert!(
             records
                 .iter()
@@ -728,6 +818,14 @@ mod tests {
         let along: Vec<f64> = [10, 20, 30, 36, 41].into_iter().map(shift).collect();
         assert!(along.windows(2).all(|w| w[0] < w[1]), "{along:?}");
         assert!(along[3] > 0.3 * along[4], "{along:?}");
-        assert!(loops.records()[2].accepted);
+        let closed = loops.records()[3];
+        // Patches 2 m away locate the revisit to well within the 12.9 m lap: a reach of 0.16.
+        assert!(
+            closed.reach.is_some_and(|r| (r - 2.0 / 12.9).abs() < 0.01),
+            "{closed:?}"
+        );
+        assert!(closed.accepted);
+        // The probe registered 0.11 m from the candidate's place, a twentieth of its patches' 2 m.
+        assert!(closed.baseline.is_some_and(|b| b < 0.1), "{closed:?}");
     }
 }
