@@ -1,11 +1,11 @@
-//! Loop closure (`dvo360 track --loops`) on rendered walks: a lap of the room that passes its start again at
-//! another heading closes a loop and corrects the trajectory; a long walk through a corridor of one texture that
-//! never comes back closes none.
+//! Loop closure (on by default; `--no-loops` is odometry alone) on rendered walks: laps of the room that pass
+//! their start again at another heading close loops and correct the trajectory; a long walk through a corridor
+//! of one texture that never comes back closes none.
 //!
 //! These runs use the shipped learned model `models/das128` with `fast` at 256×128 and the CPU bundle
 //! adjustment: loop closure is a feature of the learned front end (the classic model's own drift at this size
-//! is too large for its registrations to pass). The bounds leave room for the rounding of other CPUs: the lap
-//! measured 0.202 m without and 0.077 m with loop closure.
+//! is too large for its registrations to pass). The bounds leave room for the rounding of other CPUs: the laps
+//! measured 0.355 m without and 0.091 m with loop closure.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -66,15 +66,15 @@ fn ate(stats: &serde_json::Value) -> f64 {
 }
 
 #[test]
-fn a_lap_that_passes_its_start_again_closes_a_loop_and_halves_the_error() {
-    // 200 frames, 22 m: the room's walk loop is 13.6 m, so the second lap passes the first one's places,
-    // turned by the motion's slow yaw.
+fn laps_that_pass_their_start_again_close_loops_and_halve_the_error() {
+    // 300 frames, 30 m: the room's walk loop is 13.6 m (122 frames), so the second and the third lap pass the
+    // places of the laps before, turned by the motion's slow yaw.
     let dir = scratch("lap");
-    synth(&dir, "room", "loop", 200, 7);
-    let odometry = track(&dir, "odometry", &[]);
+    synth(&dir, "room", "loop", 300, 7);
+    let odometry = track(&dir, "odometry", &["--no-loops"]);
     assert_eq!(odometry["loops"]["attempts"], 0);
     assert_eq!(odometry["config"]["loops"], "off");
-    let closed = track(&dir, "closed", &["--loops"]);
+    let closed = track(&dir, "closed", &[]);
     assert_eq!(closed["config"]["loops"], "on");
     let loops = &closed["loops"];
     let count = loops["closed"].as_u64().unwrap();
@@ -83,19 +83,19 @@ fn a_lap_that_passes_its_start_again_closes_a_loop_and_halves_the_error() {
     let accepted: Vec<&serde_json::Value> = candidates.iter().filter(|c| c["accepted"] == true).collect();
     assert_eq!(accepted.len() as u64, count);
     for c in &accepted {
-        // The second lap (from frame 122 on) against the first lap's start.
+        // A later lap (the second begins at frame 122) against an earlier one.
         let (probe, old) = (c["frame"].as_u64().unwrap(), c["candidate"].as_u64().unwrap());
-        assert!(probe > 110 && old < 60, "{c}");
+        assert!(probe > 110 && probe - old > 100, "{c}");
         assert!(c["confidence"].as_f64().unwrap() > 0.0 && c["rejected"].is_null());
         assert_eq!(c["correction"].as_array().unwrap().len(), 3);
     }
     assert!(loops["remembered_keyframes"].as_u64().unwrap() > 0);
     assert!(loops["memory_bytes"].as_u64().unwrap() > 0);
     assert!(closed["timing_ms"]["loops"].as_f64().unwrap() > 0.0);
-    assert_eq!(closed["frames"], 200);
+    assert_eq!(closed["frames"], 300);
     let (before, after) = (ate(&odometry), ate(&closed));
     assert!(
-        after < 0.6 * before,
+        after < 0.5 * before,
         "ATE {after} m with loops, {before} m without"
     );
 }
@@ -106,7 +106,8 @@ fn a_corridor_walk_that_never_comes_back_closes_no_loop() {
     // texture all along, and no place passed twice.
     let dir = scratch("corridor");
     synth(&dir, "corridor", "easy", 300, 5);
-    let stats = track(&dir, "closed", &["--set", "loops=on"]);
+    let stats = track(&dir, "closed", &[]);
+    assert_eq!(stats["config"]["loops"], "on");
     let loops = &stats["loops"];
     assert_eq!(loops["closed"], 0, "{loops}");
     assert!(loops["remembered_keyframes"].as_u64().unwrap() > 0, "{loops}");

@@ -96,10 +96,13 @@ pub struct TrackerArgs {
     /// Override one configuration field, e.g. `--set patches_per_frame=64`; repeatable, applied last.
     #[arg(long = "set", value_name = "FIELD=VALUE")]
     pub overrides: Vec<String>,
-    /// Close loops: a keyframe that passes a place seen long before is registered against it and a pose
-    /// graph corrects the whole trajectory (the same as `--set loops=on`).
-    #[arg(long)]
+    /// Close loops (the default): a keyframe that passes a place seen long before is registered against it
+    /// and a pose graph corrects the whole trajectory (the same as `--set loops=on`).
+    #[arg(long, overrides_with = "no_loops")]
     pub loops: bool,
+    /// Odometry only, as the reference: no loop closure (the same as `--set loops=off`).
+    #[arg(long, overrides_with = "loops")]
+    pub no_loops: bool,
     /// Bundle-adjustment assembly: the CPU, the GPU (any adapter, CPU adapters included), or the GPU when a
     /// hardware adapter exists.
     #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
@@ -110,10 +113,16 @@ pub struct TrackerArgs {
 }
 
 impl TrackerArgs {
-    /// The `--set` overrides, with `loops=on` first when `--loops` was given (a later `--set` wins).
+    /// The `--set` overrides, with `loops=on` or `loops=off` first when `--loops` or `--no-loops` was given
+    /// (the last of the two wins, and a later `--set` wins over both).
     #[must_use]
     pub fn overrides(&self) -> Vec<String> {
-        let mut overrides: Vec<String> = self.loops.then(|| "loops=on".to_owned()).into_iter().collect();
+        let flag = match (self.loops, self.no_loops) {
+            (true, _) => Some("loops=on"),
+            (_, true) => Some("loops=off"),
+            _ => None,
+        };
+        let mut overrides: Vec<String> = flag.map(str::to_owned).into_iter().collect();
         overrides.extend(self.overrides.iter().cloned());
         overrides
     }
@@ -436,5 +445,36 @@ impl Progress {
         if let Some(bar) = self.bar.take() {
             bar.finish_and_clear();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::TrackerArgs;
+
+    #[derive(Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        setup: TrackerArgs,
+    }
+
+    fn overrides(args: &[&str]) -> Vec<String> {
+        let parsed = Wrapper::try_parse_from(std::iter::once("track").chain(args.iter().copied()));
+        parsed.map(|w| w.setup.overrides()).unwrap_or_default()
+    }
+
+    #[test]
+    fn the_last_loop_flag_wins_and_a_later_set_wins_over_it() {
+        assert!(overrides(&[]).is_empty());
+        assert_eq!(overrides(&["--loops"]), ["loops=on"]);
+        assert_eq!(overrides(&["--no-loops"]), ["loops=off"]);
+        assert_eq!(overrides(&["--loops", "--no-loops"]), ["loops=off"]);
+        assert_eq!(overrides(&["--no-loops", "--loops"]), ["loops=on"]);
+        assert_eq!(
+            overrides(&["--no-loops", "--set", "loops=on"]),
+            ["loops=off", "loops=on"]
+        );
     }
 }

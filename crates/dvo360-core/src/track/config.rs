@@ -137,10 +137,10 @@ pub enum Recovery {
 #[serde(rename_all = "snake_case")]
 pub enum Loops {
     /// Odometry only, as the reference.
-    #[default]
     Off,
     /// Keyframes that pass a place seen long before are registered against it, and a Sim(3) pose graph over
-    /// every keyframe corrects the map.
+    /// every keyframe corrects the map (the default of both presets).
+    #[default]
     On,
 }
 
@@ -240,7 +240,7 @@ impl Default for TrackConfig {
             early_exit_delta: 0.0,
             unusable_frames: UnusableFrames::Skip,
             recovery: Recovery::On,
-            loops: Loops::Off,
+            loops: Loops::On,
         }
     }
 }
@@ -403,7 +403,7 @@ mod tests {
         c.early_exit_delta = 0.125;
         c.unusable_frames = UnusableFrames::Track;
         c.recovery = Recovery::Off;
-        c.loops = Loops::On;
+        c.loops = Loops::Off;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
