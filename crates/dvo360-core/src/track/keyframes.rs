@@ -57,6 +57,11 @@ impl Keyframes {
         self.patch_base * self.patches_per_frame
     }
 
+    /// Number of the first keyframe whose patches are kept, `patch_base` (earlier ones are world points).
+    pub(super) fn first_kept(&self) -> usize {
+        self.patch_base
+    }
+
     /// Pose `cam_from_world` of keyframe `kf` (`n` is the candidate).
     pub(super) fn pose(&self, kf: usize) -> Se3 {
         self.poses[kf]

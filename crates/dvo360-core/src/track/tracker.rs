@@ -801,7 +801,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.graph.retain(|i, _, _| i >= oldest);
         let retire = oldest.min(n.saturating_sub(3));
         if self.config.loops == Loops::On {
-            let kept = self.keyframes.patch_offset() / self.config.patches_per_frame;
+            let kept = self.keyframes.first_kept();
             let poses = &self.poses;
             self.loops
                 .remember(&self.keyframes, &self.features, (kept, retire), |f| {

@@ -31,33 +31,38 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// Looks for a loop at the probe keyframe due now, if any; closes it when its registration and the
     /// correction pass, moving every keyframe by its correction.
     pub(super) fn close_loop(&mut self) -> Result<()> {
-        let n = self.keyframes.len();
-        let kept = self.keyframes.patch_offset() / self.config.patches_per_frame;
-        let Some(kf) = self
-            .loops
-            .due(n, self.config.keyframe_index, kept, &self.keyframes)
-        else {
+        let kept = self.keyframes.first_kept();
+        let Some(kf) = self.loops.due(
+            self.keyframes.len(),
+            self.config.keyframe_index,
+            kept,
+            &self.keyframes,
+        ) else {
             return Ok(());
         };
         self.loops.probed(self.keyframes.frames()[kf]);
         let t = Instant::now();
+        let closed = self.close_loop_at(kf);
+        self.stats.timings.loops += t.elapsed();
+        closed
+    }
+
+    /// [`Self::close_loop`] at probe keyframe `kf`.
+    fn close_loop_at(&mut self, kf: usize) -> Result<()> {
         let Some(candidate) = self
             .loops
             .candidate(&self.keyframes, kf, self.config.removal_window)
         else {
-            self.stats.timings.loops += t.elapsed();
             return Ok(());
         };
         let confidence = self.withdrawals.median().unwrap_or(0.0);
         let Some(mut anchors) = self.loops.anchors(&candidate, &self.keyframes, confidence) else {
-            self.stats.timings.loops += t.elapsed();
             return Ok(());
         };
         let frame = self.keyframes.frames()[kf];
         self.stats.loop_attempts += 1;
         let joined = {
             let Some(signature) = self.loops.signature_of(frame) else {
-                self.stats.timings.loops += t.elapsed();
                 return Ok(());
             };
             let (patches, colours) = self.keyframes.keyframe_patches(kf);
@@ -81,34 +86,32 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 &self.config,
             )?
         };
-        match joined {
-            None => self
-                .loops
-                .reject(frame, &candidate, LoopRejection::Registration, None),
-            Some(joined) => {
-                if let Some(corrections) = self.loops.close(
-                    &self.keyframes,
-                    kf,
-                    &candidate,
-                    &joined.world_old_from_world_new,
-                    joined.confidence,
-                ) {
-                    self.keyframes.correct(&corrections);
-                    // A culled keyframe hangs off the newest live keyframe before it (or off one culled
-                    // after it, in between).
-                    let frames = self.keyframes.frames();
-                    self.poses.scale_links(|f| {
-                        let k = frames.partition_point(|&kf| kf <= f);
-                        k.checked_sub(1)
-                            .and_then(|k| corrections.get(k))
-                            .map_or(1.0, |c| c.scale)
-                    });
-                    self.optimizer.forget();
-                    self.stats.loops_closed += 1;
-                }
-            }
-        }
-        self.stats.timings.loops += t.elapsed();
+        let Some(joined) = joined else {
+            self.loops
+                .reject(frame, &candidate, LoopRejection::Registration, None);
+            return Ok(());
+        };
+        let Some(corrections) = self.loops.close(
+            &self.keyframes,
+            kf,
+            &candidate,
+            &joined.world_old_from_world_new,
+            joined.confidence,
+        ) else {
+            return Ok(());
+        };
+        self.keyframes.correct(&corrections);
+        // A culled keyframe hangs off the newest live keyframe before it (or off one culled after it, in
+        // between).
+        let frames = self.keyframes.frames();
+        self.poses.scale_links(|f| {
+            let k = frames.partition_point(|&kf| kf <= f);
+            k.checked_sub(1)
+                .and_then(|k| corrections.get(k))
+                .map_or(1.0, |c| c.scale)
+        });
+        self.optimizer.forget();
+        self.stats.loops_closed += 1;
         Ok(())
     }
 }

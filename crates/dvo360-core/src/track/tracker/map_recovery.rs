@@ -189,7 +189,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             .keyframes
             .len()
             .saturating_sub(3)
-            .max(self.keyframes.patch_offset() / self.config.patches_per_frame);
+            .max(self.keyframes.first_kept());
         let frame = self.keyframes.frames()[kf];
         let Some(signature) = self.headings.kept(frame) else {
             return Ok(());
