@@ -165,7 +165,11 @@ impl OnnxNetworks {
         let update_bytes = model::read_onnx(&info.update)?;
         let env = environment(config.library.as_deref())?;
         let providers = choose_provider(config.execution_provider)?;
-        let build = |path: &Path, bytes: &[u8], cuda: bool| -> Result<Session> {
+        // `memory_pattern`: onnxruntime plans one arena block for all of a graph's intermediate tensors and
+        // keeps it. For the encoder that block is the size of every activation at once (about half a GB at
+        // 1920×960); without the plan each tensor is allocated as it is needed, with no measured slowdown. The
+        // update operator keeps its plan: its tensors are small.
+        let build = |path: &Path, bytes: &[u8], cuda: bool, memory_pattern: bool| -> Result<Session> {
             let session_error = |error: ort::Error| OnnxError::Session {
                 path: path.to_path_buf(),
                 source: error,
@@ -174,6 +178,11 @@ impl OnnxNetworks {
             if config.intra_op_threads > 0 {
                 builder = builder
                     .with_intra_threads(config.intra_op_threads)
+                    .map_err(|e| session_error(e.into()))?;
+            }
+            if !memory_pattern {
+                builder = builder
+                    .with_memory_pattern(false)
                     .map_err(|e| session_error(e.into()))?;
             }
             if cuda {
@@ -185,8 +194,8 @@ impl OnnxNetworks {
         };
         let both = |cuda: bool| -> Result<(Session, Session)> {
             Ok((
-                build(&info.encoder, &encoder_bytes, cuda)?,
-                build(&info.update, &update_bytes, cuda)?,
+                build(&info.encoder, &encoder_bytes, cuda, false)?,
+                build(&info.update, &update_bytes, cuda, true)?,
             ))
         };
         let (provider, (encoder, update)) = match providers {
