@@ -9,9 +9,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
+use dvo360_core::net::{FeatureMaps, Networks};
 use dvo360_core::track::{TrackResult, Transition};
 use dvo360_core::trajectory::{Trajectory, euroc, kitti, tum};
 use dvo360_io::{Frame, FrameSource};
+use dvo360_onnx::OnnxNetworks;
 
 use crate::{AnyTracker, RunStats, plot, ply};
 
@@ -312,14 +314,23 @@ pub const DEFAULT_READ_AHEAD: usize = 2;
 /// with the change of tracking state when there was one. The returned read time is the time the tracker
 /// waited for frames (with a [`ReadAhead`](dvo360_io::ReadAhead) source, only what decoding ahead did not
 /// hide).
+///
+/// With `encoder` (the tracker's model, loaded a second time), frame `k + 1` is encoded on a thread of its own
+/// while frame `k` is tracked ([`Tracker::push_encoded`](dvo360_core::track::Tracker::push_encoded)); the
+/// trajectory is the same, bit for bit.
 pub fn track_source(
     tracker: AnyTracker,
     source: &mut dyn FrameSource,
+    encoder: Option<OnnxNetworks>,
     input: &str,
     stop: &AtomicBool,
     on_frame: impl FnMut(&AnyTracker, &Frame, Option<Transition>),
 ) -> Tracked {
-    track_frames(tracker, || source.next_frame(), input, stop, on_frame)
+    let next = || source.next_frame();
+    match encoder {
+        Some(encoder) => track_frames_encoded_ahead(tracker, next, encoder, input, stop, on_frame),
+        None => track_frames(tracker, next, input, stop, on_frame),
+    }
 }
 
 /// Opens `path` for [`track_source`]: decoded `read_ahead` frames ahead on a reader thread
@@ -371,6 +382,106 @@ fn track_frames(
         ending,
         read,
     }
+}
+
+/// A frame on its way through the encoder thread, with the maps it was encoded into.
+type Encoded = (Frame, FeatureMaps, dvo360_onnx::Result<()>);
+
+/// [`track_frames`] with every frame encoded by `encoder` on a thread of its own, one frame ahead of the
+/// tracker: the next frame is read and encoded while the current one is tracked. Frames are pushed in order
+/// and each with its own maps, so the outcome is the serial loop's. A failed read ends the loop after the
+/// frames read before it, as there.
+fn track_frames_encoded_ahead(
+    mut tracker: AnyTracker,
+    mut next: impl FnMut() -> dvo360_io::Result<Option<Frame>>,
+    mut encoder: OnnxNetworks,
+    input: &str,
+    stop: &AtomicBool,
+    mut on_frame: impl FnMut(&AnyTracker, &Frame, Option<Transition>),
+) -> Tracked {
+    // Capacity one each way: one frame waits while one is encoded, and one encoded frame waits while one is
+    // tracked, so at most four frames are held.
+    let (to_encoder, frames) = std::sync::mpsc::sync_channel::<(Frame, FeatureMaps)>(1);
+    let (to_tracker, encoded) = std::sync::mpsc::sync_channel::<Encoded>(1);
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            for (frame, mut maps) in frames {
+                let result = encoder.encode(&crate::frame_rgb(&frame), &mut maps);
+                if to_tracker.send((frame, maps, result)).is_err() {
+                    break;
+                }
+            }
+        });
+        let mut read = Duration::ZERO;
+        let mut in_flight = 0usize;
+        let mut read_failure = None;
+        let mut spare = FeatureMaps::default();
+        // Reads a frame and hands it to the encoder with a buffer for its maps; false once the source ended
+        // or failed.
+        let mut read_one = |in_flight: &mut usize, spare: FeatureMaps| {
+            let t = Instant::now();
+            let frame = next();
+            read += t.elapsed();
+            match frame {
+                Ok(Some(frame)) => {
+                    // The encoder thread only stops once `frames` is dropped, below.
+                    if to_encoder.send((frame, spare)).is_ok() {
+                        *in_flight += 1;
+                    }
+                    Ok(true)
+                }
+                Ok(None) => Ok(false),
+                Err(error) => Err(error),
+            }
+        };
+        let mut reading = true;
+        let ending = loop {
+            if stop.load(Ordering::SeqCst) {
+                break Ending::Interrupted;
+            }
+            if reading {
+                match read_one(&mut in_flight, std::mem::take(&mut spare)) {
+                    Ok(more) => reading = more,
+                    Err(error) => {
+                        read_failure = Some(error);
+                        reading = false;
+                    }
+                }
+            }
+            if in_flight == 0 {
+                break match read_failure.take() {
+                    Some(error) => Ending::Failed(error.into()),
+                    None => Ending::Complete,
+                };
+            }
+            // One frame ahead: the first pass reads a second frame before waiting for the first.
+            if reading && in_flight < 2 {
+                continue;
+            }
+            let Ok((frame, mut maps, result)) = encoded.recv() else {
+                break Ending::Failed(anyhow::anyhow!("{input}: the encoder thread stopped"));
+            };
+            in_flight -= 1;
+            if let Err(error) = result {
+                break Ending::Failed(anyhow::Error::new(error).context(crate::frame_context(input, &frame)));
+            }
+            if let Err(error) =
+                tracker.push_encoded(crate::frame_rgb(&frame), frame.timestamp_secs, &mut maps)
+            {
+                break Ending::Failed(anyhow::Error::new(error).context(crate::frame_context(input, &frame)));
+            }
+            spare = maps;
+            let transition = tracker.transition();
+            on_frame(&tracker, &frame, transition);
+        };
+        drop(to_encoder);
+        drop(encoded);
+        Tracked {
+            tracker,
+            ending,
+            read,
+        }
+    })
 }
 
 /// Where separate trajectory `k` (from 1) of a run whose segments could not all be joined is written, next to

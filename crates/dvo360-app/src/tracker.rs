@@ -59,6 +59,16 @@ impl AnyTracker {
         each!(self, t => t.push(image, timestamp))
     }
 
+    /// [`Tracker::push_encoded`].
+    pub fn push_encoded(
+        &mut self,
+        image: FrameRgb<'_>,
+        timestamp: f64,
+        encoded: &mut dvo360_core::net::FeatureMaps,
+    ) -> dvo360_core::Result<FrameOutcome> {
+        each!(self, t => t.push_encoded(image, timestamp, encoded))
+    }
+
     /// [`Tracker::trajectory`].
     pub fn trajectory(&self) -> dvo360_core::Result<Trajectory> {
         each!(self, t => t.trajectory())

@@ -740,3 +740,43 @@ fn reading_ahead_gives_the_same_trajectory_bit_for_bit() {
         assert_eq!(read(&ahead.join("est.tum")).len(), 64);
     }
 }
+
+#[test]
+fn encoding_ahead_gives_the_same_trajectory_bit_for_bit() {
+    // A walk whose black frames are skipped before the tracker would encode them (the maps encoded ahead for
+    // them go unused), and a video cut short (the frames before the damage, exit 3).
+    let (dir, _) = clean();
+    let black = scratch("ahead-black-input");
+    synth(&black, &["black:22:6"], false);
+    let out = scratch("ahead-cut-input");
+    let bytes = std::fs::read(dir.join("walk.mp4")).unwrap();
+    let cut = out.join("cut.mp4");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    for (label, input, code) in [("black", black.join("frames"), 0), ("cut", cut, 3)] {
+        let serial = scratch(&format!("encode-serial-{label}"));
+        let ahead = scratch(&format!("encode-ahead-{label}"));
+        let size = ["--size", "512x256"];
+        let first = track(&input, &serial, &size);
+        assert_eq!(first.output.status.code(), Some(code), "{label}");
+        let second = track(&input, &ahead, &[&size[..], &["--encode-ahead"]].concat());
+        assert_eq!(second.output.status.code(), Some(code), "{label}");
+        let text = |d: &Path| std::fs::read_to_string(d.join("est.tum")).unwrap();
+        assert_eq!(text(&serial), text(&ahead), "{label}");
+        assert_eq!(first.csv, second.csv, "{label}");
+        assert_eq!(
+            first.stats["frames_skipped_unusable"], second.stats["frames_skipped_unusable"],
+            "{label}"
+        );
+        if label == "black" {
+            assert_eq!(second.stats["frames_skipped_unusable"], 6);
+        }
+        // With the encoder on its own thread the tracker only checks the maps it is handed.
+        let encoder = |t: &Tracked| t.stats["timing_ms"]["encoder"].as_f64().unwrap();
+        assert!(
+            encoder(&second) < 0.01 * encoder(&first),
+            "{label}: {} against {} ms",
+            encoder(&second),
+            encoder(&first)
+        );
+    }
+}

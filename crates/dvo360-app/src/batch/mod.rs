@@ -174,7 +174,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         tracker,
         ending,
         read,
-    } = track_source(tracker, source.as_mut(), &input, stop, |_, _, _| {});
+    } = track_source(tracker, source.as_mut(), None, &input, stop, |_, _, _| {});
     let frames = tracker.frames();
     if frames == 0 {
         return Err(match ending {

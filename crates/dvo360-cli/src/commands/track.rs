@@ -78,6 +78,11 @@ pub struct TrackArgs {
     /// is needed). The trajectory is the same either way.
     #[arg(long, default_value_t = dvo360_app::outputs::DEFAULT_READ_AHEAD, value_name = "FRAMES")]
     read_ahead: usize,
+    /// Encode each frame on a thread of its own (the model loaded a second time, with half the threads) while
+    /// the frame before it is tracked. The trajectory is the same, bit for bit. Off by default: on 2 cores it
+    /// measured no faster, the two threads slowing each other down (benches/README.md).
+    #[arg(long)]
+    encode_ahead: bool,
     /// No progress display.
     #[arg(long)]
     quiet: bool,
@@ -199,6 +204,28 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         ..SourceOptions::default()
     };
     let source = open_source(&args.input, &options, args.read_ahead)?;
+    let active = match networks.provider() {
+        dvo360_onnx::ActiveProvider::Cpu => dvo360_onnx::ExecutionProvider::Cpu,
+        dvo360_onnx::ActiveProvider::Cuda => dvo360_onnx::ExecutionProvider::Cuda,
+    };
+    let encoder = if args.encode_ahead {
+        let cores = match args.threads {
+            0 => std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get),
+            n => n,
+        };
+        Some(
+            // On the provider the first load settled on, so that a fallback is not reported twice.
+            dvo360_app::models::load_networks(&model_dir, active, cores.div_ceil(2), &roots)
+                .with_context(|| {
+                    format!(
+                        "loading the encoder of {} for --encode-ahead",
+                        model_dir.display()
+                    )
+                })?,
+        )
+    } else {
+        None
+    };
 
     let run = Run {
         args,
@@ -206,7 +233,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         reference: reference.as_ref(),
     };
     let backend = args.setup.backend()?;
-    run.track(AnyTracker::new(config, networks, &backend)?, source)
+    run.track(AnyTracker::new(config, networks, &backend)?, source, encoder)
 }
 
 /// Reads `--config` (a preset name or a TOML file) and applies the `--set` overrides.
@@ -235,7 +262,12 @@ struct Run<'a> {
 }
 
 impl Run<'_> {
-    fn track(&self, tracker: AnyTracker, mut source: Box<dyn FrameSource>) -> Result<ExitCode> {
+    fn track(
+        &self,
+        tracker: AnyTracker,
+        mut source: Box<dyn FrameSource>,
+        encoder: Option<dvo360_onnx::OnnxNetworks>,
+    ) -> Result<ExitCode> {
         let interrupted = Arc::new(AtomicBool::new(false));
         {
             let flag = Arc::clone(&interrupted);
@@ -255,6 +287,7 @@ impl Run<'_> {
         } = track_source(
             tracker,
             source.as_mut(),
+            encoder,
             &input,
             &interrupted,
             |tracker, frame, transition| {

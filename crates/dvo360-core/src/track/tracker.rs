@@ -130,6 +130,11 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     initialized: bool,
     /// The encoder's output for the frame being pushed.
     encoded: FeatureMaps,
+    /// The encoder's output for the frame being pushed, when the caller ran the encoder
+    /// ([`Tracker::push_encoded`]); swapped with `encoded` where the encoder would run.
+    supplied: Option<FeatureMaps>,
+    /// The maps `supplied` replaced, handed back to the caller.
+    spare_encoded: FeatureMaps,
     /// The patch centres chosen in it.
     centres: Vec<(usize, usize)>,
     features: FeatureRing,
@@ -195,6 +200,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             intrinsics: Intrinsics::feature_level(16, 32),
             initialized: false,
             encoded: FeatureMaps::default(),
+            supplied: None,
+            spare_encoded: FeatureMaps::default(),
             centres: Vec::new(),
             features: FeatureRing::new(config.feature_slots(), dims, m, config.feature_precision),
             keyframes: Keyframes::new(m),
@@ -256,6 +263,27 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     #[must_use]
     pub fn frames(&self) -> usize {
         self.poses.len()
+    }
+
+    /// [`Tracker::push`] of a frame the caller already ran the encoder on, with these networks' model:
+    /// `encoded` is its output for `image`. The tracker uses it where it would run the encoder, so the result
+    /// is the same as [`Tracker::push`]'s, bit for bit, and a caller can encode the next frame on another
+    /// thread while this one is tracked. `encoded` comes back holding a buffer to reuse (the maps of an
+    /// earlier frame, or its own when the frame was skipped). Its size is checked as the encoder's output is.
+    pub fn push_encoded(
+        &mut self,
+        image: FrameRgb<'_>,
+        timestamp: f64,
+        encoded: &mut FeatureMaps,
+    ) -> Result<FrameOutcome> {
+        self.supplied = Some(std::mem::take(encoded));
+        let outcome = self.push(image, timestamp);
+        if let Some(unused) = self.supplied.take() {
+            *encoded = unused;
+        } else {
+            std::mem::swap(encoded, &mut self.spare_encoded);
+        }
+        outcome
     }
 
     /// Processes one frame taken at `timestamp` seconds (strictly after the previous frame's).
@@ -610,9 +638,13 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
 
     /// The encoder (docs/pipeline.md §3): the frame's matching and context maps on the 1/4 grid.
     fn encode(&mut self, image: &FrameRgb<'_>) -> Result<()> {
-        self.networks
-            .encode(image, &mut self.encoded)
-            .map_err(network_error)?;
+        match self.supplied.take() {
+            Some(supplied) => self.spare_encoded = std::mem::replace(&mut self.encoded, supplied),
+            None => self
+                .networks
+                .encode(image, &mut self.encoded)
+                .map_err(network_error)?,
+        }
         let encoded = &self.encoded;
         let (h, w) = (encoded.height, encoded.width);
         if h * 4 != image.height || w * 4 != image.width {

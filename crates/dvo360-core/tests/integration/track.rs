@@ -760,3 +760,67 @@ fn a_jump_starts_a_segment_that_is_joined_when_the_camera_comes_back() {
         "ATE {faulted} m against {clean} m clean"
     );
 }
+
+#[test]
+fn frames_encoded_by_the_caller_track_as_the_tracker_encoding_them_does() {
+    // A walk with maps that match nothing for the 48th-51st frames encoded (withdrawn, the map restored) and
+    // black pictures at frames 60-63 (skipped before any encoder runs, so the maps handed in come back
+    // unused). A second copy of the network encodes every frame, as a pipelined front end does.
+    let mut sequence = render(SceneKind::Room, 11, 72, 512);
+    for frame in &mut sequence.frames[60..64] {
+        frame.fill(0);
+    }
+    let network = || MatchingNetwork {
+        black_from: Some((48, 52)),
+        ..MatchingNetwork::default()
+    };
+    let config = TrackConfig::preset("fast").unwrap();
+    let serial = track(&sequence, config.clone(), network());
+
+    // The tracker's own encoder would blank every frame: the trajectory can only match if it never runs.
+    let never = MatchingNetwork {
+        black_from: Some((0, usize::MAX)),
+        ..MatchingNetwork::default()
+    };
+    let mut tracker = Tracker::new(config, never).unwrap();
+    let mut encoder = network();
+    let (h, w) = sequence.size;
+    let mut maps = FeatureMaps::default();
+    for (i, rgb) in sequence.frames.iter().enumerate() {
+        let image = FrameRgb {
+            height: h,
+            width: w,
+            data: rgb,
+        };
+        encoder.encode(&image, &mut maps).unwrap();
+        tracker
+            .push_encoded(image, sequence.ground_truth.timestamps[i], &mut maps)
+            .unwrap();
+    }
+    let pipelined = tracker.finish().unwrap();
+    assert_eq!(serial.stats.frames_skipped, 4);
+    assert!(serial.stats.frames_withdrawn > 0, "{:?}", serial.stats);
+    assert_eq!(pipelined.trajectory.poses, serial.trajectory.poses);
+    assert_eq!(pipelined.stats.frames_skipped, 4);
+    assert_eq!(pipelined.stats.frames_withdrawn, serial.stats.frames_withdrawn);
+    assert_eq!(pipelined.stats.keyframes, serial.stats.keyframes);
+
+    // Maps of the wrong size are refused like an encoder's output of the wrong size.
+    let mut tracker = Tracker::new(TrackConfig::default(), MatchingNetwork::default()).unwrap();
+    let image = FrameRgb {
+        height: h,
+        width: w,
+        data: &sequence.frames[0],
+    };
+    let mut wrong = FeatureMaps {
+        height: h / 4,
+        width: w / 4,
+        fmap: vec![0.0; 3],
+        imap: vec![0.0; 3],
+    };
+    let message = tracker
+        .push_encoded(image, 0.0, &mut wrong)
+        .unwrap_err()
+        .to_string();
+    assert!(message.contains("encoder output fmap"), "{message}");
+}
