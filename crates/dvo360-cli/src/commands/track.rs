@@ -79,8 +79,9 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = dvo360_app::outputs::DEFAULT_READ_AHEAD, value_name = "FRAMES")]
     read_ahead: usize,
     /// Encode each frame on a thread of its own (the model loaded a second time, with half the threads) while
-    /// the frame before it is tracked. The trajectory is the same, bit for bit. Off by default: on 2 cores it
-    /// measured no faster, the two threads slowing each other down (benches/README.md).
+    /// the frame before it is tracked. The trajectory is the same, bit for bit; `encoder` in `--stats` is then
+    /// only the check of the maps handed over. On 2 cores it gains 9-15 % with the classic model and 0-5 % with
+    /// das128, for 21-35 MB more memory (benches/README.md).
     #[arg(long)]
     encode_ahead: bool,
     /// No progress display.
