@@ -416,8 +416,8 @@ fn track_frames_encoded_ahead(
         let mut in_flight = 0usize;
         let mut read_failure = None;
         let mut spare = FeatureMaps::default();
-        // Reads a frame and hands it to the encoder with a buffer for its maps; false once the source ended
-        // or failed.
+        // Reads a frame and hands it to the encoder with a buffer for its maps: `Ok(false)` once the source
+        // has ended, the error when it failed.
         let mut read_one = |in_flight: &mut usize, spare: FeatureMaps| {
             let t = Instant::now();
             let frame = next();

@@ -216,13 +216,14 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         };
         Some(
             // On the provider the first load settled on, so that a fallback is not reported twice.
-            dvo360_app::models::load_networks(&model_dir, active, cores.div_ceil(2), &roots)
-                .with_context(|| {
+            dvo360_app::models::load_networks(&model_dir, active, cores.div_ceil(2), &roots).with_context(
+                || {
                     format!(
                         "loading the encoder of {} for --encode-ahead",
                         model_dir.display()
                     )
-                })?,
+                },
+            )?,
         )
     } else {
         None
