@@ -180,6 +180,13 @@ impl OnnxNetworks {
                     .with_intra_threads(config.intra_op_threads)
                     .map_err(|e| session_error(e.into()))?;
             }
+            // Each session has a pool of its own, and by default its threads spin for a while after every
+            // run, waiting for more work: on a few cores that spinning takes the cores from the other session's
+            // threads and from the tracker's own pool, which work in between (at 512×256 on 2 cores, `fast`:
+            // das128 4.12 → 4.72 frames/s, classic 5.35 → 7.51, the same trajectory; benches/README.md).
+            builder = builder
+                .with_intra_op_spinning(false)
+                .map_err(|e| session_error(e.into()))?;
             if !memory_pattern {
                 builder = builder
                     .with_memory_pattern(false)

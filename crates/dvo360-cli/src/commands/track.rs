@@ -80,8 +80,8 @@ pub struct TrackArgs {
     read_ahead: usize,
     /// Encode each frame on a thread of its own (the model loaded a second time, with half the threads) while
     /// the frame before it is tracked. The trajectory is the same, bit for bit; `encoder` in `--stats` is then
-    /// only the check of the maps handed over. On 2 cores it gains 9-15 % with the classic model and 0-5 % with
-    /// das128, for 21-35 MB more memory (benches/README.md).
+    /// only the check of the maps handed over. On 2 cores it is slower with das128 (the two threads share the
+    /// cores) and gains up to 11 % with the classic model (benches/README.md); it is meant for more cores.
     #[arg(long)]
     encode_ahead: bool,
     /// No progress display.
