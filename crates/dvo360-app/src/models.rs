@@ -29,3 +29,19 @@ pub fn load_networks(
     };
     OnnxNetworks::load(dir, &config)
 }
+
+/// The model of `networks` (loaded from `dir`) loaded a second time for encoding frames ahead on a thread of
+/// their own ([`crate::outputs::track_source`]): on the provider `networks` settled on, so that a fallback is
+/// not reported twice, with half of `threads` (0: the cores).
+pub fn load_encoder_ahead(
+    networks: &OnnxNetworks,
+    dir: &Path,
+    threads: usize,
+    roots: &[PathBuf],
+) -> dvo360_onnx::Result<OnnxNetworks> {
+    let threads = match threads {
+        0 => std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get),
+        n => n,
+    };
+    load_networks(dir, networks.provider().into(), threads.div_ceil(2), roots)
+}

@@ -372,7 +372,7 @@ fn track_frames(
         };
         read += t.elapsed();
         if let Err(error) = tracker.push(crate::frame_rgb(&frame), frame.timestamp_secs) {
-            break Ending::Failed(anyhow::Error::new(error).context(crate::frame_context(input, &frame)));
+            break failed_on(error, input, &frame);
         }
         let transition = tracker.transition();
         on_frame(&tracker, &frame, transition);
@@ -382,6 +382,11 @@ fn track_frames(
         ending,
         read,
     }
+}
+
+/// How the loop ends when frame `frame` of `input` failed with `error`.
+fn failed_on(error: impl std::error::Error + Send + Sync + 'static, input: &str, frame: &Frame) -> Ending {
+    Ending::Failed(anyhow::Error::new(error).context(crate::frame_context(input, frame)))
 }
 
 /// A frame on its way through the encoder thread, with the maps it was encoded into.
@@ -463,12 +468,12 @@ fn track_frames_encoded_ahead(
             };
             in_flight -= 1;
             if let Err(error) = result {
-                break Ending::Failed(anyhow::Error::new(error).context(crate::frame_context(input, &frame)));
+                break failed_on(error, input, &frame);
             }
             if let Err(error) =
                 tracker.push_encoded(crate::frame_rgb(&frame), frame.timestamp_secs, &mut maps)
             {
-                break Ending::Failed(anyhow::Error::new(error).context(crate::frame_context(input, &frame)));
+                break failed_on(error, input, &frame);
             }
             spare = maps;
             let transition = tracker.transition();

@@ -123,6 +123,16 @@ pub enum ActiveProvider {
     Cuda,
 }
 
+impl From<ActiveProvider> for ExecutionProvider {
+    /// The provider that loads a model where `active` runs one, without falling back again.
+    fn from(active: ActiveProvider) -> Self {
+        match active {
+            ActiveProvider::Cpu => Self::Cpu,
+            ActiveProvider::Cuda => Self::Cuda,
+        }
+    }
+}
+
 /// The stem index of the last frame size seen.
 #[derive(Debug)]
 struct StemCache {

@@ -205,26 +205,14 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         ..SourceOptions::default()
     };
     let source = open_source(&args.input, &options, args.read_ahead)?;
-    let active = match networks.provider() {
-        dvo360_onnx::ActiveProvider::Cpu => dvo360_onnx::ExecutionProvider::Cpu,
-        dvo360_onnx::ActiveProvider::Cuda => dvo360_onnx::ExecutionProvider::Cuda,
-    };
     let encoder = if args.encode_ahead {
-        let cores = match args.threads {
-            0 => std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get),
-            n => n,
-        };
-        Some(
-            // On the provider the first load settled on, so that a fallback is not reported twice.
-            dvo360_app::models::load_networks(&model_dir, active, cores.div_ceil(2), &roots).with_context(
-                || {
-                    format!(
-                        "loading the encoder of {} for --encode-ahead",
-                        model_dir.display()
-                    )
-                },
-            )?,
-        )
+        let loaded = dvo360_app::models::load_encoder_ahead(&networks, &model_dir, args.threads, &roots);
+        Some(loaded.with_context(|| {
+            format!(
+                "loading the encoder of {} for --encode-ahead",
+                model_dir.display()
+            )
+        })?)
     } else {
         None
     };
