@@ -207,6 +207,10 @@ pub struct TrackConfig {
     pub recovery: Recovery,
     /// Loop closure.
     pub loops: Loops,
+    /// Megabytes (MiB) the loop closure's memory of remembered keyframes may hold (their features, about
+    /// 0.9 MB a keyframe at 256×128, 3 MB at 512×256, 31 MB at 1920×960); when full, every second keyframe is
+    /// forgotten. Resident memory over a long run grows by at most this much.
+    pub loop_memory_mb: usize,
 }
 
 /// The preset names [`TrackConfig::preset`] accepts.
@@ -241,6 +245,7 @@ impl Default for TrackConfig {
             unusable_frames: UnusableFrames::Skip,
             recovery: Recovery::On,
             loops: Loops::On,
+            loop_memory_mb: super::loops::LOOP_MEMORY_BYTES >> 20,
         }
     }
 }
@@ -337,6 +342,13 @@ impl TrackConfig {
                 "a finite number ≥ 0",
             );
         }
+        if self.loop_memory_mb == 0 || self.loop_memory_mb > 1 << 20 {
+            return bad(
+                "loop_memory_mb",
+                self.loop_memory_mb.to_string(),
+                "1 to 1048576 (MiB)",
+            );
+        }
         Ok(())
     }
 
@@ -404,18 +416,19 @@ mod tests {
         c.unusable_frames = UnusableFrames::Track;
         c.recovery = Recovery::Off;
         c.loops = Loops::Off;
+        c.loop_memory_mb = 48;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 26);
+        assert_eq!(names.len(), 27);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
         );
-        assert_eq!(names.last(), Some(&"loops"));
+        assert_eq!(names.last(), Some(&"loop_memory_mb"));
     }
 
     #[test]
@@ -555,6 +568,13 @@ mod tests {
                 "{e}"
             );
         }
+        for bad in ["0", "-1", "1.5", "2000000"] {
+            let e = c.set("loop_memory_mb", bad).unwrap_err().to_string();
+            assert!(e.contains("loop_memory_mb"), "{e}");
+        }
+        c.set("loop_memory_mb", "64").unwrap();
+        assert_eq!(c.loop_memory_mb, 64);
+        c.loop_memory_mb = TrackConfig::default().loop_memory_mb;
         c.set("keyframe_threshold", " 1e1 ").unwrap();
         c.set("seed", "+5").unwrap();
         assert_eq!((c.keyframe_threshold, c.seed), (10.0, 5));

@@ -5,8 +5,9 @@
 //! - **Memory.** A keyframe leaving the optimisation window (its patches about to be retired) is remembered:
 //!   its number, its patches with their inverse ranges, its features and its heading signature
 //!   ([`super::recovery::Signature`]: a turn about the vertical only shifts it circularly, so its best circular
-//!   correlation compares places whatever the heading). The memory holds at most [`LOOP_MEMORY_BYTES`]; when
-//!   full, every second entry is forgotten, so the remembered keyframes stay spread along the path.
+//!   correlation compares places whatever the heading). The memory holds at most `loop_memory_mb` MiB
+//!   ([`LOOP_MEMORY_BYTES`] by default); when full, every second entry is forgotten, so the remembered
+//!   keyframes stay spread along the path.
 //! - **Candidates.** Once [`LOOP_EVERY`] keyframes have settled since the last probe, the keyframe
 //!   [`LOOP_PROBE_AGE`] behind the one culling may remove (out of its reach, its inverse ranges settled) is the
 //!   probe. Remembered keyframes at least [`LOOP_MIN_GAP`] keyframes older than the probe's window, from which
@@ -42,8 +43,8 @@ use crate::lie::{Se3, Sim3};
 use crate::pose_graph::{GraphEdge, Information, Kernel, PoseGraph, PoseGraphParams};
 use crate::{Error, Result};
 
-/// Bytes the memory of remembered keyframes holds at most (their features dominate: about 3 MB a keyframe at
-/// 512×256 in bfloat16).
+/// Bytes the memory of remembered keyframes holds at most by default (`loop_memory_mb`); their features
+/// dominate: about 3 MB a keyframe at 512×256 in bfloat16.
 pub const LOOP_MEMORY_BYTES: usize = 384 << 20;
 /// A probe is chosen once this many keyframes have settled since the last one.
 pub const LOOP_EVERY: usize = 1;

@@ -263,6 +263,40 @@ fn both_feature_buffers_track_and_memory_is_bounded() {
     assert!(faithful.stats.feature_bytes <= 32 * per_slot + per_slot / 2);
 }
 
+#[test]
+fn the_loop_memory_holds_what_the_configuration_allows() {
+    // Keyframes leaving the window are remembered for loop closure, about 0.9 MB each at 256×128; a budget
+    // of 1 MiB keeps one of them (every second one forgotten when it is full), and tracking goes on.
+    let sequence = render(SceneKind::Room, 5, 120, 256);
+    let mut config = TrackConfig::preset("fast").unwrap();
+    // A short window, so that keyframes leave it (and are remembered) within the walk.
+    (
+        config.removal_window,
+        config.patch_lifetime,
+        config.optimization_window,
+    ) = (7, 5, 4);
+    config.init_keyframes = config.init_keyframes.min(7);
+    let unbounded = track(&sequence, config.clone(), MatchingNetwork::default());
+    let (kept, bytes) = (unbounded.stats.loop_keyframes, unbounded.stats.loop_bytes);
+    assert!(kept >= 3, "{kept} keyframes remembered: {:?}", unbounded.stats);
+    let each = bytes / kept;
+    assert!(each > (1 << 20) / 2 && each < 1 << 20, "{each} bytes a keyframe");
+    let mut small = config;
+    small.loop_memory_mb = 1;
+    let bounded = track(&sequence, small, MatchingNetwork::default());
+    assert!(
+        bounded.stats.loop_keyframes == 1 && bounded.stats.loop_bytes <= 1 << 20,
+        "{} keyframes, {} bytes",
+        bounded.stats.loop_keyframes,
+        bounded.stats.loop_bytes
+    );
+    assert_eq!(bounded.trajectory.len(), 120);
+    assert_eq!(
+        bounded.stats.loops_closed, unbounded.stats.loops_closed,
+        "a walk that passes no place twice closes no loop with either memory"
+    );
+}
+
 fn all_finite(result: &dvo360_core::track::TrackResult) -> bool {
     result
         .trajectory
