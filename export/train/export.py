@@ -17,7 +17,7 @@ import torch
 from ..nets.arch import REFERENCE, architecture
 from ..nets.checkpoint import VONet
 from ..to_onnx.exporter import export_model
-from .data import MOTIONS, SCENES, TRAIN_SEED_BASE
+from .data import BROAD_SCENES, FAST_MOTIONS, MOTIONS, SCENES, SLOW_MOTIONS, TRAIN_SEED_BASE
 from .loop import CHECKPOINT, LOG, read_log, read_run
 
 VALIDATION_MARK = "## Validation"
@@ -129,9 +129,13 @@ def _arguments(s: dict) -> str:
         "structure_only",
         "lr",
         "seed",
+        "world",
+        "fast_share",
     )
-    defaults = {"stage": "graph", "init_from": "", "arch": REFERENCE}
-    shown = [k for k in keys if k in s and not (k in defaults and s[k] == defaults[k])]
+    defaults = {"stage": "graph", "init_from": "", "arch": REFERENCE, "world": "classic"}
+    shown = [k for k in keys if k in s and s[k] is not None and not (k in defaults and s[k] == defaults[k])]
+    if s.get("world", "classic") != "broad":
+        shown = [k for k in shown if k != "fast_share"]
     return " ".join(f"--{k.replace('_', '-')} {s[k]}" for k in shown)
 
 
@@ -163,16 +167,32 @@ def _networks_text(s: dict) -> str:
     )
 
 
+def _data_text(s: dict) -> str:
+    """What the run trained on: the first world (three scenes, two motions) or the broad one."""
+    clips = (
+        f"render seeds from {TRAIN_SEED_BASE} on (validation uses seeds below 1000); {s['size'][0]}x{s['size'][1]}, "
+        f"clips of {s['frames']} frames, frame step 1-2"
+    )
+    if s.get("world", "classic") == "broad":
+        return (
+            f"`dvo360_rs.synth.render`, the broad world: scenes {', '.join(BROAD_SCENES)}; motions "
+            f"{', '.join(SLOW_MOTIONS)}, and with probability {s.get('fast_share', 0.4)} {', '.join(FAST_MOTIONS)} "
+            "(cars at 5-30 frames/s, the others at 15 or 30); auto-exposure 20 %, exposure changes 24 %, motion "
+            "blur 20 %, sensor noise 35 %, vignetting 30 %, a stitching seam 20 %, JPEG 30 %, static starts for "
+            f"some stop-go and drone clips; {clips}"
+        )
+    return (
+        f"`dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure "
+        f"changes 30 %, motion blur 20 %; {clips}"
+    )
+
+
 def model_card(name: str, run: Path, state: dict, losses: dict) -> str:
     s = state["settings"]
     hours = state["wall_seconds"] / 3600
     chain = earlier_stages(s)
     total = (state["wall_seconds"] + sum(b["wall_seconds"] for _, b in chain)) / 3600
-    data = (
-        f"`dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure "
-        f"changes 30 %, motion blur 20 %; render seeds from {TRAIN_SEED_BASE} on (validation uses seeds below 1000); "
-        f"{s['size'][0]}x{s['size'][1]}, clips of {s['frames']} frames, frame step 1-2"
-    )
+    data = _data_text(s)
     optimiser = (
         f"AdamW, one-cycle schedule to {s['lr']} over {s['steps']} steps, weight decay {s['weight_decay']}, gradient "
         f"clip {s['clip_grad']}{_structure_text(s)}"

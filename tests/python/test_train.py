@@ -286,8 +286,29 @@ def test_a_run_exports_as_a_model_folder_with_its_card(tmp_path, monkeypatch):
     card = (out / "README.md").read_text()
     assert "steps done | 2 of 2" in card and export.VALIDATION_MARK in card
     assert f"python -m export.train.reproduce {run} ROOT" in card
+    assert "scenes room, street, forest" in card and "--world" not in card
     with pytest.raises(SystemExit, match="no checkpoint"):
         export.main([str(tmp_path / "missing"), str(out)])
+
+
+def test_a_broad_world_run_card_names_its_world_and_how_to_train_on_it():
+    from export.train import data, export
+
+    settings = {
+        "steps": 4,
+        "size": [512, 256],
+        "frames": 7,
+        "seed": 3,
+        "lr": 1e-4,
+        "world": "broad",
+        "fast_share": 0.25,
+    }
+    text = export._data_text(settings)
+    assert "the broad world" in text and all(scene in text for scene in data.BROAD_SCENES)
+    assert "with probability 0.25 hard, car, spin" in text
+    assert export._arguments(settings).endswith("--world broad --fast-share 0.25")
+    classic = export._arguments(settings | {"world": "classic"})
+    assert "--world" not in classic and "--fast-share" not in classic
 
 
 def test_validation_summary_counts_failed_runs_as_unsuccessful() -> None:
