@@ -166,6 +166,20 @@ def test_das128_checkpoint_loads_and_exports_exactly_as_before(tmp_path):
         assert meta["graphs"][graph]["sha256"] == shipped["graphs"][graph]["sha256"], graph
 
 
+def test_the_shipped_light_model_is_its_run_exported(tmp_path):
+    from export.train.export import load_run
+
+    shipped = json.loads((ROOT / "models" / "lite64" / "model.json").read_text())
+    run = ROOT / shipped["source"]["run"]
+    model, state = load_run(run)
+    assert model.arch == "lite" and state["settings"]["arch"] == "lite" and state["step"] == shipped["source"]["step"]
+    meta = export_model(model, tmp_path, shipped["source"], name="lite64")
+    for key in ("dims", "parameters", "description", "stem", "architecture"):
+        assert meta[key] == shipped[key], key
+    for graph in ("encoder", "update"):
+        assert meta["graphs"][graph]["sha256"] == shipped["graphs"][graph]["sha256"], graph
+
+
 TINY = "--dim 32 --patches 8 --size 128x64 --log-every 1 --stage matching --frames 3 --update-steps 2"
 
 

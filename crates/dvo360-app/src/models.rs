@@ -5,10 +5,16 @@ use std::path::{Path, PathBuf};
 
 use dvo360_onnx::{ExecutionProvider, OnnxConfig, OnnxNetworks, locate};
 
-/// `dir` if given, else the default model found from `roots` (see [`locate::default_model`]).
+/// `dir` if given, else the default model found from `roots` (see [`locate::default_model`]). A `dir` that is
+/// no model folder but the bare name of a shipped one (`--model lite64`) is that model, found from `roots` as
+/// the default is ([`locate::shipped_model`]); a folder of that name in the working directory comes first.
 pub fn model_dir(dir: Option<&Path>, roots: &[PathBuf]) -> dvo360_onnx::Result<PathBuf> {
     match dir {
-        Some(dir) => Ok(dir.to_path_buf()),
+        Some(dir) if dir.join("model.json").is_file() => Ok(dir.to_path_buf()),
+        Some(dir) => Ok(dir
+            .to_str()
+            .and_then(|name| locate::shipped_model(name, roots))
+            .unwrap_or_else(|| dir.to_path_buf())),
         None => locate::default_model(roots),
     }
 }

@@ -163,6 +163,33 @@ fn the_default_model_is_the_learned_one() {
 }
 
 #[test]
+fn a_shipped_model_is_found_by_its_name() {
+    // `--model lite64` from a working directory outside the repository: the light learned model is found
+    // beside the executable, as the default is (0.28 % of the path here with `fast`).
+    let seq = sequence();
+    let out = scratch("light-model");
+    let output = run(dvo360()
+        .current_dir(std::env::temp_dir())
+        .arg("track")
+        .arg(seq.join("frames"))
+        .args(["--model", "lite64", "--config", "fast", "--ba", "cpu", "--quiet"])
+        .arg("--gt")
+        .arg(seq.join("groundtruth.tum"))
+        .arg("--stats")
+        .arg(out.join("stats.json"))
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert!(output.status.success());
+    assert_eq!(read(&out.join("est.tum")).len(), 64);
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    let model = Path::new(stats["model"].as_str().unwrap());
+    assert!(model.ends_with("models/lite64"), "{}", model.display());
+    let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
+    assert!(ate < 1.0, "ATE {ate} % of the path");
+}
+
+#[test]
 fn tracks_a_video() {
     let seq = sequence();
     let out = scratch("video");

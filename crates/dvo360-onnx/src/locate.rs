@@ -45,11 +45,29 @@ pub fn default_model(roots: &[PathBuf]) -> Result<PathBuf> {
         }
         return Err(OnnxError::ModelsEnv { dir: candidate });
     }
-    roots
-        .iter()
-        .map(|root| root.join("models").join(DEFAULT_MODEL))
+    shipped_model(DEFAULT_MODEL, roots).ok_or(OnnxError::NoDefaultModel { name: DEFAULT_MODEL })
+}
+
+/// The folder of the shipped model `name` (`classic`, `das128`, `lite64`, …): `$DVO360_MODELS/<name>` when
+/// it holds a `model.json`, else the first `models/<name>` holding one under `roots`; `None` for a name
+/// that is not one folder name, or that no such folder has.
+#[must_use]
+pub fn shipped_model(name: &str, roots: &[PathBuf]) -> Option<PathBuf> {
+    let mut parts = Path::new(name).components();
+    if !matches!(
+        (parts.next(), parts.next()),
+        (Some(std::path::Component::Normal(_)), None)
+    ) {
+        return None;
+    }
+    let models = std::env::var_os(MODELS_ENV)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from);
+    models
+        .into_iter()
+        .chain(roots.iter().map(|root| root.join("models")))
+        .map(|dir| dir.join(name))
         .find(|candidate| candidate.join("model.json").is_file())
-        .ok_or(OnnxError::NoDefaultModel { name: DEFAULT_MODEL })
 }
 
 /// How the onnxruntime library was found.
@@ -121,6 +139,27 @@ mod tests {
         }
         if std::env::var_os(ORT_DYLIB_ENV).is_none() {
             assert!(matches!(locate_library(&roots), Err(OnnxError::NoLibrary)));
+        }
+    }
+
+    #[test]
+    fn shipped_models_are_found_by_name_only() {
+        let roots: Vec<PathBuf> = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .ancestors()
+            .map(Path::to_path_buf)
+            .collect();
+        if std::env::var_os(MODELS_ENV).is_none() {
+            for name in ["classic", "das128", "lite64"] {
+                let model = shipped_model(name, &roots).unwrap();
+                assert!(
+                    model.ends_with(Path::new("models").join(name)),
+                    "{}",
+                    model.display()
+                );
+            }
+        }
+        for not_a_name in ["", "models/classic", "../classic", "/classic", "no-such-model"] {
+            assert_eq!(shipped_model(not_a_name, &roots), None, "{not_a_name}");
         }
     }
 

@@ -92,8 +92,9 @@ pub struct TrackArgs {
 /// The model, configuration and backend flags of `dvo360 track` and `dvo360 batch`.
 #[derive(Args, Debug)]
 pub struct TrackerArgs {
-    /// Model folder (model.json, encoder.onnx, update.onnx) [default: the best model shipped in models/].
-    #[arg(long, value_name = "DIR")]
+    /// Model folder (model.json, encoder.onnx, update.onnx), or the name of a model shipped in models/
+    /// (classic, das128, lite64) [default: das128, the most accurate one shipped].
+    #[arg(long, value_name = "DIR|NAME")]
     pub model: Option<PathBuf>,
     /// Configuration: a preset (default, fast) or a TOML file of `field = value` lines, which may start from
     /// a preset with `preset = "fast"`.
