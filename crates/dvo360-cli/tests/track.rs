@@ -138,13 +138,17 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert!((gpu - ate).abs() <= 0.5, "ATE {gpu} % (gpu) vs {ate} % (cpu)");
 }
 
-#[test]
-fn the_default_model_is_the_learned_one() {
+/// Tracks the walk with `fast` and the CPU bundle adjustment from the working directory `cwd`, with `model`
+/// (the arguments that choose it, if any), and checks that every frame is posed by the model in
+/// `models/<expected>` with an ATE below 1 % of the path.
+fn tracks_with_the_shipped_model(label: &str, cwd: &Path, model: &[&str], expected: &str) {
     let seq = sequence();
-    let out = scratch("default-model");
+    let out = scratch(label);
     let output = run(dvo360()
+        .current_dir(cwd)
         .arg("track")
         .arg(seq.join("frames"))
+        .args(model)
         .args(["--config", "fast", "--ba", "cpu", "--quiet"])
         .arg("--gt")
         .arg(seq.join("groundtruth.tum"))
@@ -156,37 +160,36 @@ fn the_default_model_is_the_learned_one() {
     assert_eq!(read(&out.join("est.tum")).len(), 64);
     let stats: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
-    let model = Path::new(stats["model"].as_str().unwrap());
-    assert!(model.ends_with("models/das128"), "{}", model.display());
+    let used = Path::new(stats["model"].as_str().unwrap());
+    assert!(
+        used.ends_with(Path::new("models").join(expected)),
+        "{}",
+        used.display()
+    );
     let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
-    assert!(ate < 1.0, "ATE {ate} % of the path");
+    assert!(ate < 1.0, "{expected}: ATE {ate} % of the path");
+}
+
+#[test]
+fn the_default_model_is_the_learned_one() {
+    tracks_with_the_shipped_model(
+        "default-model",
+        Path::new(env!("CARGO_MANIFEST_DIR")),
+        &[],
+        "das128",
+    );
 }
 
 #[test]
 fn a_shipped_model_is_found_by_its_name() {
     // `--model lite64` from a working directory outside the repository: the light learned model is found
     // beside the executable, as the default is (0.28 % of the path here with `fast`).
-    let seq = sequence();
-    let out = scratch("light-model");
-    let output = run(dvo360()
-        .current_dir(std::env::temp_dir())
-        .arg("track")
-        .arg(seq.join("frames"))
-        .args(["--model", "lite64", "--config", "fast", "--ba", "cpu", "--quiet"])
-        .arg("--gt")
-        .arg(seq.join("groundtruth.tum"))
-        .arg("--stats")
-        .arg(out.join("stats.json"))
-        .arg("--out")
-        .arg(out.join("est.tum")));
-    assert!(output.status.success());
-    assert_eq!(read(&out.join("est.tum")).len(), 64);
-    let stats: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
-    let model = Path::new(stats["model"].as_str().unwrap());
-    assert!(model.ends_with("models/lite64"), "{}", model.display());
-    let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
-    assert!(ate < 1.0, "ATE {ate} % of the path");
+    tracks_with_the_shipped_model(
+        "light-model",
+        &std::env::temp_dir(),
+        &["--model", "lite64"],
+        "lite64",
+    );
 }
 
 #[test]
