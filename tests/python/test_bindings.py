@@ -315,7 +315,8 @@ def test_evaluate_and_render_errors(rendered: synth.SynthSequence, tmp_path: Pat
 
 
 def test_default_model_and_library_are_found_from_anywhere(tmp_path: Path) -> None:
-    # A plain `python` outside the repository, without ORT_DYLIB_PATH, finds both through the module's location.
+    # A plain `python` outside the repository, without ORT_DYLIB_PATH, finds both through the module's location,
+    # and a shipped model named by itself.
     env = {k: v for k, v in os.environ.items() if k not in ("ORT_DYLIB_PATH", "DVO360_MODELS")}
     code = (
         "import dvo360_rs, numpy as np\n"
@@ -323,10 +324,15 @@ def test_default_model_and_library_are_found_from_anywhere(tmp_path: Path) -> No
         "with dvo360_rs.Odometry(ba='cpu') as o:\n"
         "    [o.push(f, t) for f, t in zip(s.frames, s.timestamps)]\n"
         "    print(o.trajectory()[1].shape)\n"
+        "with dvo360_rs.Odometry(model='lite64', ba='cpu') as o:\n"
+        "    [o.push(f, t) for f, t in zip(s.frames, s.timestamps)]\n"
+        "    print(o.finish().stats['model'])\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "(2, 7)" in out.stdout
+    # Another shipped model by its name alone.
+    assert out.stdout.strip().splitlines()[-1].endswith("models/lite64"), out.stdout
 
 
 def test_the_broader_world_and_the_camera_effects_render() -> None:
