@@ -538,7 +538,7 @@ mod tests {
              motion_damping, patch_selection, patch_density, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
              rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta, unusable_frames, \
-             recovery, loops"
+             recovery, loops, loop_memory_mb"
         );
         assert!(c.set("patches_per_frame", "0").is_err());
         let e = c.set("seed", "-1").unwrap_err().to_string();
