@@ -38,8 +38,8 @@ pub fn search_roots() -> Vec<PathBuf> {
 /// The folder of the default model: `$DVO360_MODELS/<default>`, else the first `models/<default>` holding a
 /// `model.json` under one of `roots`.
 pub fn default_model(roots: &[PathBuf]) -> Result<PathBuf> {
-    if let Some(dir) = std::env::var_os(MODELS_ENV).filter(|v| !v.is_empty()) {
-        let candidate = PathBuf::from(dir).join(DEFAULT_MODEL);
+    if let Some(dir) = models_env() {
+        let candidate = dir.join(DEFAULT_MODEL);
         if candidate.join("model.json").is_file() {
             return Ok(candidate);
         }
@@ -60,14 +60,18 @@ pub fn shipped_model(name: &str, roots: &[PathBuf]) -> Option<PathBuf> {
     ) {
         return None;
     }
-    let models = std::env::var_os(MODELS_ENV)
-        .filter(|v| !v.is_empty())
-        .map(PathBuf::from);
-    models
+    models_env()
         .into_iter()
         .chain(roots.iter().map(|root| root.join("models")))
         .map(|dir| dir.join(name))
         .find(|candidate| candidate.join("model.json").is_file())
+}
+
+/// The models folder [`MODELS_ENV`] names, if it names one.
+fn models_env() -> Option<PathBuf> {
+    std::env::var_os(MODELS_ENV)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
 }
 
 /// How the onnxruntime library was found.
@@ -142,12 +146,17 @@ mod tests {
         }
     }
 
-    #[test]
-    fn shipped_models_are_found_by_name_only() {
-        let roots: Vec<PathBuf> = Path::new(env!("CARGO_MANIFEST_DIR"))
+    /// The folders above this crate: the repository and those above it.
+    fn repository_roots() -> Vec<PathBuf> {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
             .ancestors()
             .map(Path::to_path_buf)
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn shipped_models_are_found_by_name_only() {
+        let roots = repository_roots();
         if std::env::var_os(MODELS_ENV).is_none() {
             for name in ["classic", "das128", "lite64"] {
                 let model = shipped_model(name, &roots).unwrap();
@@ -165,10 +174,7 @@ mod tests {
 
     #[test]
     fn the_repository_is_found_above_the_crate() {
-        let roots: Vec<PathBuf> = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .ancestors()
-            .map(Path::to_path_buf)
-            .collect();
+        let roots = repository_roots();
         if std::env::var_os(MODELS_ENV).is_none() {
             let model = default_model(&roots).unwrap();
             assert!(

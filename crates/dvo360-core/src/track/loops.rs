@@ -179,12 +179,6 @@ pub(super) struct LoopCloser {
     last_probe: Option<usize>,
 }
 
-impl Default for LoopCloser {
-    fn default() -> Self {
-        Self::with_budget(LOOP_MEMORY_BYTES)
-    }
-}
-
 /// A candidate chosen for verification.
 pub(super) struct Candidate {
     /// Positions in the memory of the candidate and its neighbours, oldest first.

@@ -228,7 +228,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             reseeded: false,
             turned: false,
             repeats: Repeats::default(),
-            loops: LoopCloser::with_budget(config.loop_memory_mb << 20),
+            loops: LoopCloser::with_budget(config.loop_memory_mb.saturating_mul(1 << 20)),
             stats: TrackStats::default(),
             config,
         })
