@@ -151,33 +151,32 @@ def test_the_reference_architecture_keeps_the_reference_state_dict():
         random_model(0, 32, 32, arch="lite")
 
 
-def test_das128_checkpoint_loads_and_exports_exactly_as_before(tmp_path):
+def _export_as_shipped(name: str, tmp_path: Path) -> tuple[object, dict, dict, dict]:
+    """Exports the run that ``models/<name>`` names in its ``model.json``, checks that its graphs and what describes
+    them are the shipped ones, and returns the loaded model, the export's metadata, the shipped one and the run's
+    state."""
     from export.train.export import load_run
 
-    run = ROOT / "export" / "runs" / "das128i"
-    model, state = load_run(run)
-    assert model.arch == REFERENCE and "arch" not in state["settings"]
-    shipped = json.loads((ROOT / "models" / "das128" / "model.json").read_text())
-    meta = export_model(model, tmp_path, shipped["source"], name="das128")
-    assert "architecture" not in meta
+    shipped = json.loads((ROOT / "models" / name / "model.json").read_text())
+    model, state = load_run(ROOT / shipped["source"]["run"])
+    meta = export_model(model, tmp_path, shipped["source"], name=name)
     for key in ("dims", "parameters", "description", "stem"):
         assert meta[key] == shipped[key], key
     for graph in ("encoder", "update"):
         assert meta["graphs"][graph]["sha256"] == shipped["graphs"][graph]["sha256"], graph
+    return model, meta, shipped, state
+
+
+def test_das128_checkpoint_loads_and_exports_exactly_as_before(tmp_path):
+    model, meta, shipped, state = _export_as_shipped("das128", tmp_path)
+    assert shipped["source"]["run"] == "export/runs/das128i"
+    assert model.arch == REFERENCE and "arch" not in state["settings"] and "architecture" not in meta
 
 
 def test_the_shipped_light_model_is_its_run_exported(tmp_path):
-    from export.train.export import load_run
-
-    shipped = json.loads((ROOT / "models" / "lite64" / "model.json").read_text())
-    run = ROOT / shipped["source"]["run"]
-    model, state = load_run(run)
+    model, meta, shipped, state = _export_as_shipped("lite64", tmp_path)
     assert model.arch == "lite" and state["settings"]["arch"] == "lite" and state["step"] == shipped["source"]["step"]
-    meta = export_model(model, tmp_path, shipped["source"], name="lite64")
-    for key in ("dims", "parameters", "description", "stem", "architecture"):
-        assert meta[key] == shipped[key], key
-    for graph in ("encoder", "update"):
-        assert meta["graphs"][graph]["sha256"] == shipped["graphs"][graph]["sha256"], graph
+    assert meta["architecture"] == shipped["architecture"]
 
 
 TINY = "--dim 32 --patches 8 --size 128x64 --log-every 1 --stage matching --frames 3 --update-steps 2"
