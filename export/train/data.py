@@ -26,6 +26,18 @@ SLOW_MOTIONS = ("easy", "handheld", "helmet", "stopgo", "drone")
 FAST_MOTIONS = ("hard", "car", "spin")
 WORLDS = ("classic", "broad")
 TRAIN_SEED_BASE = 100_000
+# How often a clip of the broad world gets each camera effect: `exposure` of the clips without auto-exposure,
+# `static_start` of the stop-go and drone clips.
+BROAD_EFFECTS = {
+    "auto_exposure": 0.2,
+    "exposure": 0.3,
+    "blur": 0.2,
+    "noise": 0.35,
+    "vignetting": 0.3,
+    "seam": 0.2,
+    "jpeg": 0.3,
+    "static_start": 0.3,
+}
 
 
 def broad_options(rng: np.random.Generator, fast_share: float = 0.4) -> dict:
@@ -37,21 +49,22 @@ def broad_options(rng: np.random.Generator, fast_share: float = 0.4) -> dict:
     motion = pool[int(rng.integers(len(pool)))]
     fps = float(rng.choice([5.0, 10.0, 15.0, 30.0])) if motion == "car" else float(rng.choice([15.0, 30.0]))
     out = {"scene": scene, "motion": motion, "fps": fps}
-    if rng.random() < 0.2:
+    p = BROAD_EFFECTS
+    if rng.random() < p["auto_exposure"]:
         out["auto_exposure"] = True
-    elif rng.random() < 0.3:
+    elif rng.random() < p["exposure"]:
         out["exposure"] = True
-    if rng.random() < 0.2:
+    if rng.random() < p["blur"]:
         out["blur"] = True
-    if rng.random() < 0.35:
+    if rng.random() < p["noise"]:
         out["noise"] = float(rng.uniform(0.5, 4.0))
-    if rng.random() < 0.3:
+    if rng.random() < p["vignetting"]:
         out["vignetting"] = float(rng.uniform(0.1, 0.5))
-    if rng.random() < 0.2:
+    if rng.random() < p["seam"]:
         out["seam"] = True
-    if rng.random() < 0.3:
+    if rng.random() < p["jpeg"]:
         out["jpeg"] = int(rng.integers(50, 96))
-    if motion in ("stopgo", "drone") and rng.random() < 0.3:
+    if motion in ("stopgo", "drone") and rng.random() < p["static_start"]:
         out["static_start"] = float(rng.uniform(0.3, 1.5))
     return out
 

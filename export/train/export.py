@@ -17,7 +17,7 @@ import torch
 from ..nets.arch import REFERENCE, architecture
 from ..nets.checkpoint import VONet
 from ..to_onnx.exporter import export_model
-from .data import BROAD_SCENES, FAST_MOTIONS, MOTIONS, SCENES, SLOW_MOTIONS, TRAIN_SEED_BASE
+from .data import BROAD_EFFECTS, BROAD_SCENES, FAST_MOTIONS, MOTIONS, SCENES, SLOW_MOTIONS, TRAIN_SEED_BASE
 from .loop import CHECKPOINT, LOG, read_log, read_run
 
 VALIDATION_MARK = "## Validation"
@@ -167,6 +167,23 @@ def _networks_text(s: dict) -> str:
     )
 
 
+def _effects_text() -> str:
+    """The camera effects of the broad world's clips, with the share of clips that get each."""
+    p = BROAD_EFFECTS
+    share = {**p, "exposure": (1 - p["auto_exposure"]) * p["exposure"]}
+    names = (
+        ("auto_exposure", "auto-exposure"),
+        ("exposure", "exposure changes"),
+        ("blur", "motion blur"),
+        ("noise", "sensor noise"),
+        ("vignetting", "vignetting"),
+        ("seam", "a stitching seam"),
+        ("jpeg", "JPEG"),
+    )
+    listed = ", ".join(f"{text} {round(100 * share[key])} %" for key, text in names)
+    return f"{listed}, static starts for {round(100 * p['static_start'])} % of the stop-go and drone clips"
+
+
 def _data_text(s: dict) -> str:
     """What the run trained on: the first world (three scenes, two motions) or the broad one."""
     clips = (
@@ -177,9 +194,7 @@ def _data_text(s: dict) -> str:
         return (
             f"`dvo360_rs.synth.render`, the broad world: scenes {', '.join(BROAD_SCENES)}; motions "
             f"{', '.join(SLOW_MOTIONS)}, and with probability {s.get('fast_share', 0.4)} {', '.join(FAST_MOTIONS)} "
-            "(cars at 5-30 frames/s, the others at 15 or 30); auto-exposure 20 %, exposure changes 24 %, motion "
-            "blur 20 %, sensor noise 35 %, vignetting 30 %, a stitching seam 20 %, JPEG 30 %, static starts for "
-            f"some stop-go and drone clips; {clips}"
+            f"(cars at 5-30 frames/s, the others at 15 or 30); {_effects_text()}; {clips}"
         )
     return (
         f"`dvo360_rs.synth.render`: scenes {', '.join(SCENES)}; motions {', '.join(MOTIONS)} (hard 35 %); exposure "
