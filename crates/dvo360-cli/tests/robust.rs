@@ -16,7 +16,7 @@ use std::sync::OnceLock;
 
 mod common;
 
-use common::{classic, dvo360, read, run};
+use common::{classic, das128, dvo360, read, run};
 use dvo360_core::eval::{EvalOptions, evaluate};
 use dvo360_core::trajectory::Trajectory;
 
@@ -45,13 +45,18 @@ struct Tracked {
 
 /// Tracks `input` with the classic model, `fast`, the CPU bundle adjustment; outputs into `out`.
 fn track(input: &Path, out: &Path, extra: &[&str]) -> Tracked {
+    track_with(input, out, &classic(), "fast", extra)
+}
+
+/// [`track`] with `model` and configuration preset `config`.
+fn track_with(input: &Path, out: &Path, model: &Path, config: &str, extra: &[&str]) -> Tracked {
     let output = run(dvo360()
         .arg("track")
         .arg(input)
-        .args(["--config", "fast", "--ba", "cpu", "--quiet"])
+        .args(["--config", config, "--ba", "cpu", "--quiet"])
         .args(extra)
         .arg("--model")
-        .arg(classic())
+        .arg(model)
         .arg("--out")
         .arg(out.join("est.tum"))
         .arg("--stats")
@@ -388,7 +393,7 @@ fn a_fast_spin_is_followed_by_turning_the_prediction_to_the_measured_heading() {
     // 180° in three frames, 60° a frame: far beyond the correlation window, and the motion model then
     // predicts half a frame's turn after the camera has stopped. The predictions are turned to the heading
     // the circular alignment of the pictures measures. The ATE outside the spin is about twice the clean
-    // run's here (0.0105 against 0.0052 m), short of the 1.5× bound of the other faults; with the reference's
+    // run's here (0.0100 against 0.0052 m), short of the 1.5× bound of the other faults; with the reference's
     // prediction (`recovery = off`) the walk after the spin is lost (0.45 m).
     let (tracked, frames, ate, clean_ate) = faulted_run("spin", "spin:30:3");
     assert_eq!(frames, [30, 31, 32]);
@@ -427,6 +432,40 @@ fn a_fast_spin_is_followed_by_turning_the_prediction_to_the_measured_heading() {
     let truth = read(&spin.join("groundtruth.tum"));
     let off_ate = ate_outside(&truth, &off.trajectory, &frames);
     assert!(off_ate > 10.0 * ate, "recovery off: {off_ate} m, on: {ate} m");
+}
+
+#[test]
+fn the_default_model_keeps_the_walk_around_a_fast_spin_within_the_bound() {
+    // The default model and configuration on the spin above. While the spin's first keyframe is in the
+    // optimisation window the keyframes before it are held (§7.11); without that the ATE outside the spin was
+    // 1.91× the clean run's here (0.0063 against 0.0033 m), with it 1.26× (0.0041 m). The allowance for the
+    // rounding of other CPUs is a quarter of the other faults': the clean run is more accurate.
+    let spin = scratch("spin-default");
+    synth(&spin, &["spin:30:3"], false);
+    let frames = faulted(&spin);
+    assert_eq!(frames, [30, 31, 32]);
+    let (clean_dir, _) = clean();
+    let clean = track_with(
+        &clean_dir.join("frames"),
+        &scratch("clean-default"),
+        &das128(),
+        "default",
+        &[],
+    );
+    let spun = track_with(&spin.join("frames"), &spin, &das128(), "default", &[]);
+    assert!(clean.output.status.success() && spun.output.status.success());
+    assert!(spun.stats["headings_realigned"].as_u64().unwrap() >= 3);
+    let clean_ate = ate_outside(
+        &read(&clean_dir.join("groundtruth.tum")),
+        &clean.trajectory,
+        &frames,
+    );
+    let ate = ate_outside(&read(&spin.join("groundtruth.tum")), &spun.trajectory, &frames);
+    eprintln!("spin, default model: ATE outside the fault {ate:.4} m, clean {clean_ate:.4} m");
+    assert!(
+        ate <= 1.5 * clean_ate + 0.0005,
+        "spin, default model: ATE outside the fault {ate} m against {clean_ate} m clean"
+    );
 }
 
 #[test]

@@ -75,8 +75,8 @@ impl<A: HessianAssembly> Optimizer<A> {
     }
 
     /// Optimises the keyframes `t0..n` and the kept patches, holding earlier poses fixed: after
-    /// initialisation `t0` trails the newest keyframe by `optimization_window`, before it every pose but the
-    /// first is free. Only the keyframes from the oldest one an edge reads are handed to the adjuster.
+    /// initialisation `t0` trails the newest keyframe by `optimization_window` (and is at least `hold`, the
+    /// first keyframe of a fast turn, while there is one), before it every pose but the first is free. Only the keyframes from the oldest one an edge reads are handed to the adjuster.
     pub(super) fn run(
         &mut self,
         keyframes: &mut Keyframes,
@@ -84,10 +84,13 @@ impl<A: HessianAssembly> Optimizer<A> {
         intrinsics: &Intrinsics,
         config: &TrackConfig,
         initialized: bool,
+        hold: Option<usize>,
     ) -> Optimized {
         let n = keyframes.len();
         let t0 = if initialized {
-            n.saturating_sub(config.optimization_window).max(1)
+            n.saturating_sub(config.optimization_window)
+                .max(1)
+                .max(hold.unwrap_or(0))
         } else {
             1
         };

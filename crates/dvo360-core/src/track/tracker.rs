@@ -39,7 +39,9 @@ use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
 use super::patchify::{feature_gradient, image_gradient, select_centres};
 use super::poses::FramePoses;
-use super::recovery::{Headings, UNLIKE_SIMILARITY, Verdict, Withdrawals};
+use super::recovery::{
+    Headings, REALIGN_MIN_SCORE, REALIGN_MIN_SCORE_UNINITIALIZED, UNLIKE_SIMILARITY, Verdict, Withdrawals,
+};
 use super::segments::{Anchors, SegmentInfo};
 use super::stats::{TrackStats, low_confidence};
 use super::update::{Sources, UpdateStage, network_error};
@@ -152,6 +154,11 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     ba_failed: bool,
     /// Whether the prediction of the frame being pushed was turned to the measured heading.
     turned: bool,
+    /// The first frame of the latest run of turned frames that came after initialisation: keyframes before
+    /// it are held in the optimisation while it is in the window (§7.11).
+    turn_start: Option<usize>,
+    /// The last frame whose prediction was turned.
+    last_turned: Option<usize>,
     /// Whether a frame repeats the one before it.
     repeats: Repeats,
     /// Heading signatures for re-aligning predictions.
@@ -227,6 +234,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             event: None,
             reseeded: false,
             turned: false,
+            turn_start: None,
+            last_turned: None,
             repeats: Repeats::default(),
             loops: LoopCloser::with_budget(config.loop_memory_mb.saturating_mul(1 << 20)),
             stats: TrackStats::default(),
@@ -393,13 +402,22 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         // whole turn from its truth (§7.11).
         if recovery && n > 0 {
             let newest = (self.keyframes.frames()[n - 1], self.keyframes.pose(n - 1));
-            if let Some(r) = self
-                .headings
-                .realign(newest.0, &newest.1, &predicted, self.intrinsics.fx)
+            let min_score = if self.initialized {
+                REALIGN_MIN_SCORE
+            } else {
+                REALIGN_MIN_SCORE_UNINITIALIZED
+            };
+            if let Some(r) =
+                self.headings
+                    .realign(newest.0, (&newest.1, &predicted), self.intrinsics.fx, min_score)
             {
                 predicted = r.pose;
                 self.stats.headings_realigned += 1;
                 self.turned = true;
+                if self.initialized && self.last_turned.is_none_or(|l| l + 1 != frame) {
+                    self.turn_start = Some(frame);
+                }
+                self.last_turned = Some(frame);
             }
         }
         self.keyframes.open_candidate(frame, predicted);
@@ -772,12 +790,18 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             targets: self.update.targets(),
             weights: self.update.weights(),
         };
+        // The keyframes before a fast turn stay where the map had them: the turned frames' edges, the least
+        // certain of the window, would otherwise pull them along (§7.11).
+        let hold = self
+            .turn_start
+            .and_then(|f| self.keyframes.frames().iter().position(|&k| k >= f));
         let optimized = self.optimizer.run(
             &mut self.keyframes,
             &fit,
             &self.intrinsics,
             &self.config,
             self.initialized,
+            hold,
         );
         match optimized {
             Optimized::Kept {
