@@ -2,6 +2,8 @@
 //! target frame's features (§5), run the update operator (§6) and turn its corrections and confidences into
 //! the targets and weights the optimisation fits.
 
+use rayon::prelude::*;
+
 use super::config::CorrelationMode;
 use super::correlation::{CORR_DIM, CorrEdge, PATCH_PIXELS, correlate};
 use super::feature_buffer::FeatureRing;
@@ -39,12 +41,15 @@ impl UpdateStage {
     /// Reprojects and correlates `edges` (global keyframe and patch numbers) and gathers their patches'
     /// context vectors.
     pub(super) fn correlate(&mut self, edges: &[Edge], sources: &Sources<'_>) -> Result<()> {
-        let coords = &mut self.coords;
-        coords.clear();
-        coords.extend(edges.iter().map(|e| {
-            let (i, j, k) = (e.source as usize, e.target as usize, e.patch as usize);
-            sources.keyframes.reproject(sources.intrinsics, i, j, k)
-        }));
+        // In parallel: nine spherical projections an edge.
+        edges
+            .par_iter()
+            .map(|e| {
+                let (i, j, k) = (e.source as usize, e.target as usize, e.patch as usize);
+                sources.keyframes.reproject(sources.intrinsics, i, j, k)
+            })
+            .collect_into_vec(&mut self.coords);
+        let coords = &self.coords;
         let corr_edges: Vec<CorrEdge<'_>> = edges
             .iter()
             .zip(coords.iter())
@@ -54,7 +59,8 @@ impl UpdateStage {
                 coords,
             })
             .collect();
-        self.corr.clear();
+        // Every value is written by `correlate` (a window out of the map as zeros): only a longer buffer is
+        // filled first, not the whole (up to 17 MB at 4 800 edges) at every iteration.
         self.corr.resize(edges.len() * CORR_DIM, 0.0);
         let correlated = correlate(&corr_edges, sources.mode, &mut self.corr);
         self.inp.clear();
