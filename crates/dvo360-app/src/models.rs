@@ -7,15 +7,27 @@ use dvo360_onnx::{ExecutionProvider, OnnxConfig, OnnxNetworks, locate};
 
 /// `dir` if given, else the default model found from `roots` (see [`locate::default_model`]). A `dir` that is
 /// no model folder but the bare name of a shipped one (`--model lite64`) is that model, found from `roots` as
-/// the default is ([`locate::shipped_model`]); a folder of that name in the working directory comes first.
+/// the default is ([`locate::shipped_model`]); a folder of that name in the working directory comes first. A
+/// bare name that is neither, and names nothing on disk, is an error that lists the shipped models; any other
+/// path is returned as it is (loading it says what is missing).
 pub fn model_dir(dir: Option<&Path>, roots: &[PathBuf]) -> dvo360_onnx::Result<PathBuf> {
-    match dir {
-        Some(dir) if dir.join("model.json").is_file() => Ok(dir.to_path_buf()),
-        Some(dir) => Ok(dir
-            .to_str()
-            .and_then(|name| locate::shipped_model(name, roots))
-            .unwrap_or_else(|| dir.to_path_buf())),
-        None => locate::default_model(roots),
+    let Some(dir) = dir else {
+        return locate::default_model(roots);
+    };
+    if dir.join("model.json").is_file() {
+        return Ok(dir.to_path_buf());
+    }
+    let bare = dir.components().count() == 1 && !dir.exists();
+    match dir.to_str() {
+        Some(name) => match locate::shipped_model(name, roots) {
+            Some(found) => Ok(found),
+            None if bare => Err(dvo360_onnx::OnnxError::UnknownModel {
+                name: name.to_string(),
+                shipped: locate::shipped_models(roots),
+            }),
+            None => Ok(dir.to_path_buf()),
+        },
+        None => Ok(dir.to_path_buf()),
     }
 }
 

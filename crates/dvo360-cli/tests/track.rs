@@ -193,6 +193,35 @@ fn a_shipped_model_is_found_by_its_name() {
 }
 
 #[test]
+fn an_unknown_model_name_is_refused_with_the_shipped_names() {
+    // A bare name that is no folder here and no shipped model: the error lists the shipped ones, before any
+    // frame is read. A path of no model folder still says which file is missing.
+    let seq = sequence();
+    let track = |model: &str| {
+        run(dvo360()
+            .current_dir(std::env::temp_dir())
+            .arg("track")
+            .arg(seq.join("frames"))
+            .args(["--model", model, "--ba", "cpu"])
+            .arg("--out")
+            .arg(scratch("unknown-model").join("est.tum")))
+    };
+    let output = track("nosuch");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("finding the model (--model DIR|NAME)")
+            && stderr.contains("model nosuch: no folder of that name")
+            && stderr.contains("(shipped: classic, das128, lite64)"),
+        "{stderr}"
+    );
+    let output = track("./nosuch");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("nosuch/model.json: cannot read"), "{stderr}");
+}
+
+#[test]
 fn tracks_a_video() {
     let seq = sequence();
     let out = scratch("video");

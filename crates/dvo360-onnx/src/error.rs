@@ -40,6 +40,18 @@ pub enum OnnxError {
         /// The default model's name.
         name: &'static str,
     },
+    /// A model named by a bare name that is neither a model folder here nor a shipped model.
+    #[error(
+        "model {name}: no folder of that name holding a model.json here, and no shipped model of that name \
+         (shipped: {})",
+        if shipped.is_empty() { "none found".to_string() } else { shipped.join(", ") }
+    )]
+    UnknownModel {
+        /// The name given.
+        name: String,
+        /// The names of the shipped models found.
+        shipped: Vec<String>,
+    },
     /// A file of the model folder does not exist or cannot be read.
     #[error("{}: cannot read", path.display())]
     Read {

@@ -67,6 +67,30 @@ pub fn shipped_model(name: &str, roots: &[PathBuf]) -> Option<PathBuf> {
         .find(|candidate| candidate.join("model.json").is_file())
 }
 
+/// The names of the shipped models found from `roots`, sorted: the folders holding a `model.json` in
+/// `$DVO360_MODELS`, else in the first `models` folder under `roots` that has any.
+#[must_use]
+pub fn shipped_models(roots: &[PathBuf]) -> Vec<String> {
+    let names = |dir: PathBuf| -> Vec<String> {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return Vec::new();
+        };
+        let mut names: Vec<String> = entries
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().join("model.json").is_file())
+            .filter_map(|e| e.file_name().into_string().ok())
+            .collect();
+        names.sort();
+        names
+    };
+    models_env()
+        .into_iter()
+        .chain(roots.iter().map(|root| root.join("models")))
+        .map(names)
+        .find(|n| !n.is_empty())
+        .unwrap_or_default()
+}
+
 /// The models folder [`MODELS_ENV`] names, if it names one.
 fn models_env() -> Option<PathBuf> {
     std::env::var_os(MODELS_ENV)

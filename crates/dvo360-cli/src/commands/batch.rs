@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use dvo360_app::batch::{self, BatchOptions, ItemRecord, Status, Summary};
 
@@ -54,8 +54,7 @@ pub fn run(args: &BatchArgs) -> Result<ExitCode> {
     // The configuration of the batch is checked before the first item, so that a typo does not fail them all.
     batch::load_config(&args.setup.config, &args.setup.overrides())?;
     let roots = dvo360_onnx::locate::search_roots();
-    let model = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)
-        .context("finding the default model (pass --model DIR)")?;
+    let model = args.setup.model_dir(&roots)?;
     let backend = args.setup.backend()?;
     let jobs = usize::from(args.jobs);
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);

@@ -134,6 +134,18 @@ impl TrackerArgs {
         overrides
     }
 
+    /// The model folder `--model` names (a folder or a shipped model's name), or the default model's, found
+    /// from `roots`.
+    ///
+    /// # Errors
+    /// No default model was found, or `--model` is a bare name of no folder and no shipped model.
+    pub fn model_dir(&self, roots: &[PathBuf]) -> Result<PathBuf> {
+        dvo360_app::models::model_dir(self.model.as_deref(), roots).with_context(|| match self.model {
+            Some(_) => "finding the model (--model DIR|NAME)",
+            None => "finding the default model (pass --model DIR|NAME)",
+        })
+    }
+
     /// The bundle-adjustment backend `--ba` asks for; a fall-back to the CPU is said on stderr.
     ///
     /// # Errors
@@ -187,8 +199,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let config = load_config(&args.setup.config, &args.setup.overrides())?;
     args.outputs().check()?;
     let roots = dvo360_onnx::locate::search_roots();
-    let model_dir = dvo360_app::models::model_dir(args.setup.model.as_deref(), &roots)
-        .context("finding the default model (pass --model DIR)")?;
+    let model_dir = args.setup.model_dir(&roots)?;
     if args.threads > 0 {
         // The global pool may already exist only if something else built it; then its size stands.
         let _ = rayon::ThreadPoolBuilder::new()
