@@ -57,12 +57,8 @@ pub const UNLIKE_SIMILARITY: f64 = 0.3;
 /// A prediction is re-aligned only when its heading is at least this many feature columns from the
 /// alignment's peak (at 128 columns, about 11°).
 pub const REALIGN_COLUMNS: f64 = 4.0;
-/// ... and the peak's normalised correlation is at least this once the map is initialised (a lower one let
-/// the first frame after eight saturated ones turn to a spurious peak) ...
+/// ... and the peak's normalised correlation is at least this ...
 pub const REALIGN_MIN_SCORE: f64 = 0.5;
-/// ... or at least this before (the picture is not unlike the keyframe): then the keyframes are several
-/// frames apart, and a spin's first frame eight frames after the newest keyframe peaked at 0.48 ...
-pub const REALIGN_MIN_SCORE_UNINITIALIZED: f64 = UNLIKE_SIMILARITY;
 /// ... and exceeds the correlation at the prediction's shift by at least this.
 pub const REALIGN_MARGIN: f64 = 0.15;
 /// The signature averages the rows within this latitude (degrees) of the horizon, where a turn about the
@@ -264,15 +260,14 @@ impl Headings {
 
     /// `predicted` (`cam_from_world` of the frame being pushed) turned to the heading the signatures measure
     /// against keyframe `frame` at `keyframe_pose`, if the prediction is off by at least [`REALIGN_COLUMNS`]
-    /// columns, the measured heading's score is at least `min_score` ([`REALIGN_MIN_SCORE`] or
-    /// [`REALIGN_MIN_SCORE_UNINITIALIZED`]) and clearly better than the prediction's; `columns_per_radian` is
-    /// `f_x` of the feature grid.
+    /// columns and the measured heading scores clearly better; `columns_per_radian` is `f_x` of the feature
+    /// grid.
     pub(super) fn realign(
         &self,
         frame: usize,
-        (keyframe_pose, predicted): (&Se3, &Se3),
+        keyframe_pose: &Se3,
+        predicted: &Se3,
         columns_per_radian: f64,
-        min_score: f64,
     ) -> Option<Realignment> {
         let (_, keyframe) = self.kept.iter().find(|(f, _)| *f == frame)?;
         let scores = keyframe.scores(&self.candidate);
@@ -282,7 +277,7 @@ impl Headings {
         let off = wrap(best - predicted_shift, w);
         let predicted_score = score_at(&scores, predicted_shift);
         if off.abs() < REALIGN_COLUMNS
-            || best_score < min_score
+            || best_score < REALIGN_MIN_SCORE
             || best_score - predicted_score < REALIGN_MARGIN
         {
             return None;
@@ -489,9 +484,7 @@ mod tests {
             ) * keyframe
         };
         // Predicted straight ahead: turned by π/2.
-        let r = headings
-            .realign(7, (&keyframe, &keyframe), fx, REALIGN_MIN_SCORE)
-            .unwrap();
+        let r = headings.realign(7, &keyframe, &keyframe, fx).unwrap();
         assert!((r.turn - std::f64::consts::FRAC_PI_2).abs() < 1e-3, "{}", r.turn);
         let relative = heading(&(r.pose * keyframe.inverse()));
         assert!(
@@ -499,51 +492,13 @@ mod tests {
             "{relative}"
         );
         // Predicted within a column of the truth: left alone.
-        assert!(
-            headings
-                .realign(7, (&keyframe, &turned(1.55)), fx, REALIGN_MIN_SCORE)
-                .is_none()
-        );
+        assert!(headings.realign(7, &keyframe, &turned(1.55), fx).is_none());
         // An unknown keyframe: nothing to compare with.
-        assert!(
-            headings
-                .realign(8, (&keyframe, &keyframe), fx, REALIGN_MIN_SCORE)
-                .is_none()
-        );
+        assert!(headings.realign(8, &keyframe, &keyframe, fx).is_none());
         // A candidate unlike the keyframe (another random map) scores low everywhere: left alone.
         let (c, _) = maps(channels, 16, w, 0, 99);
         headings.measure(&c, channels);
-        assert!(
-            headings
-                .realign(7, (&keyframe, &keyframe), fx, REALIGN_MIN_SCORE)
-                .is_none()
-        );
-        assert!(
-            headings
-                .realign(7, (&keyframe, &keyframe), fx, REALIGN_MIN_SCORE_UNINITIALIZED)
-                .is_none()
-        );
-        // The turned keyframe blended with an unlike map, so that the peak is between the two thresholds:
-        // turned only before initialisation.
-        let mut blend = b.clone();
-        for (v, u) in blend.fmap.iter_mut().zip(&c.fmap) {
-            *v = 0.5 * *v + 1.1 * u;
-        }
-        headings.measure(&blend, channels);
-        let (_, peak) = peak(&headings.kept(7).unwrap().scores(&headings.candidate)).unwrap();
-        assert!(
-            (REALIGN_MIN_SCORE_UNINITIALIZED + 0.05..REALIGN_MIN_SCORE - 0.05).contains(&peak),
-            "{peak}"
-        );
-        assert!(
-            headings
-                .realign(7, (&keyframe, &keyframe), fx, REALIGN_MIN_SCORE)
-                .is_none()
-        );
-        let r = headings
-            .realign(7, (&keyframe, &keyframe), fx, REALIGN_MIN_SCORE_UNINITIALIZED)
-            .unwrap();
-        assert!((r.turn - std::f64::consts::FRAC_PI_2).abs() < 0.05, "{}", r.turn);
+        assert!(headings.realign(7, &keyframe, &keyframe, fx).is_none());
     }
 
     fn registration(confidence: f64, valid: f64) -> Registration {

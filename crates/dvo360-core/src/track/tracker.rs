@@ -39,9 +39,7 @@ use super::motion;
 use super::optimize::{Fit, Optimized, Optimizer};
 use super::patchify::{feature_gradient, image_gradient, select_centres};
 use super::poses::FramePoses;
-use super::recovery::{
-    Headings, REALIGN_MIN_SCORE, REALIGN_MIN_SCORE_UNINITIALIZED, UNLIKE_SIMILARITY, Verdict, Withdrawals,
-};
+use super::recovery::{Headings, UNLIKE_SIMILARITY, Verdict, Withdrawals};
 use super::segments::{Anchors, SegmentInfo};
 use super::stats::{TrackStats, low_confidence};
 use super::update::{Sources, UpdateStage, network_error};
@@ -402,14 +400,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         // whole turn from its truth (§7.11).
         if recovery && n > 0 {
             let newest = (self.keyframes.frames()[n - 1], self.keyframes.pose(n - 1));
-            let min_score = if self.initialized {
-                REALIGN_MIN_SCORE
-            } else {
-                REALIGN_MIN_SCORE_UNINITIALIZED
-            };
-            if let Some(r) =
-                self.headings
-                    .realign(newest.0, (&newest.1, &predicted), self.intrinsics.fx, min_score)
+            if let Some(r) = self
+                .headings
+                .realign(newest.0, &newest.1, &predicted, self.intrinsics.fx)
             {
                 predicted = r.pose;
                 self.stats.headings_realigned += 1;
