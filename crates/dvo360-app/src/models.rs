@@ -17,18 +17,19 @@ pub fn model_dir(dir: Option<&Path>, roots: &[PathBuf]) -> dvo360_onnx::Result<P
     if dir.join("model.json").is_file() {
         return Ok(dir.to_path_buf());
     }
-    let bare = dir.components().count() == 1 && !dir.exists();
-    match dir.to_str() {
-        Some(name) => match locate::shipped_model(name, roots) {
-            Some(found) => Ok(found),
-            None if bare => Err(dvo360_onnx::OnnxError::UnknownModel {
-                name: name.to_string(),
-                shipped: locate::shipped_models(roots),
-            }),
-            None => Ok(dir.to_path_buf()),
-        },
-        None => Ok(dir.to_path_buf()),
+    let Some(name) = dir.to_str() else {
+        return Ok(dir.to_path_buf());
+    };
+    if let Some(found) = locate::shipped_model(name, roots) {
+        return Ok(found);
     }
+    if dir.components().count() == 1 && !dir.exists() {
+        return Err(dvo360_onnx::OnnxError::UnknownModel {
+            name: name.to_string(),
+            shipped: locate::shipped_models(roots),
+        });
+    }
+    Ok(dir.to_path_buf())
 }
 
 /// Loads the networks in `dir` on `provider` (which falls back from CUDA to the CPU as

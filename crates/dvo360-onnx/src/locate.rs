@@ -60,11 +60,16 @@ pub fn shipped_model(name: &str, roots: &[PathBuf]) -> Option<PathBuf> {
     ) {
         return None;
     }
+    models_folders(roots)
+        .map(|dir| dir.join(name))
+        .find(|candidate| candidate.join("model.json").is_file())
+}
+
+/// The folders shipped models are looked for in, in order: `$DVO360_MODELS`, then `models` under each root.
+fn models_folders(roots: &[PathBuf]) -> impl Iterator<Item = PathBuf> + '_ {
     models_env()
         .into_iter()
         .chain(roots.iter().map(|root| root.join("models")))
-        .map(|dir| dir.join(name))
-        .find(|candidate| candidate.join("model.json").is_file())
 }
 
 /// The names of the shipped models found from `roots`, sorted: the folders holding a `model.json` in
@@ -83,9 +88,7 @@ pub fn shipped_models(roots: &[PathBuf]) -> Vec<String> {
         names.sort();
         names
     };
-    models_env()
-        .into_iter()
-        .chain(roots.iter().map(|root| root.join("models")))
+    models_folders(roots)
         .map(names)
         .find(|n| !n.is_empty())
         .unwrap_or_default()

@@ -76,7 +76,8 @@ impl<A: HessianAssembly> Optimizer<A> {
 
     /// Optimises the keyframes `t0..n` and the kept patches, holding earlier poses fixed: after
     /// initialisation `t0` trails the newest keyframe by `optimization_window` (and is at least `hold`, the
-    /// first keyframe of a fast turn, while there is one), before it every pose but the first is free. Only the keyframes from the oldest one an edge reads are handed to the adjuster.
+    /// first keyframe of a fast turn, while there is one), before it every pose but the first is free. Only
+    /// the keyframes from the oldest one an edge reads are handed to the adjuster.
     pub(super) fn run(
         &mut self,
         keyframes: &mut Keyframes,
