@@ -1,7 +1,8 @@
 //! The two-level correlation of the tracking loop (docs/pipeline.md §5.2) at the bundle-adjustment benchmark's edge counts:
 //! random 128-d features on a 128×64 feature grid (a 512×256 frame), reprojections spread over the grid and
-//! straddling the seam, seam-aware mode. Three variants in one run: the portable kernel on `f32` maps (pulp's
-//! dispatch), the native kernel on `f32` maps and the native kernel on bfloat16 maps.
+//! straddling the seam, seam-aware mode; the same at the light model's 64 channels (`correlation_64`). Four variants in one run: the portable kernel on `f32` maps (pulp's
+//! dispatch), the native kernel on `f32` maps, the widening native kernel on bfloat16 maps (AVX2) and the
+//! fastest native kernel on bfloat16 maps (AVX-512's bfloat16 dot products where the CPU has them).
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -12,21 +13,40 @@ use dvo360_core::net::FMAP_DIM;
 use dvo360_core::synthetic::rng;
 use dvo360_core::track::CorrelationMode;
 use dvo360_core::track::correlation::{
-    CORR_DIM, CorrEdge, Kernel, PATCH_PIXELS, correlate_with, native_kernel_available,
+    CORR_DIM, CorrEdge, Kernel, PATCH_PIXELS, bf16_dot_kernel_available, correlate_with,
+    native_kernel_available,
 };
 use dvo360_core::track::features::{Bf16, FramePyramid, PyramidRef};
 use rand::RngExt;
 
 fn correlation(c: &mut Criterion) {
+    if !native_kernel_available() {
+        eprintln!("correlation: no native kernel on this CPU, the native rows run the portable kernel");
+    }
+    if !bf16_dot_kernel_available() {
+        eprintln!("correlation: no AVX-512 BF16 on this CPU, bf16_native runs the widening kernel");
+    }
+    // The reference width, every variant; the light model's (`models/lite64`), the two bfloat16 kernels.
+    width(
+        c,
+        "correlation",
+        FMAP_DIM,
+        &["f32_portable", "f32_native", "bf16_widening", "bf16_native"],
+    );
+    width(c, "correlation_64", 64, &["bf16_widening", "bf16_native"]);
+}
+
+/// The benchmark group `name` over features `channels` wide, the `variants` named.
+fn width(c: &mut Criterion, name: &str, channels: usize, variants: &[&str]) {
     let (h, w) = (64, 128);
     let mut r = rng(7);
     let frames: Vec<FramePyramid> = (0..4)
         .map(|_| {
-            let chw: Vec<f32> = (0..FMAP_DIM * h * w)
+            let chw: Vec<f32> = (0..channels * h * w)
                 .map(|_| r.random_range(-1.0f32..1.0))
                 .collect();
             let mut p = FramePyramid::default();
-            p.fill(&chw, FMAP_DIM, h, w).unwrap_or_else(|e| panic!("{e}"));
+            p.fill(&chw, channels, h, w).unwrap_or_else(|e| panic!("{e}"));
             p
         })
         .collect();
@@ -38,13 +58,10 @@ fn correlation(c: &mut Criterion) {
             p
         })
         .collect();
-    if !native_kernel_available() {
-        eprintln!("correlation: no native kernel on this CPU, the native rows run the portable kernel");
-    }
-    let patches: Vec<f32> = (0..256 * PATCH_PIXELS * FMAP_DIM)
+    let patches: Vec<f32> = (0..256 * PATCH_PIXELS * channels)
         .map(|_| r.random_range(-1.0f32..1.0))
         .collect();
-    let mut group = c.benchmark_group("correlation");
+    let mut group = c.benchmark_group(name);
     let sizes: Vec<usize> = if smoke() {
         vec![64]
     } else {
@@ -60,7 +77,7 @@ fn correlation(c: &mut Criterion) {
                 std::array::from_fn(|i| [x + (i % 3) as f32, y + (i / 3) as f32])
             })
             .collect();
-        let stride = PATCH_PIXELS * FMAP_DIM;
+        let stride = PATCH_PIXELS * channels;
         let patch = |e: usize| &patches[(e % 256) * stride..(e % 256 + 1) * stride];
         let f32_edges: Vec<CorrEdge<'_>> = (0..edges)
             .map(|e| {
@@ -84,12 +101,13 @@ fn correlation(c: &mut Criterion) {
             .collect();
         let mut out = vec![0.0f32; edges * CORR_DIM];
         group.throughput(Throughput::Elements(edges as u64));
-        let variants = [
+        let all = [
             ("f32_portable", &f32_edges, Kernel::Portable),
             ("f32_native", &f32_edges, Kernel::Native),
+            ("bf16_widening", &bf16_edges, Kernel::NativeWidening),
             ("bf16_native", &bf16_edges, Kernel::Native),
         ];
-        for (name, list, kernel) in variants {
+        for (name, list, kernel) in all.into_iter().filter(|(n, ..)| variants.contains(n)) {
             group.bench_with_input(BenchmarkId::new(name, edges), &edges, |b, _| {
                 b.iter(|| {
                     correlate_with(black_box(list), CorrelationMode::SeamAware, kernel, &mut out)

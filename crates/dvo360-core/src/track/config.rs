@@ -101,8 +101,8 @@ pub enum FlowThresholds {
 pub enum FeaturePrecision {
     /// `f32`, as the encoder returns them: the exact path.
     F32,
-    /// bfloat16 (8 significant bits), half the memory; the patch features stay `f32` and the dot products
-    /// accumulate in `f32`.
+    /// bfloat16 (8 significant bits), half the memory; the patch features stay `f32` (rounded to bfloat16 as
+    /// they are correlated where the CPU has AVX-512 BF16) and the dot products accumulate in `f32`.
     #[default]
     Bf16,
 }

@@ -40,14 +40,25 @@ pub enum Kernel {
     Portable,
     /// The fastest kernel the CPU runs, found at run time: on x86-64 with AVX2 and FMA, eight taps of a
     /// window row at a time (channel counts that are multiples of 8 for `f32`, of 16 for bfloat16); anything
-    /// else takes [`Kernel::Portable`].
+    /// else takes [`Kernel::Portable`]. On bfloat16 maps whose width is a multiple of 32, where the CPU has
+    /// AVX-512 with its bfloat16 dot products (`avx512bf16`), each patch pixel's features are rounded to
+    /// bfloat16 as well and `vdpbf16ps` multiplies 32 channels at once (products exact, sums in `f32`).
     Native,
+    /// [`Kernel::Native`] without the AVX-512 bfloat16 kernel: patch features stay `f32` and bfloat16 taps are
+    /// widened exactly, as on a CPU without `avx512bf16`.
+    NativeWidening,
 }
 
 /// Whether [`Kernel::Native`] has a kernel of its own on this CPU (otherwise it runs [`Kernel::Portable`]).
 #[must_use]
 pub fn native_kernel_available() -> bool {
     native::available()
+}
+
+/// Whether [`Kernel::Native`] multiplies bfloat16 maps with AVX-512's bfloat16 dot products on this CPU.
+#[must_use]
+pub fn bf16_dot_kernel_available() -> bool {
+    native::bf16_dot_available()
 }
 
 /// The dot product of two feature vectors of any (equal) length, in the widest SIMD the CPU offers (two
@@ -368,13 +379,14 @@ pub fn correlate_with(
             });
         }
     }
-    let native = kernel == Kernel::Native && native::available();
+    let native = kernel != Kernel::Portable && native::available();
+    let bf16_dot = kernel == Kernel::Native && native::bf16_dot_available();
     let arch = Arch::new();
     out.par_chunks_mut(CORR_DIM * EDGES_PER_TASK)
         .zip(edges.par_chunks(EDGES_PER_TASK))
         .for_each(|(out, edges)| {
             if native {
-                native::correlate_run(edges, mode, out, |edges, out| {
+                native::correlate_run(edges, mode, bf16_dot, out, |edges, out| {
                     arch.dispatch(Task { edges, mode, out });
                 });
             } else {
@@ -398,9 +410,14 @@ mod native {
         false
     }
 
+    pub(super) fn bf16_dot_available() -> bool {
+        false
+    }
+
     pub(super) fn correlate_run(
         edges: &[CorrEdge<'_>],
         _: CorrelationMode,
+        _: bool,
         out: &mut [f32],
         mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
     ) {

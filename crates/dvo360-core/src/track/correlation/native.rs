@@ -3,9 +3,10 @@
 //! run only after [`available`] found the instructions.
 
 use std::arch::x86_64::{
-    __m256, _mm256_add_ps, _mm256_and_si256, _mm256_castsi256_ps, _mm256_fmadd_ps, _mm256_hadd_ps,
-    _mm256_loadu_ps, _mm256_loadu_si256, _mm256_permute2f128_ps, _mm256_set1_epi32, _mm256_setzero_ps,
-    _mm256_slli_epi32, _mm256_storeu_ps,
+    __m256, __m512, __m512bh, _mm256_add_ps, _mm256_and_si256, _mm256_castpd_ps, _mm256_castsi256_ps,
+    _mm256_fmadd_ps, _mm256_hadd_ps, _mm256_loadu_ps, _mm256_loadu_si256, _mm256_permute2f128_ps,
+    _mm256_set1_epi32, _mm256_setzero_ps, _mm256_slli_epi32, _mm256_storeu_ps, _mm512_castps_pd,
+    _mm512_castps512_ps256, _mm512_dpbf16_ps, _mm512_extractf64x4_pd, _mm512_loadu_si512, _mm512_setzero_ps,
 };
 
 use super::{
@@ -18,17 +19,38 @@ pub(super) fn available() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
+/// AVX-512 with its bfloat16 dot products (`vdpbf16ps`) as well, detected once.
+pub(super) fn bf16_dot_available() -> bool {
+    available() && std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bf16")
+}
+
 /// The correlation of a run of edges; edges whose widths the kernels do not take go to `portable`, one
-/// at a time. Only called when [`available`].
+/// at a time. Only called when [`available`]. With `bf16_dot` (only when [`bf16_dot_available`]), bfloat16
+/// maps whose width is a multiple of 32 take the AVX-512 kernel.
 pub(super) fn correlate_run(
     edges: &[CorrEdge<'_>],
     mode: CorrelationMode,
+    bf16_dot: bool,
     out: &mut [f32],
     mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
 ) {
     let mut scratch = Scratch::default();
     for (e, (out, edge)) in out.chunks_exact_mut(CORR_DIM).zip(edges).enumerate() {
         let taken = match edge.frame {
+            PyramidRef::Bf16(frame) if bf16_dot && frame.level0.channels.is_multiple_of(32) => {
+                // SAFETY: the caller found AVX-512 with its bfloat16 instructions (`bf16_dot`).
+                unsafe {
+                    edge_bf16_dot(
+                        edge.patch,
+                        [&frame.level0, &frame.level1],
+                        edge.coords,
+                        mode,
+                        &mut scratch,
+                        out,
+                    )
+                };
+                true
+            }
             PyramidRef::F32(frame) if frame.level0.channels.is_multiple_of(8) => {
                 // SAFETY: `available` found AVX2 and FMA (the caller's contract).
                 unsafe {
@@ -73,6 +95,8 @@ struct Scratch {
     /// A patch pixel's features split into even and odd channels.
     even: Vec<f32>,
     odd: Vec<f32>,
+    /// A patch pixel's features rounded to bfloat16.
+    rounded: Vec<Bf16>,
 }
 
 /// The eight lane sums of `acc`, in order, in one register.
@@ -154,6 +178,40 @@ fn row_bf16(even: &[f32], odd: &[f32], taps: [&[Bf16]; GRID], out: &mut [f32; GR
     }
     // SAFETY: `out` holds 8 values.
     unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum8(acc)) };
+}
+
+/// The dot products of a feature rounded to bfloat16 with the eight bfloat16 taps of one grid row, all of a
+/// length that is a multiple of 32: `vdpbf16ps` multiplies 32 pairs of bfloat16 values exactly and adds each
+/// two neighbours' products into one of sixteen `f32` sums.
+#[inline]
+#[target_feature(enable = "avx2,fma,avx512f,avx512bf16")]
+fn row_bf16_dot(feature: &[Bf16], taps: [&[Bf16]; GRID], out: &mut [f32; GRID]) {
+    let n = feature.len();
+    debug_assert!(n.is_multiple_of(32) && taps.iter().all(|t| t.len() == n));
+    if taps.iter().any(|t| t.len() != n) {
+        return;
+    }
+    let load = |values: &[Bf16], c: usize| -> __m512bh {
+        // SAFETY: the loop below reads 32 values from `c` with `c + 32 <= n`, the length of `feature` and of
+        // every tap; `__m512bh` is 32 bfloat16 values, the 64 bytes of the integer vector.
+        unsafe { std::mem::transmute(_mm512_loadu_si512(values.as_ptr().add(c).cast())) }
+    };
+    let mut acc = [_mm512_setzero_ps(); GRID];
+    let mut c = 0;
+    while c + 32 <= n {
+        let a = load(feature, c);
+        for (acc, tap) in acc.iter_mut().zip(&taps) {
+            *acc = _mm512_dpbf16_ps(*acc, a, load(tap, c));
+        }
+        c += 32;
+    }
+    // Each sum's sixteen lanes folded to eight, then the eight-lane sums of the AVX2 kernel.
+    let halves = acc.map(|v: __m512| {
+        let high = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v)));
+        _mm256_add_ps(_mm512_castps512_ps256(v), high)
+    });
+    // SAFETY: `out` holds 8 values.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum8(halves)) };
 }
 
 /// The eight taps of grid row `yy` of `map` (zeros for columns outside it).
@@ -240,6 +298,52 @@ fn edge_bf16(
                 for (row, yy) in raw.iter_mut().zip(taps.rows) {
                     if let Some(yy) = yy {
                         row_bf16(even, odd, row_taps(map, &taps, yy, zeros), row);
+                    }
+                }
+                blend(&raw, taps.dx, taps.dy, cell, out);
+            }
+        }
+    }
+}
+
+/// [`edge_bf16`] with each patch pixel's features rounded to bfloat16 and the AVX-512 dot products.
+#[target_feature(enable = "avx2,fma,avx512f,avx512bf16")]
+fn edge_bf16_dot(
+    patch: &[f32],
+    levels: [&FeatureMap<Bf16>; 2],
+    coords: &[[f32; 2]; super::PATCH_PIXELS],
+    mode: CorrelationMode,
+    scratch: &mut Scratch,
+    out: &mut [f32],
+) {
+    let channels = levels[0].channels;
+    scratch.zeros_bf16.resize(channels, Bf16::default());
+    let Scratch {
+        zeros_bf16: zeros,
+        rounded,
+        ..
+    } = scratch;
+    for p in 0..PATCH {
+        for q in 0..PATCH {
+            let pixel = p * PATCH + q;
+            // One loop over a buffer of the right size, which the compiler turns into vector code.
+            rounded.resize(channels, Bf16::default());
+            for (r, &v) in rounded
+                .iter_mut()
+                .zip(&patch[pixel * channels..(pixel + 1) * channels])
+            {
+                *r = Bf16::from_f32(v);
+            }
+            for (level, (map, xy)) in levels.iter().zip(level_coords(coords, pixel)).enumerate() {
+                let cell = Cell { p, q, level };
+                let Some(taps) = Taps::new(map.height, map.width, xy, mode) else {
+                    zero_window(cell, out);
+                    continue;
+                };
+                let mut raw = [[0.0f32; GRID]; GRID];
+                for (row, yy) in raw.iter_mut().zip(taps.rows) {
+                    if let Some(yy) = yy {
+                        row_bf16_dot(rounded, row_taps(map, &taps, yy, zeros), row);
                     }
                 }
                 blend(&raw, taps.dx, taps.dy, cell, out);

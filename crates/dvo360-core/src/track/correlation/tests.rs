@@ -240,9 +240,13 @@ fn native_and_portable_kernels_agree() {
         for mode in [CorrelationMode::SeamAware, CorrelationMode::Reference] {
             for pyramid in [PyramidRef::F32(&frame), PyramidRef::Bf16(&rounded)] {
                 let portable = run(&patches, &coords, pyramid, mode, Kernel::Portable);
-                let native = run(&patches, &coords, pyramid, mode, Kernel::Native);
+                let native = run(&patches, &coords, pyramid, mode, Kernel::NativeWidening);
                 assert_close(&native, &portable, &format!("{channels} channels, {mode:?}"));
             }
+            // On f32 maps the fastest kernel is the widening one.
+            let wide = run(&patches, &coords, PyramidRef::F32(&frame), mode, Kernel::Native);
+            let portable = run(&patches, &coords, PyramidRef::F32(&frame), mode, Kernel::Portable);
+            assert_close(&wide, &portable, &format!("{channels} channels, {mode:?}, f32"));
         }
     }
 }
@@ -259,9 +263,59 @@ fn bfloat16_maps_correlate_their_own_values() {
         let (patches, coords) = random_edges(channels, 40, 8);
         let mode = CorrelationMode::SeamAware;
         let exact = run(&patches, &coords, PyramidRef::F32(&wide), mode, Kernel::Portable);
-        for kernel in [Kernel::Portable, Kernel::Native] {
+        for kernel in [Kernel::Portable, Kernel::NativeWidening] {
             let got = run(&patches, &coords, PyramidRef::Bf16(&rounded), mode, kernel);
             assert_close(&got, &exact, &format!("{channels} channels, {kernel:?}"));
+        }
+    }
+}
+
+#[test]
+fn the_bfloat16_dot_kernel_multiplies_the_rounded_patch_features() {
+    // With AVX-512 BF16, bfloat16 maps whose width is a multiple of 32 are correlated with each patch pixel's
+    // features rounded to bfloat16: the f32 path on rounded maps and rounded features. Other widths keep the
+    // widening kernel, bit for bit.
+    if !bf16_dot_kernel_available() {
+        eprintln!("no AVX-512 BF16 on this CPU: the bfloat16 dot kernel does not run");
+        return;
+    }
+    for channels in [128, 64, 32, 48] {
+        let frame = random_pyramid(channels, 16, 32, 11);
+        let mut rounded = FramePyramid::<Bf16>::default();
+        rounded.fill_rounded(&frame);
+        let (patches, coords) = random_edges(channels, 50, 12);
+        let rounded_patches: Vec<f32> = patches.iter().map(|&v| Bf16::from_f32(v).to_f32()).collect();
+        for mode in [CorrelationMode::SeamAware, CorrelationMode::Reference] {
+            let what = format!("{channels} channels, {mode:?}");
+            let got = run(
+                &patches,
+                &coords,
+                PyramidRef::Bf16(&rounded),
+                mode,
+                Kernel::Native,
+            );
+            let widening = run(
+                &patches,
+                &coords,
+                PyramidRef::Bf16(&rounded),
+                mode,
+                Kernel::NativeWidening,
+            );
+            if channels % 32 == 0 {
+                let wide = widened(&rounded);
+                let exact = run(
+                    &rounded_patches,
+                    &coords,
+                    PyramidRef::F32(&wide),
+                    mode,
+                    Kernel::Portable,
+                );
+                assert_close(&got, &exact, &what);
+                assert_ne!(got, widening, "{what}: the patch features were not rounded");
+            } else {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&widening), "{what}");
+            }
         }
     }
 }
@@ -294,29 +348,31 @@ fn bfloat16_parity_with_the_f32_path() {
         mode,
         Kernel::Portable,
     );
-    let got = run(
-        &patches,
-        &coords,
-        PyramidRef::Bf16(&rounded),
-        mode,
-        Kernel::Native,
-    );
-    let (mut err_sum, mut abs_sum) = (0.0f64, 0.0f64);
-    for (i, ((g, e), b)) in got.iter().zip(&exact).zip(&bound).enumerate() {
-        let allowed = b / 256.0 + 1e-4 * (1.0 + b);
+    // With the bfloat16 dot kernel the patch features are rounded as well: each product moves by at most
+    // 2⁻⁸ + 2⁻⁸ + 2⁻¹⁶ of its magnitude, under 2⁻⁷.
+    let dot = bf16_dot_kernel_available();
+    for (kernel, share) in [
+        (Kernel::NativeWidening, 256.0),
+        (Kernel::Native, if dot { 128.0 } else { 256.0 }),
+    ] {
+        let got = run(&patches, &coords, PyramidRef::Bf16(&rounded), mode, kernel);
+        let (mut err_sum, mut abs_sum) = (0.0f64, 0.0f64);
+        for (i, ((g, e), b)) in got.iter().zip(&exact).zip(&bound).enumerate() {
+            let allowed = b / share + 1e-4 * (1.0 + b);
+            assert!(
+                (g - e).abs() <= allowed,
+                "{kernel:?}, output {i}: {g} vs {e} (allowed {allowed})"
+            );
+            err_sum += f64::from((g - e).abs());
+            abs_sum += f64::from(e.abs());
+        }
+        // The rounding errors are unbiased and average out well below the bound.
+        let relative = err_sum / abs_sum;
         assert!(
-            (g - e).abs() <= allowed,
-            "output {i}: {g} vs {e} (allowed {allowed})"
+            relative > 0.0 && relative < 1e-2,
+            "{kernel:?}: mean relative error {relative}"
         );
-        err_sum += f64::from((g - e).abs());
-        abs_sum += f64::from(e.abs());
     }
-    // The rounding errors are unbiased and average out well below the bound.
-    let relative = err_sum / abs_sum;
-    assert!(
-        relative > 0.0 && relative < 1e-2,
-        "mean relative error {relative}"
-    );
 }
 
 #[test]
