@@ -1,5 +1,6 @@
 //! Settings of the run-time loop: the reference's presets and every knob by name.
 
+use super::correlation::Kernel;
 use crate::ba::ResidualMode;
 use serde::{Deserialize, Serialize};
 
@@ -101,10 +102,15 @@ pub enum FlowThresholds {
 pub enum FeaturePrecision {
     /// `f32`, as the encoder returns them: the exact path.
     F32,
-    /// bfloat16 (8 significant bits), half the memory; the patch features stay `f32` (rounded to bfloat16 as
-    /// they are correlated where the CPU has AVX-512 BF16) and the dot products accumulate in `f32`.
+    /// bfloat16 (8 significant bits), half the memory; the patch features stay `f32` and the dot products
+    /// accumulate in `f32`.
     #[default]
     Bf16,
+    /// [`FeaturePrecision::Bf16`] maps, and where the CPU has AVX-512 BF16 the patch features rounded to
+    /// bfloat16 as they are correlated, for the hardware's bfloat16 dot products (docs/pipeline.md §5.2):
+    /// faster at 128 channels, each product off by up to 2⁻⁷ of its magnitude instead of 2⁻⁸. Elsewhere the
+    /// same as `bf16`.
+    Bf16Dot,
 }
 
 /// What happens to a frame that its pixels show cannot be tracked: black, saturated or without texture
@@ -369,6 +375,16 @@ impl TrackConfig {
             FeatureBuffer::Reference => 32,
         }
     }
+
+    /// The correlation kernel `feature_precision` asks for: the fastest, with AVX-512's bfloat16 dot products
+    /// where the CPU has them, only with [`FeaturePrecision::Bf16Dot`].
+    #[must_use]
+    pub fn correlation_kernel(&self) -> Kernel {
+        match self.feature_precision {
+            FeaturePrecision::Bf16Dot => Kernel::Native,
+            FeaturePrecision::F32 | FeaturePrecision::Bf16 => Kernel::NativeWidening,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -477,7 +493,11 @@ mod tests {
                 "interpolate or chain",
             ),
             ("flow_thresholds", &["scaled", "reference"], "scaled or reference"),
-            ("feature_precision", &["f32", "bf16"], "f32 or bf16"),
+            (
+                "feature_precision",
+                &["f32", "bf16", "bf16_dot"],
+                "f32, bf16 or bf16_dot",
+            ),
             ("unusable_frames", &["skip", "track"], "skip or track"),
             ("recovery", &["on", "off"], "on or off"),
             ("loops", &["off", "on"], "off or on"),

@@ -23,7 +23,7 @@ impl StoredPyramid {
     fn new(precision: FeaturePrecision) -> Self {
         match precision {
             FeaturePrecision::F32 => Self::F32(FramePyramid::default()),
-            FeaturePrecision::Bf16 => Self::Bf16(FramePyramid::default()),
+            FeaturePrecision::Bf16 | FeaturePrecision::Bf16Dot => Self::Bf16(FramePyramid::default()),
         }
     }
 

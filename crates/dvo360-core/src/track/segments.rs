@@ -345,6 +345,7 @@ impl Anchors {
                 features: &self.features,
                 intrinsics,
                 mode: config.correlation_mode,
+                kernel: config.correlation_kernel(),
             };
             self.update.correlate(edges, &sources)?;
             let outputs = self.update.run(networks, &net, structure, dims)?;

@@ -731,6 +731,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             features: &self.features,
             intrinsics: &self.intrinsics,
             mode: self.config.correlation_mode,
+            kernel: self.config.correlation_kernel(),
         };
         self.update.correlate(&edges, &sources)?;
         self.stats.timings.correlation += t.elapsed();
@@ -766,6 +767,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             features: &self.features,
             intrinsics: &self.intrinsics,
             mode: self.config.correlation_mode,
+            kernel: self.config.correlation_kernel(),
         };
         self.update.correlate(self.graph.edges(), &sources)?;
         self.stats.timings.correlation += t.elapsed();

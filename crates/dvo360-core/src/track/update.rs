@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use super::config::CorrelationMode;
-use super::correlation::{CORR_DIM, CorrEdge, PATCH_PIXELS, correlate};
+use super::correlation::{CORR_DIM, CorrEdge, Kernel, PATCH_PIXELS, correlate_with};
 use super::feature_buffer::FeatureRing;
 use super::keyframes::Keyframes;
 use crate::ba::Edge;
@@ -35,6 +35,7 @@ pub(super) struct Sources<'a> {
     pub features: &'a FeatureRing,
     pub intrinsics: &'a Intrinsics,
     pub mode: CorrelationMode,
+    pub kernel: Kernel,
 }
 
 impl UpdateStage {
@@ -62,7 +63,7 @@ impl UpdateStage {
         // Every value is written by `correlate` (a window out of the map as zeros): only a longer buffer is
         // filled first, not the whole (up to 17 MB at 4 800 edges) at every iteration.
         self.corr.resize(edges.len() * CORR_DIM, 0.0);
-        let correlated = correlate(&corr_edges, sources.mode, &mut self.corr);
+        let correlated = correlate_with(&corr_edges, sources.mode, sources.kernel, &mut self.corr);
         self.inp.clear();
         for e in edges {
             let context = sources.features.context(e.source as usize, e.patch as usize);

@@ -7,10 +7,10 @@
 use dvo360_core::eval::{EvalOptions, evaluate};
 use dvo360_core::lie::Se3;
 use dvo360_core::net::{CORR_DIM, FeatureMaps, FrameRgb, ModelDims, Networks, UpdateInput, UpdateOutput};
-use dvo360_core::track::correlation::{WINDOW, corr_index};
+use dvo360_core::track::correlation::{WINDOW, bf16_dot_kernel_available, corr_index};
 use dvo360_core::track::{
-    Cause, FeatureBuffer, FlowThresholds, FrameOutcome, HealthState, PoseSource, RejectedFrames, TrackConfig,
-    Tracker,
+    Cause, FeatureBuffer, FeaturePrecision, FlowThresholds, FrameOutcome, HealthState, PoseSource,
+    RejectedFrames, TrackConfig, Tracker,
 };
 use dvo360_core::trajectory::Trajectory;
 use dvo360_synth::render::{MotionKind, ProceduralMotion, RenderSettings, Renderer, Scene, SceneKind};
@@ -261,6 +261,38 @@ fn both_feature_buffers_track_and_memory_is_bounded() {
     // 32 slots versus removal_window + patch_lifetime = 27 slots of the same size.
     let per_slot = exact.stats.feature_bytes / 27;
     assert!(faithful.stats.feature_bytes <= 32 * per_slot + per_slot / 2);
+}
+
+#[test]
+fn the_bfloat16_dot_products_track_the_walk_as_the_widening_kernel_does() {
+    // `bf16_dot` rounds the patch features to bfloat16 for AVX-512's dot products where the CPU has them, and is
+    // `bf16` itself elsewhere: every frame posed, the walk tracked within the bound of the rendered-walk test
+    // (12 % of the path: this test network's own ATE is about 6 % here), and within half of `bf16`'s ATE of it
+    // (measured: 0.159 m and 0.207 m).
+    let sequence = render(SceneKind::Room, 11, 60, 512);
+    let mut config = TrackConfig::preset("fast").unwrap();
+    let widening = track(&sequence, config.clone(), MatchingNetwork::default());
+    config.feature_precision = FeaturePrecision::Bf16Dot;
+    let dot = track(&sequence, config, MatchingNetwork::default());
+    assert_eq!(dot.trajectory.len(), 60);
+    assert!(all_finite(&dot) && dot.stats.initialized);
+    let ate = |r: &dvo360_core::track::TrackResult| {
+        evaluate(&sequence.ground_truth, &r.trajectory, &EvalOptions::default())
+            .unwrap()
+            .ate
+            .rmse
+    };
+    let (a, b, length) = (ate(&widening), ate(&dot), path_length(&sequence.ground_truth));
+    eprintln!("ATE {a:.5} m (bf16) and {b:.5} m (bf16_dot) over {length:.2} m");
+    assert!(
+        b < 0.12 * length && (a - b).abs() < 0.5 * a,
+        "ATE {a} against {b}"
+    );
+    if bf16_dot_kernel_available() {
+        assert_ne!(dot.trajectory.poses, widening.trajectory.poses);
+    } else {
+        assert_eq!(dot.trajectory.poses, widening.trajectory.poses);
+    }
 }
 
 #[test]
