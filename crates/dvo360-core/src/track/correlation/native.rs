@@ -34,23 +34,43 @@ pub(super) fn correlate_run(
     out: &mut [f32],
     mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
 ) {
+    if bf16_dot {
+        // A loop of its own, so that the loop of the other kernels below stays as it was compiled without
+        // this one (the tracker's correlation measured 11 % slower with a third arm in its match).
+        let mut scratch = Scratch::default();
+        for (e, (row, edge)) in out.chunks_exact_mut(CORR_DIM).zip(edges).enumerate() {
+            match edge.frame {
+                PyramidRef::Bf16(frame) if frame.level0.channels.is_multiple_of(32) => {
+                    // SAFETY: the caller found AVX-512 with its bfloat16 instructions (`bf16_dot`).
+                    unsafe {
+                        edge_bf16_dot(
+                            edge.patch,
+                            [&frame.level0, &frame.level1],
+                            edge.coords,
+                            mode,
+                            &mut scratch,
+                            row,
+                        )
+                    };
+                }
+                _ => widening_run(&edges[e..=e], mode, row, &mut portable),
+            }
+        }
+    } else {
+        widening_run(edges, mode, out, &mut portable);
+    }
+}
+
+/// [`correlate_run`] with the AVX2 kernels.
+fn widening_run(
+    edges: &[CorrEdge<'_>],
+    mode: CorrelationMode,
+    out: &mut [f32],
+    portable: &mut impl FnMut(&[CorrEdge<'_>], &mut [f32]),
+) {
     let mut scratch = Scratch::default();
     for (e, (out, edge)) in out.chunks_exact_mut(CORR_DIM).zip(edges).enumerate() {
         let taken = match edge.frame {
-            PyramidRef::Bf16(frame) if bf16_dot && frame.level0.channels.is_multiple_of(32) => {
-                // SAFETY: the caller found AVX-512 with its bfloat16 instructions (`bf16_dot`).
-                unsafe {
-                    edge_bf16_dot(
-                        edge.patch,
-                        [&frame.level0, &frame.level1],
-                        edge.coords,
-                        mode,
-                        &mut scratch,
-                        out,
-                    )
-                };
-                true
-            }
             PyramidRef::F32(frame) if frame.level0.channels.is_multiple_of(8) => {
                 // SAFETY: `available` found AVX2 and FMA (the caller's contract).
                 unsafe {
@@ -217,14 +237,48 @@ fn row_bf16_dot(feature: &[Bf16], taps: [&[Bf16]; GRID], out: &mut [f32; GRID]) 
 /// The eight taps of grid row `yy` of `map` (zeros for columns outside it).
 #[inline(always)]
 fn row_taps<'m, T>(map: &'m FeatureMap<T>, taps: &Taps, yy: usize, zeros: &'m [T]) -> [&'m [T]; GRID] {
+    // The eight taps written out: `std::array::from_fn`, shared by the kernels, was left as a call returning
+    // the slices through memory once a third kernel used it, and a loop over a row of `zeros` compiled to
+    // slower code (each a tenth slower in the tracker).
+    const _: () = assert!(GRID == 8);
     let c = map.channels;
-    std::array::from_fn(|a| match taps.columns[a] {
+    let tap = |a: usize| match taps.columns[a] {
         Some(xx) => {
             let start = (yy * map.width + xx) * c;
             &map.data[start..start + c]
         }
         None => zeros,
-    })
+    };
+    [tap(0), tap(1), tap(2), tap(3), tap(4), tap(5), tap(6), tap(7)]
+}
+
+/// Both levels' windows of patch pixel `(p, q)` of an edge: the taps of each level around its reprojection,
+/// `row` on each grid row inside the map (its eight taps, its eight dot products), and the blend into `out`;
+/// zeros for a reprojection too far off.
+#[inline(always)]
+fn pixel_windows<T>(
+    levels: [&FeatureMap<T>; 2],
+    coords: &[[f32; 2]; super::PATCH_PIXELS],
+    (p, q): (usize, usize),
+    mode: CorrelationMode,
+    zeros: &[T],
+    out: &mut [f32],
+    mut row: impl FnMut([&[T]; GRID], &mut [f32; GRID]),
+) {
+    for (level, (map, xy)) in levels.iter().zip(level_coords(coords, p * PATCH + q)).enumerate() {
+        let cell = Cell { p, q, level };
+        let Some(taps) = Taps::new(map.height, map.width, xy, mode) else {
+            zero_window(cell, out);
+            continue;
+        };
+        let mut raw = [[0.0f32; GRID]; GRID];
+        for (sums, yy) in raw.iter_mut().zip(taps.rows) {
+            if let Some(yy) = yy {
+                row(row_taps(map, &taps, yy, zeros), sums);
+            }
+        }
+        blend(&raw, taps.dx, taps.dy, cell, out);
+    }
 }
 
 /// Both levels' windows of every patch pixel of one edge on an `f32` pyramid (`levels`).
@@ -244,20 +298,9 @@ fn edge_f32(
         for q in 0..PATCH {
             let pixel = p * PATCH + q;
             let feature = &patch[pixel * channels..(pixel + 1) * channels];
-            for (level, (map, xy)) in levels.iter().zip(level_coords(coords, pixel)).enumerate() {
-                let cell = Cell { p, q, level };
-                let Some(taps) = Taps::new(map.height, map.width, xy, mode) else {
-                    zero_window(cell, out);
-                    continue;
-                };
-                let mut raw = [[0.0f32; GRID]; GRID];
-                for (row, yy) in raw.iter_mut().zip(taps.rows) {
-                    if let Some(yy) = yy {
-                        row_f32(feature, row_taps(map, &taps, yy, zeros), row);
-                    }
-                }
-                blend(&raw, taps.dx, taps.dy, cell, out);
-            }
+            pixel_windows(levels, coords, (p, q), mode, zeros, out, |taps, sums| {
+                row_f32(feature, taps, sums);
+            });
         }
     }
 }
@@ -288,20 +331,9 @@ fn edge_bf16(
             odd.clear();
             even.extend(feature.iter().step_by(2));
             odd.extend(feature.iter().skip(1).step_by(2));
-            for (level, (map, xy)) in levels.iter().zip(level_coords(coords, pixel)).enumerate() {
-                let cell = Cell { p, q, level };
-                let Some(taps) = Taps::new(map.height, map.width, xy, mode) else {
-                    zero_window(cell, out);
-                    continue;
-                };
-                let mut raw = [[0.0f32; GRID]; GRID];
-                for (row, yy) in raw.iter_mut().zip(taps.rows) {
-                    if let Some(yy) = yy {
-                        row_bf16(even, odd, row_taps(map, &taps, yy, zeros), row);
-                    }
-                }
-                blend(&raw, taps.dx, taps.dy, cell, out);
-            }
+            pixel_windows(levels, coords, (p, q), mode, zeros, out, |taps, sums| {
+                row_bf16(even, odd, taps, sums);
+            });
         }
     }
 }
@@ -334,20 +366,9 @@ fn edge_bf16_dot(
             {
                 *r = Bf16::from_f32(v);
             }
-            for (level, (map, xy)) in levels.iter().zip(level_coords(coords, pixel)).enumerate() {
-                let cell = Cell { p, q, level };
-                let Some(taps) = Taps::new(map.height, map.width, xy, mode) else {
-                    zero_window(cell, out);
-                    continue;
-                };
-                let mut raw = [[0.0f32; GRID]; GRID];
-                for (row, yy) in raw.iter_mut().zip(taps.rows) {
-                    if let Some(yy) = yy {
-                        row_bf16_dot(rounded, row_taps(map, &taps, yy, zeros), row);
-                    }
-                }
-                blend(&raw, taps.dx, taps.dy, cell, out);
-            }
+            pixel_windows(levels, coords, (p, q), mode, zeros, out, |taps, sums| {
+                row_bf16_dot(rounded, taps, sums);
+            });
         }
     }
 }
