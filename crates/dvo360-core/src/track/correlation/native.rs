@@ -1,6 +1,7 @@
-//! The native kernels: x86-64 with AVX2 and FMA. The vector loads and stores of the intrinsics take raw
-//! pointers, hence `unsafe` here (and only here), each use bounded by a length checked beside it; the kernels
-//! run only after [`available`] found the instructions.
+//! The native kernels: x86-64 with AVX2 and FMA, and one with AVX-512's bfloat16 dot products. The vector loads
+//! and stores of the intrinsics take raw pointers, hence `unsafe` here (and only here), each use bounded by a
+//! length checked beside it; the kernels run only after [`available`] (or [`bf16_dot_available`]) found the
+//! instructions.
 
 use std::arch::x86_64::{
     __m256, __m512, __m512bh, _mm256_add_ps, _mm256_and_si256, _mm256_castpd_ps, _mm256_castsi256_ps,
@@ -35,8 +36,7 @@ pub(super) fn correlate_run(
     mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
 ) {
     if bf16_dot {
-        // A loop of its own, so that the loop of the other kernels below stays as it was compiled without
-        // this one (the tracker's correlation measured 11 % slower with a third arm in its match).
+        // A loop of its own; edges it does not take go to the widening kernels one at a time.
         let mut scratch = Scratch::default();
         for (e, (row, edge)) in out.chunks_exact_mut(CORR_DIM).zip(edges).enumerate() {
             match edge.frame {
