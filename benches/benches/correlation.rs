@@ -1,8 +1,9 @@
-//! The two-level correlation of the tracking loop (docs/pipeline.md §5.2) at the bundle-adjustment benchmark's edge counts:
-//! random 128-d features on a 128×64 feature grid (a 512×256 frame), reprojections spread over the grid and
-//! straddling the seam, seam-aware mode; the same at the light model's 64 channels (`correlation_64`). Four variants in one run: the portable kernel on `f32` maps (pulp's
-//! dispatch), the native kernel on `f32` maps, the widening native kernel on bfloat16 maps (AVX2) and the
-//! fastest native kernel on bfloat16 maps (AVX-512's bfloat16 dot products where the CPU has them).
+//! The two-level correlation of the tracking loop (docs/pipeline.md §5.2) at the bundle-adjustment benchmark's
+//! edge counts: random 128-d features on a 128×64 feature grid (a 512×256 frame), reprojections spread over the
+//! grid and straddling the seam, seam-aware mode. Four variants in one run: the portable kernel on `f32` maps
+//! (pulp's dispatch), the native kernel on `f32` maps, the widening native kernel on bfloat16 maps (AVX2) and
+//! the fastest native kernel on bfloat16 maps (AVX-512's bfloat16 dot products where the CPU has them); the two
+//! bfloat16 ones again at the light model's 64 channels (`correlation_64`).
 
 use std::hint::black_box;
 use std::time::Duration;

@@ -35,9 +35,9 @@ pub(super) fn correlate_run(
     out: &mut [f32],
     mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
 ) {
+    let mut scratch = Scratch::default();
     if bf16_dot {
         // A loop of its own; edges it does not take go to the widening kernels one at a time.
-        let mut scratch = Scratch::default();
         for (e, (row, edge)) in out.chunks_exact_mut(CORR_DIM).zip(edges).enumerate() {
             match edge.frame {
                 PyramidRef::Bf16(frame) if frame.level0.channels.is_multiple_of(32) => {
@@ -53,11 +53,11 @@ pub(super) fn correlate_run(
                         )
                     };
                 }
-                _ => widening_run(&edges[e..=e], mode, row, &mut portable),
+                _ => widening_run(&edges[e..=e], mode, &mut scratch, row, &mut portable),
             }
         }
     } else {
-        widening_run(edges, mode, out, &mut portable);
+        widening_run(edges, mode, &mut scratch, out, &mut portable);
     }
 }
 
@@ -65,10 +65,10 @@ pub(super) fn correlate_run(
 fn widening_run(
     edges: &[CorrEdge<'_>],
     mode: CorrelationMode,
+    scratch: &mut Scratch,
     out: &mut [f32],
     portable: &mut impl FnMut(&[CorrEdge<'_>], &mut [f32]),
 ) {
-    let mut scratch = Scratch::default();
     for (e, (out, edge)) in out.chunks_exact_mut(CORR_DIM).zip(edges).enumerate() {
         let taken = match edge.frame {
             PyramidRef::F32(frame) if frame.level0.channels.is_multiple_of(8) => {
@@ -79,7 +79,7 @@ fn widening_run(
                         [&frame.level0, &frame.level1],
                         edge.coords,
                         mode,
-                        &mut scratch,
+                        scratch,
                         out,
                     )
                 };
@@ -93,7 +93,7 @@ fn widening_run(
                         [&frame.level0, &frame.level1],
                         edge.coords,
                         mode,
-                        &mut scratch,
+                        scratch,
                         out,
                     )
                 };
@@ -350,6 +350,7 @@ fn edge_bf16_dot(
 ) {
     let channels = levels[0].channels;
     scratch.zeros_bf16.resize(channels, Bf16::default());
+    scratch.rounded.resize(channels, Bf16::default());
     let Scratch {
         zeros_bf16: zeros,
         rounded,
@@ -359,7 +360,6 @@ fn edge_bf16_dot(
         for q in 0..PATCH {
             let pixel = p * PATCH + q;
             // One loop over a buffer of the right size, which the compiler turns into vector code.
-            rounded.resize(channels, Bf16::default());
             for (r, &v) in rounded
                 .iter_mut()
                 .zip(&patch[pixel * channels..(pixel + 1) * channels])

@@ -287,20 +287,8 @@ fn the_bfloat16_dot_kernel_multiplies_the_rounded_patch_features() {
         let rounded_patches: Vec<f32> = patches.iter().map(|&v| Bf16::from_f32(v).to_f32()).collect();
         for mode in [CorrelationMode::SeamAware, CorrelationMode::Reference] {
             let what = format!("{channels} channels, {mode:?}");
-            let got = run(
-                &patches,
-                &coords,
-                PyramidRef::Bf16(&rounded),
-                mode,
-                Kernel::Native,
-            );
-            let widening = run(
-                &patches,
-                &coords,
-                PyramidRef::Bf16(&rounded),
-                mode,
-                Kernel::NativeWidening,
-            );
+            let on_rounded = |kernel| run(&patches, &coords, PyramidRef::Bf16(&rounded), mode, kernel);
+            let (got, widening) = (on_rounded(Kernel::Native), on_rounded(Kernel::NativeWidening));
             if channels % 32 == 0 {
                 let wide = widened(&rounded);
                 let exact = run(
