@@ -10,7 +10,9 @@
 //!   own: `model.json`'s `dims` states them ([`model::ModelInfo::dims`], reported by
 //!   [`dvo360_core::net::Networks::dims`]) and the graphs must declare the same.
 //! - [`OnnxNetworks`]: both sessions built once, intra-op threads configurable, execution provider
-//!   `auto | cpu | cuda`, the stem sampling index computed once per frame size, buffers reused.
+//!   `auto | cpu | cuda`, the stem sampling index computed once per frame size, buffers reused, and one
+//!   CPU memory arena shared by both sessions (they run one after the other, so it holds the larger working
+//!   set, not the sum: 1.58 → 1.36 GB peak at 1920×960 with das128).
 //!
 //! - [`locate`]: the default model in `models/` and the onnxruntime library linked by the set-up.
 //!
@@ -18,6 +20,7 @@
 
 #![deny(missing_docs)]
 
+mod arena;
 mod error;
 pub mod locate;
 pub mod model;

@@ -15,6 +15,7 @@ use ort::ep::{CUDA, ExecutionProvider as _, ExecutionProviderDispatch};
 use ort::session::{Session, SessionOutputs};
 use ort::value::TensorRef;
 
+use crate::arena;
 use crate::error::{LibraryError, OnnxError, Result};
 use crate::model::{self, ModelInfo};
 
@@ -75,6 +76,21 @@ type EnvironmentFailure = (PathBuf, &'static str, Option<LibraryError>);
 
 /// The process-wide onnxruntime environment (onnxruntime allows one per process).
 static ENVIRONMENT: OnceLock<std::result::Result<Environment, EnvironmentFailure>> = OnceLock::new();
+
+/// Whether the environment has the CPU arena every session shares ([`arena::register_shared_arena`]).
+static SHARED_ARENA: OnceLock<bool> = OnceLock::new();
+
+/// Registers the shared arena on `env` once; `false` (after one line on stderr) if onnxruntime refused, when
+/// each session keeps an arena of its own.
+fn shared_arena(env: &Environment) -> bool {
+    *SHARED_ARENA.get_or_init(|| match arena::register_shared_arena(env) {
+        Ok(()) => true,
+        Err(message) => {
+            eprintln!("dvo360-onnx: no shared memory arena ({message}); each session keeps its own");
+            false
+        }
+    })
+}
 
 fn environment(library: Option<&Path>) -> Result<&'static Environment> {
     let made = ENVIRONMENT.get_or_init(|| {
@@ -152,6 +168,7 @@ pub struct OnnxNetworks {
     provider: ActiveProvider,
     encoder: Session,
     update: Session,
+    shared_arena: bool,
     stem: Option<StemCache>,
     image: Vec<f32>,
 }
@@ -174,11 +191,13 @@ impl OnnxNetworks {
         let encoder_bytes = model::read_onnx(&info.encoder)?;
         let update_bytes = model::read_onnx(&info.update)?;
         let env = environment(config.library.as_deref())?;
+        let shared = shared_arena(env);
         let providers = choose_provider(config.execution_provider)?;
         // `memory_pattern`: onnxruntime plans one arena block for all of a graph's intermediate tensors and
         // keeps it. For the encoder that block is the size of every activation at once (about half a GB at
         // 1920×960); without the plan each tensor is allocated as it is needed, with no measured slowdown. The
-        // update operator keeps its plan: its tensors are small.
+        // update operator keeps its plan: its tensors are small. With `shared`, both take their tensors from the
+        // process's one arena (`arena`), which then holds the larger of the two working sets instead of both.
         let build = |path: &Path, bytes: &[u8], cuda: bool, memory_pattern: bool| -> Result<Session> {
             let session_error = |error: ort::Error| OnnxError::Session {
                 path: path.to_path_buf(),
@@ -200,6 +219,11 @@ impl OnnxNetworks {
             if !memory_pattern {
                 builder = builder
                     .with_memory_pattern(false)
+                    .map_err(|e| session_error(e.into()))?;
+            }
+            if shared {
+                builder = builder
+                    .with_config_entry(arena::USE_ENV_ALLOCATORS, "1")
                     .map_err(|e| session_error(e.into()))?;
             }
             if cuda {
@@ -254,6 +278,7 @@ impl OnnxNetworks {
             provider,
             encoder,
             update,
+            shared_arena: shared,
             stem: None,
             image: Vec::new(),
         })
@@ -267,6 +292,12 @@ impl OnnxNetworks {
     /// The execution provider the sessions run on.
     pub fn provider(&self) -> ActiveProvider {
         self.provider
+    }
+
+    /// Whether both sessions allocate their CPU tensors from the one arena of the process (the larger of the
+    /// two working sets held instead of their sum), as they do unless onnxruntime refused to register it.
+    pub fn shares_memory_arena(&self) -> bool {
+        self.shared_arena
     }
 
     /// Runs the encoder on an already normalised frame: `image` is `[3, height, width]`, BGR planes,

@@ -33,6 +33,8 @@ fn columns(values: &[f32], width: usize, keep: usize) -> Vec<f32> {
 fn check_model(dir: &Path, outputs: &str, dims: ModelDims) {
     let mut networks = OnnxNetworks::load(dir, &config()).unwrap();
     assert_eq!(networks.provider(), ActiveProvider::Cpu);
+    // Every parity check runs with the sessions on the shared arena.
+    assert!(networks.shares_memory_arena());
     assert_eq!(networks.dims(), dims);
     assert_eq!(networks.info().dims, dims);
 
