@@ -188,6 +188,8 @@ pub struct TrackConfig {
     pub init_iterations: usize,
     /// Update iterations run at the end of the stream.
     pub final_iterations: usize,
+    /// Update iterations after each new keyframe once initialised (the reference runs one).
+    pub frame_iterations: usize,
     /// Gauss–Newton iterations per bundle-adjustment call.
     pub ba_iterations: usize,
     /// Residual seam handling in the bundle adjustment.
@@ -239,6 +241,7 @@ impl Default for TrackConfig {
             init_keyframes: 8,
             init_iterations: 12,
             final_iterations: 12,
+            frame_iterations: 1,
             ba_iterations: 2,
             residual_mode: ResidualMode::SeamAware,
             correlation_mode: CorrelationMode::SeamAware,
@@ -348,6 +351,9 @@ impl TrackConfig {
                 "a finite number ≥ 0",
             );
         }
+        if self.frame_iterations == 0 || self.frame_iterations > 16 {
+            return bad("frame_iterations", self.frame_iterations.to_string(), "1 to 16");
+        }
         if self.loop_memory_mb == 0 || self.loop_memory_mb > 1 << 20 {
             return bad(
                 "loop_memory_mb",
@@ -433,13 +439,14 @@ mod tests {
         c.recovery = Recovery::Off;
         c.loops = Loops::Off;
         c.loop_memory_mb = 48;
+        c.frame_iterations = 3;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 27);
+        assert_eq!(names.len(), 28);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
@@ -556,7 +563,7 @@ mod tests {
             "unknown configuration field \"colour\": expected one of patches_per_frame, patch_lifetime, \
              optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
              motion_damping, patch_selection, patch_density, motion_probe_threshold, init_keyframes, init_iterations, \
-             final_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
+             final_iterations, frame_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
              rejected_frames, flow_thresholds, seed, feature_precision, early_exit_delta, unusable_frames, \
              recovery, loops, loop_memory_mb"
         );
@@ -587,6 +594,10 @@ mod tests {
                 e.contains("early_exit_delta") && e.contains("finite number"),
                 "{e}"
             );
+        }
+        for bad in ["0", "17", "-1", "1.5"] {
+            let e = c.set("frame_iterations", bad).unwrap_err().to_string();
+            assert!(e.contains("frame_iterations"), "{e}");
         }
         for bad in ["0", "-1", "1.5", "2000000"] {
             let e = c.set("loop_memory_mb", bad).unwrap_err().to_string();

@@ -446,7 +446,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.stats.timings.bookkeeping += t.elapsed();
 
         if self.initialized {
-            self.iterate()?;
+            for _ in 0..self.config.frame_iterations {
+                self.iterate()?;
+            }
             if low_confidence(self.graph.edges(), self.update.weights(), n) {
                 self.stats.low_confidence_frames += 1;
             }

@@ -296,6 +296,35 @@ fn the_bfloat16_dot_products_track_the_walk_as_the_widening_kernel_does() {
 }
 
 #[test]
+fn more_updates_per_keyframe_run_that_many_and_track_the_walk() {
+    // `frame_iterations` updates after every keyframe of the initialised map: the count of updates grows by
+    // that many per keyframe (the initial and final iterations are the same), and the walk stays tracked.
+    let sequence = render(SceneKind::Room, 11, 60, 512);
+    let mut config = TrackConfig::preset("fast").unwrap();
+    let one = track(&sequence, config.clone(), MatchingNetwork::default());
+    config.frame_iterations = 2;
+    let two = track(&sequence, config.clone(), MatchingNetwork::default());
+    assert_eq!(two.trajectory.len(), 60);
+    assert!(all_finite(&two) && two.stats.initialized);
+    let fixed = config.init_iterations + config.final_iterations;
+    assert!(one.stats.updates > fixed, "{} updates", one.stats.updates);
+    let (steady_one, steady_two) = (one.stats.updates - fixed, two.stats.updates - fixed);
+    eprintln!("updates after initialisation: {steady_one} (one a keyframe) and {steady_two} (two)");
+    // Keyframes may come and go differently once the estimates differ, so the counts are compared per run's
+    // own keyframes: every steady update of run two comes in pairs.
+    assert_eq!(steady_two % 2, 0, "{steady_two} updates");
+    assert!(steady_two > steady_one, "{steady_two} against {steady_one}");
+    assert_ne!(two.trajectory.poses, one.trajectory.poses);
+    let eval = evaluate(&sequence.ground_truth, &two.trajectory, &EvalOptions::default()).unwrap();
+    let length = path_length(&sequence.ground_truth);
+    assert!(
+        eval.ate.rmse < 0.12 * length,
+        "ATE {} over {length}",
+        eval.ate.rmse
+    );
+}
+
+#[test]
 fn the_loop_memory_holds_what_the_configuration_allows() {
     // Keyframes leaving the window are remembered for loop closure, about 0.9 MB each at 256×128; a budget
     // of 1 MiB keeps one of them (every second one forgotten when it is full), and tracking goes on.
