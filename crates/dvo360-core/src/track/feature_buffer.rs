@@ -8,7 +8,7 @@
 use super::config::FeaturePrecision;
 use super::correlation::PATCH_PIXELS;
 use super::features::{Bf16, FeatureMap, FramePyramid, PyramidRef};
-use super::patchify::{ContextMap, gather_context, gather_patch};
+use super::patchify::{ChwMap, gather_context, gather_patch};
 use crate::Result;
 use crate::net::{FeatureMaps, ModelDims};
 
@@ -50,10 +50,11 @@ struct Slot {
 #[derive(Clone, Debug)]
 pub(super) struct FeatureRing {
     slots: Vec<Slot>,
-    /// With [`FeaturePrecision::Bf16`]: the `f32` pyramid of the newest keyframe (the one filled last, number
-    /// `staged`), from which its patch centres are chosen and its patch features read.
-    staging: FramePyramid,
+    /// The keyframe filled last, whose patch features are read from the encoder's `f32` map (the bfloat16
+    /// slots of the others keep their features only rounded).
     staged: Option<usize>,
+    /// Level 1 of the keyframe filled last in `f32`, before it is rounded.
+    pooled: FeatureMap,
     dims: ModelDims,
     patches_per_frame: usize,
 }
@@ -74,8 +75,8 @@ impl FeatureRing {
         };
         Self {
             slots: vec![slot; slots],
-            staging: FramePyramid::default(),
             staged: None,
+            pooled: FeatureMap::default(),
             dims,
             patches_per_frame,
         }
@@ -85,34 +86,41 @@ impl FeatureRing {
         &self.slots[kf % self.slots.len()]
     }
 
-    /// Fills keyframe `kf`'s pyramid from the encoder's matching map and returns its level 0 in `f32`, from
-    /// which the patch centres are chosen before [`FeatureRing::gather`].
-    pub(super) fn fill_pyramid(&mut self, kf: usize, encoded: &FeatureMaps) -> Result<&FeatureMap> {
+    /// Fills keyframe `kf`'s pyramid from the encoder's matching map; its patch centres are chosen on
+    /// [`FeatureRing::matching_map`] before [`FeatureRing::gather`].
+    pub(super) fn fill_pyramid(&mut self, kf: usize, encoded: &FeatureMaps) -> Result<()> {
         let slots = self.slots.len();
         let (fmap, h, w) = (self.dims.fmap, encoded.height, encoded.width);
+        self.staged = None;
         match &mut self.slots[kf % slots].pyramid {
-            StoredPyramid::F32(pyramid) => {
-                self.staged = None;
-                pyramid.fill(&encoded.fmap, fmap, h, w)?;
-                Ok(&pyramid.level0)
-            }
+            StoredPyramid::F32(pyramid) => pyramid.fill(&encoded.fmap, fmap, h, w)?,
             StoredPyramid::Bf16(pyramid) => {
-                self.staged = None;
-                self.staging.fill(&encoded.fmap, fmap, h, w)?;
-                pyramid.fill_rounded(&self.staging);
-                self.staged = Some(kf);
-                Ok(&self.staging.level0)
+                pyramid.fill_rounded_from_chw(&encoded.fmap, fmap, h, w, &mut self.pooled)?;
             }
+        }
+        self.staged = Some(kf);
+        Ok(())
+    }
+
+    /// The encoder's matching map in `f32`, as patch selection and the newest keyframe's patches read it.
+    pub(super) fn matching_map<'a>(&self, encoded: &'a FeatureMaps) -> ChwMap<'a> {
+        ChwMap {
+            chw: &encoded.fmap,
+            channels: self.dims.fmap,
+            height: encoded.height,
+            width: encoded.width,
         }
     }
 
-    /// Stores the patch features and context vectors of keyframe `kf` at `centres` (feature `(column, row)`).
+    /// Stores the patch features and context vectors of keyframe `kf` at `centres` (feature `(column, row)`):
+    /// from `encoded` for the keyframe filled last, otherwise from its slot.
     pub(super) fn gather(&mut self, kf: usize, encoded: &FeatureMaps, centres: &[(usize, usize)]) {
+        let matching = self.matching_map(encoded);
         let slots = self.slots.len();
         let slot = &mut self.slots[kf % slots];
         slot.gmap.clear();
         slot.imap.clear();
-        let context = ContextMap {
+        let context = ChwMap {
             chw: &encoded.imap,
             channels: self.dims.imap,
             height: encoded.height,
@@ -120,10 +128,8 @@ impl FeatureRing {
         };
         for &(x, y) in centres {
             match &slot.pyramid {
-                StoredPyramid::F32(pyramid) => gather_patch(&pyramid.level0, x, y, &mut slot.gmap),
-                StoredPyramid::Bf16(_) if self.staged == Some(kf) => {
-                    gather_patch(&self.staging.level0, x, y, &mut slot.gmap);
-                }
+                _ if self.staged == Some(kf) => gather_patch(&matching, x, y, &mut slot.gmap),
+                StoredPyramid::F32(pyramid) => gather_hwc_patch(&pyramid.level0, x, y, &mut slot.gmap),
                 // Not the keyframe filled last: its features only survive rounded.
                 StoredPyramid::Bf16(pyramid) => gather_rounded_patch(&pyramid.level0, x, y, &mut slot.gmap),
             }
@@ -177,8 +183,8 @@ impl FeatureRing {
         slots.resize(count + spare, empty);
         Self {
             slots,
-            staging: FramePyramid::default(),
             staged: None,
+            pooled: FeatureMap::default(),
             dims: self.dims,
             patches_per_frame: self.patches_per_frame,
         }
@@ -193,14 +199,23 @@ impl FeatureRing {
         }
     }
 
-    /// Bytes held by the slots (and the `f32` staging pyramid).
+    /// Bytes held by the slots (and the `f32` level 1 of the newest keyframe).
     pub(super) fn bytes(&self) -> usize {
         let slots: usize = self
             .slots
             .iter()
             .map(|s| s.pyramid.bytes() + 4 * (s.gmap.capacity() + s.imap.capacity()))
             .sum();
-        slots + self.staging.bytes()
+        slots + 4 * self.pooled.data.capacity()
+    }
+}
+
+/// [`gather_patch`] from a channels-last `f32` map.
+fn gather_hwc_patch(map: &FeatureMap, column: usize, row: usize, out: &mut Vec<f32>) {
+    for p in 0..3 {
+        for q in 0..3 {
+            out.extend_from_slice(map.at(row + p - 1, column + q - 1));
+        }
     }
 }
 
@@ -240,9 +255,8 @@ mod tests {
         let mut half = FeatureRing::new(3, dims, 2, FeaturePrecision::Bf16);
         for kf in 0..3 {
             let encoded = maps(dims, 8, 12, kf as f32);
-            let a = exact.fill_pyramid(kf, &encoded).unwrap().clone();
-            let b = half.fill_pyramid(kf, &encoded).unwrap();
-            assert_eq!(&a, b, "patch selection reads the same f32 level 0");
+            exact.fill_pyramid(kf, &encoded).unwrap();
+            half.fill_pyramid(kf, &encoded).unwrap();
             exact.gather(kf, &encoded, &centres);
             half.gather(kf, &encoded, &centres);
         }
@@ -258,7 +272,7 @@ mod tests {
             rounded.fill_rounded(f);
             assert_eq!(&rounded, b);
         }
-        // Three bfloat16 slots and one f32 staging pyramid against three f32 slots.
+        // Three bfloat16 slots and one f32 level 1 against three f32 slots.
         assert!(half.bytes() < exact.bytes());
         // Gathered again once another frame is staged, the patches come from the rounded slot.
         let encoded = maps(dims, 8, 12, 1.0);

@@ -72,14 +72,7 @@ impl FeatureMap<Bf16> {
 impl FeatureMap {
     /// Re-lays a `[channel][row][column]` map (the networks' output) channels-last, reusing `self`'s storage.
     pub fn fill_from_chw(&mut self, chw: &[f32], channels: usize, height: usize, width: usize) -> Result<()> {
-        let len = channels * height * width;
-        if chw.len() != len {
-            return Err(Error::LengthMismatch {
-                what: "feature map",
-                expected: len,
-                found: chw.len(),
-            });
-        }
+        let len = check_chw(chw, channels, height, width)?;
         self.height = height;
         self.width = width;
         self.channels = channels;
@@ -145,6 +138,80 @@ impl FramePyramid<Bf16> {
     pub fn fill_rounded(&mut self, source: &FramePyramid) {
         self.level0.fill_rounded(&source.level0);
         self.level1.fill_rounded(&source.level1);
+    }
+
+    /// Rebuilds both levels from a `[channels][h][w]` matching map, rounded to bfloat16: the values of
+    /// [`FramePyramid::fill`] followed by [`FramePyramid::fill_rounded`], bit for bit, without the `f32` level 0
+    /// (level 1 is pooled in `f32` into `pooled`, then rounded).
+    pub fn fill_rounded_from_chw(
+        &mut self,
+        fmap_chw: &[f32],
+        channels: usize,
+        height: usize,
+        width: usize,
+        pooled: &mut FeatureMap,
+    ) -> Result<()> {
+        let len = check_chw(fmap_chw, channels, height, width)?;
+        let level0 = &mut self.level0;
+        level0.height = height;
+        level0.width = width;
+        level0.channels = channels;
+        level0.data.resize(len, Bf16::default());
+        let plane = height * width;
+        for (pixel, out) in level0.data.chunks_exact_mut(channels).enumerate() {
+            for (c, v) in out.iter_mut().enumerate() {
+                *v = Bf16::from_f32(fmap_chw[c * plane + pixel]);
+            }
+        }
+        average_pool_chw_into(fmap_chw, channels, height, width, LEVEL1_POOL, pooled);
+        self.level1.fill_rounded(pooled);
+        Ok(())
+    }
+}
+
+/// The length of a `[channels][height][width]` map, checked against `chw`.
+fn check_chw(chw: &[f32], channels: usize, height: usize, width: usize) -> Result<usize> {
+    let len = channels * height * width;
+    if chw.len() != len {
+        return Err(Error::LengthMismatch {
+            what: "feature map",
+            expected: len,
+            found: chw.len(),
+        });
+    }
+    Ok(len)
+}
+
+/// [`FeatureMap::average_pool_into`] of the channels-last form of the `[channels][height][width]` map `chw`, read
+/// from `chw` itself: the same sums in the same order, so the same values.
+fn average_pool_chw_into(
+    chw: &[f32],
+    channels: usize,
+    height: usize,
+    width: usize,
+    pool: usize,
+    out: &mut FeatureMap,
+) {
+    let (h, w) = (height / pool, width / pool);
+    out.height = h;
+    out.width = w;
+    out.channels = channels;
+    out.data.clear();
+    out.data.resize(h * w * channels, 0.0);
+    let scale = 1.0 / (pool * pool) as f32;
+    for (c, plane) in chw.chunks_exact(height * width).enumerate() {
+        for y in 0..h {
+            for x in 0..w {
+                let mut sum = 0.0f32;
+                for dy in 0..pool {
+                    let row = &plane[(y * pool + dy) * width + x * pool..][..pool];
+                    for &v in row {
+                        sum += v;
+                    }
+                }
+                out.data[(y * w + x) * channels + c] = sum * scale;
+            }
+        }
     }
 }
 
@@ -267,6 +334,27 @@ mod tests {
             );
         }
         assert_eq!(r.bytes() * 2, p.bytes());
+    }
+
+    #[test]
+    fn rounded_pyramids_from_the_encoder_layout_equal_those_rounded_from_f32() {
+        // Sizes that are not multiples of the pooling (the last rows and columns left out of level 1).
+        for (c, h, w) in [(16, 8, 12), (128, 10, 19), (3, 4, 4)] {
+            let chw: Vec<f32> = (0..c * h * w).map(|i| (i as f32 * 0.731).sin() * 3.0).collect();
+            let mut p = FramePyramid::default();
+            p.fill(&chw, c, h, w).unwrap();
+            let mut expect = FramePyramid::<Bf16>::default();
+            expect.fill_rounded(&p);
+            let (mut direct, mut pooled) = (FramePyramid::<Bf16>::default(), FeatureMap::default());
+            direct.fill_rounded_from_chw(&chw, c, h, w, &mut pooled).unwrap();
+            assert_eq!(direct, expect);
+            assert_eq!(pooled, p.level1, "level 1 pooled to the same f32 values");
+            assert!(
+                direct
+                    .fill_rounded_from_chw(&chw[1..], c, h, w, &mut pooled)
+                    .is_err()
+            );
+        }
     }
 
     #[test]

@@ -5,28 +5,26 @@ use rand::rngs::StdRng;
 
 use super::config::{PatchDensity, PatchSelection, SPHERE_LATITUDE_DEG};
 use super::correlation::{PATCH, PATCH_PIXELS};
-use super::features::FeatureMap;
 
 /// Candidates drawn per kept patch when selecting by gradient.
 pub const CANDIDATES_PER_PATCH: usize = 3;
 
-/// The feature-gradient score of §4.2 at `(row, column)`: the mean over channels of the forward-difference
-/// gradient norm; the last row and column score 0.
+/// The feature-gradient score of §4.2 at `(row, column)` of the matching map: the mean over channels of the
+/// forward-difference gradient norm; the last row and column score 0.
 #[must_use]
-pub fn feature_gradient(map: &FeatureMap, row: usize, column: usize) -> f32 {
+pub fn feature_gradient(map: &ChwMap<'_>, row: usize, column: usize) -> f32 {
     if row + 1 >= map.height || column + 1 >= map.width {
         return 0.0;
     }
-    let (c0, cx, cy) = (
-        map.at(row, column),
-        map.at(row, column + 1),
-        map.at(row + 1, column),
-    );
-    let sum: f32 = c0
-        .iter()
-        .zip(cx)
-        .zip(cy)
-        .map(|((a, b), c)| ((b - a) * (b - a) + (c - a) * (c - a) + 1e-8).sqrt())
+    let plane = map.height * map.width;
+    let at = row * map.width + column;
+    let sum: f32 = map
+        .chw
+        .chunks_exact(plane)
+        .map(|channel| {
+            let (a, b, c) = (channel[at], channel[at + 1], channel[at + map.width]);
+            ((b - a) * (b - a) + (c - a) * (c - a) + 1e-8).sqrt()
+        })
         .sum();
     sum / map.channels as f32
 }
@@ -102,22 +100,23 @@ pub fn select_centres(
     }
 }
 
-/// Level-0 features of the 3×3 window centred at `(column, row)`, `[p][q][map.channels]`, appended to `out`.
-pub fn gather_patch(map: &FeatureMap, column: usize, row: usize, out: &mut Vec<f32>) {
+/// Level-0 features of the 3×3 window centred at `(column, row)` of the matching map, `[p][q][map.channels]`,
+/// appended to `out`.
+pub fn gather_patch(map: &ChwMap<'_>, column: usize, row: usize, out: &mut Vec<f32>) {
     for p in 0..PATCH {
         for q in 0..PATCH {
-            out.extend_from_slice(map.at(row + p - 1, column + q - 1));
+            gather_context(map, column + q - 1, row + p - 1, out);
         }
     }
     debug_assert_eq!(out.len() % (PATCH_PIXELS * map.channels), 0);
 }
 
-/// A context map as the encoder returns it: `[channels][height][width]`.
+/// A map as the encoder returns it, matching or context: `[channels][height][width]`.
 #[derive(Clone, Copy, Debug)]
-pub struct ContextMap<'a> {
+pub struct ChwMap<'a> {
     /// `channels · height · width` values.
     pub chw: &'a [f32],
-    /// Channels (the model's [`crate::net::ModelDims::imap`]).
+    /// Channels (the model's [`crate::net::ModelDims::fmap`] or [`crate::net::ModelDims::imap`]).
     pub channels: usize,
     /// Rows.
     pub height: usize,
@@ -126,7 +125,7 @@ pub struct ContextMap<'a> {
 }
 
 /// The context vector at `(column, row)` of `map`, `map.channels` values appended to `out`.
-pub fn gather_context(map: &ContextMap<'_>, column: usize, row: usize, out: &mut Vec<f32>) {
+pub fn gather_context(map: &ChwMap<'_>, column: usize, row: usize, out: &mut Vec<f32>) {
     let plane = map.height * map.width;
     let at = row * map.width + column;
     out.extend((0..map.channels).map(|c| map.chw[c * plane + at]));
@@ -222,10 +221,14 @@ mod tests {
 
     #[test]
     fn gradients_follow_their_definitions() {
-        let mut map = FeatureMap::default();
         let (c, h, w) = (2, 4, 5);
         let chw: Vec<f32> = (0..c * h * w).map(|i| ((i * 7) % 11) as f32).collect();
-        map.fill_from_chw(&chw, c, h, w).unwrap();
+        let map = ChwMap {
+            chw: &chw,
+            channels: c,
+            height: h,
+            width: w,
+        };
         let f = |ch: usize, y: usize, x: usize| chw[ch * h * w + y * w + x];
         let expect = (0..c)
             .map(|ch| {
@@ -247,15 +250,19 @@ mod tests {
         let (h, w) = (6, 9);
         for (fmap, imap) in [(128, 384), (16, 64)] {
             let chw: Vec<f32> = (0..fmap * h * w).map(|i| i as f32).collect();
-            let mut map = FeatureMap::default();
-            map.fill_from_chw(&chw, fmap, h, w).unwrap();
+            let map = ChwMap {
+                chw: &chw,
+                channels: fmap,
+                height: h,
+                width: w,
+            };
             let mut patch = Vec::new();
             gather_patch(&map, 4, 2, &mut patch);
             assert_eq!(patch.len(), PATCH_PIXELS * fmap);
             // Pixel (p, q) = (2, 0) is (row 3, column 3); channel 1 of it.
             assert_eq!(patch[6 * fmap + 1], chw[h * w + 3 * w + 3]);
             let context: Vec<f32> = (0..imap * h * w).map(|i| -(i as f32)).collect();
-            let context = ContextMap {
+            let context = ChwMap {
                 chw: &context,
                 channels: imap,
                 height: h,

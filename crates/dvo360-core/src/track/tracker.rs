@@ -694,7 +694,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// features, contexts, colours and unit inverse ranges stored.
     fn patchify(&mut self, image: FrameRgb<'_>, n: usize) -> Result<()> {
         let (h, w) = (self.encoded.height, self.encoded.width);
-        let level0 = self.features.fill_pyramid(n, &self.encoded)?;
+        self.features.fill_pyramid(n, &self.encoded)?;
+        let level0 = self.features.matching_map(&self.encoded);
         select_centres(
             self.config.patch_selection,
             self.config.patch_density,
@@ -706,7 +707,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 PatchSelection::ImageGradient => {
                     image_gradient(image.data, image.height, image.width, row, column)
                 }
-                _ => feature_gradient(level0, row, column),
+                _ => feature_gradient(&level0, row, column),
             },
             &mut self.centres,
         );
