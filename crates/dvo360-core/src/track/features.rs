@@ -48,6 +48,17 @@ pub struct FeatureMap<T = f32> {
     pub data: Vec<T>,
 }
 
+impl<T: Clone> FeatureMap<T> {
+    /// `height × width × channels` copies of `value`, reusing `self`'s storage.
+    fn reset(&mut self, height: usize, width: usize, channels: usize, value: T) {
+        self.height = height;
+        self.width = width;
+        self.channels = channels;
+        self.data.clear();
+        self.data.resize(height * width * channels, value);
+    }
+}
+
 impl<T> FeatureMap<T> {
     /// The channel vector at `(row, column)`; both must be in range.
     #[inline]
@@ -90,11 +101,7 @@ impl FeatureMap {
     /// into `out`.
     pub fn average_pool_into(&self, pool: usize, out: &mut FeatureMap) {
         let (h, w, c) = (self.height / pool, self.width / pool, self.channels);
-        out.height = h;
-        out.width = w;
-        out.channels = c;
-        out.data.clear();
-        out.data.resize(h * w * c, 0.0);
+        out.reset(h, w, c, 0.0);
         let scale = 1.0 / (pool * pool) as f32;
         for y in 0..h {
             for x in 0..w {
@@ -193,11 +200,7 @@ fn average_pool_chw_into(
     out: &mut FeatureMap,
 ) {
     let (h, w) = (height / pool, width / pool);
-    out.height = h;
-    out.width = w;
-    out.channels = channels;
-    out.data.clear();
-    out.data.resize(h * w * channels, 0.0);
+    out.reset(h, w, channels, 0.0);
     let scale = 1.0 / (pool * pool) as f32;
     for (c, plane) in chw.chunks_exact(height * width).enumerate() {
         for y in 0..h {
