@@ -6,7 +6,7 @@
 //! edges read another frame's features.
 
 use super::config::FeaturePrecision;
-use super::correlation::PATCH_PIXELS;
+use super::correlation::{PATCH, PATCH_PIXELS};
 use super::features::{Bf16, FeatureMap, FramePyramid, PyramidRef};
 use super::patchify::{ChwMap, gather_context, gather_patch};
 use crate::Result;
@@ -126,12 +126,17 @@ impl FeatureRing {
             height: encoded.height,
             width: encoded.width,
         };
+        let staged = self.staged == Some(kf);
         for &(x, y) in centres {
             match &slot.pyramid {
-                _ if self.staged == Some(kf) => gather_patch(&matching, x, y, &mut slot.gmap),
-                StoredPyramid::F32(pyramid) => gather_hwc_patch(&pyramid.level0, x, y, &mut slot.gmap),
+                _ if staged => gather_patch(&matching, x, y, &mut slot.gmap),
+                StoredPyramid::F32(pyramid) => {
+                    gather_slot_patch(&pyramid.level0, x, y, |v| v, &mut slot.gmap)
+                }
                 // Not the keyframe filled last: its features only survive rounded.
-                StoredPyramid::Bf16(pyramid) => gather_rounded_patch(&pyramid.level0, x, y, &mut slot.gmap),
+                StoredPyramid::Bf16(pyramid) => {
+                    gather_slot_patch(&pyramid.level0, x, y, Bf16::to_f32, &mut slot.gmap);
+                }
             }
             gather_context(&context, x, y, &mut slot.imap);
         }
@@ -210,21 +215,18 @@ impl FeatureRing {
     }
 }
 
-/// [`gather_patch`] from a channels-last `f32` map.
-fn gather_hwc_patch(map: &FeatureMap, column: usize, row: usize, out: &mut Vec<f32>) {
-    for p in 0..3 {
-        for q in 0..3 {
-            out.extend_from_slice(map.at(row + p - 1, column + q - 1));
-        }
-    }
-}
-
-/// [`gather_patch`] from a bfloat16 map: the 3×3 window's level-0 features centred at `(column, row)`, widened
-/// to `f32`.
-fn gather_rounded_patch(map: &FeatureMap<Bf16>, column: usize, row: usize, out: &mut Vec<f32>) {
-    for p in 0..3 {
-        for q in 0..3 {
-            out.extend(map.at(row + p - 1, column + q - 1).iter().map(|v| v.to_f32()));
+/// [`gather_patch`] from a slot's channels-last level 0: the 3×3 window's features centred at `(column, row)`,
+/// each value widened to `f32` by `widen`.
+fn gather_slot_patch<T: Copy>(
+    map: &FeatureMap<T>,
+    column: usize,
+    row: usize,
+    widen: impl Fn(T) -> f32,
+    out: &mut Vec<f32>,
+) {
+    for p in 0..PATCH {
+        for q in 0..PATCH {
+            out.extend(map.at(row + p - 1, column + q - 1).iter().map(|&v| widen(v)));
         }
     }
 }
