@@ -230,7 +230,8 @@ trained by `python -m export.train` on sequences from dvo360's own renderer only
 
 Reproduce from random weights with one command, `python -m export.train.reproduce {run} ROOT` (resumable:
 run it again to continue; it trains every stage again under `ROOT` and exports `ROOT/model`), or stage by stage
-(each command resumable with the same `--out`), then `python -m export.train.export ROOT/{run.name} OUT`:
+(each command resumable with the same `--out`), then `python -m export.train.export ROOT/{run.name} OUT` (and
+`python -m export.quantize OUT` for the 8-bit encoder that `encoder_precision = auto` runs on the CPU):
 
 ```sh
 {_reproduce_text(s, chain, run)}

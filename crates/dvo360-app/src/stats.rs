@@ -16,6 +16,8 @@ pub struct Run<'a> {
     pub model: &'a Path,
     /// `"cpu"` or `"gpu"`: the bundle-adjustment backend in use.
     pub backend: &'static str,
+    /// `"f32"` or `"int8"`: the encoder graph that ran.
+    pub encoder: &'static str,
     /// Wall time of the run.
     pub wall: Duration,
     /// Time spent reading and decoding frames, when the front end read them.
@@ -35,6 +37,8 @@ pub struct RunStats {
     pub config: Vec<(&'static str, String)>,
     /// `"cpu"` or `"gpu"`.
     pub ba: &'static str,
+    /// `"f32"` or `"int8"`: the encoder graph that ran (`encoder_precision = auto` resolved).
+    pub encoder: &'static str,
     /// Frames pushed.
     pub frames: usize,
     /// Keyframes alive at the end.
@@ -255,6 +259,7 @@ impl RunStats {
             model: run.model.display().to_string(),
             config: config.fields(),
             ba: run.backend,
+            encoder: run.encoder,
             frames: stats.frames,
             keyframes: stats.keyframes,
             keyframes_accepted: stats.keyframes_accepted,
@@ -317,6 +322,7 @@ mod tests {
             input: Some(Path::new("in.mp4")),
             model: Path::new("models/m"),
             backend: "cpu",
+            encoder: "f32",
             wall: Duration::from_secs(2),
             read: Some(Duration::from_millis(40)),
         };
@@ -378,6 +384,7 @@ mod tests {
             "model",
             "config",
             "ba",
+            "encoder",
             "frames",
             "keyframes",
             "keyframes_accepted",

@@ -3,7 +3,7 @@
 use dvo360_core::ba::CpuAssembly;
 use dvo360_core::net::FrameRgb;
 use dvo360_core::track::{
-    FrameOutcome, HealthReport, TrackConfig, TrackResult, TrackStats, Tracker, Transition,
+    EncoderPrecision, FrameOutcome, HealthReport, TrackConfig, TrackResult, TrackStats, Tracker, Transition,
 };
 use dvo360_core::trajectory::Trajectory;
 use dvo360_gpu::GpuAssembly;
@@ -51,6 +51,15 @@ impl AnyTracker {
         match self {
             Self::Cpu(_) => "cpu",
             Self::Gpu(_) => "gpu",
+        }
+    }
+
+    /// `"f32"` or `"int8"`: the encoder graph the networks run (the `encoder_precision` it resolved to).
+    #[must_use]
+    pub fn encoder(&self) -> &'static str {
+        match each!(self, t => t.networks().encoder_precision()) {
+            EncoderPrecision::Int8 => "int8",
+            EncoderPrecision::F32 | EncoderPrecision::Auto => "f32",
         }
     }
 

@@ -140,8 +140,9 @@ fn tracks_an_image_folder_and_writes_every_output() {
 
 /// Tracks the walk with `fast` and the CPU bundle adjustment from the working directory `cwd`, with `model`
 /// (the arguments that choose it, if any), and checks that every frame is posed by the model in
-/// `models/<expected>` with an ATE below 1 % of the path.
-fn tracks_with_the_shipped_model(label: &str, cwd: &Path, model: &[&str], expected: &str) {
+/// `models/<expected>`, with the encoder graph `encoder` (`encoder_precision = auto`), with an ATE below 1 %
+/// of the path.
+fn tracks_with_the_shipped_model(label: &str, cwd: &Path, model: &[&str], expected: &str, encoder: &str) {
     let seq = sequence();
     let out = scratch(label);
     let output = run(dvo360()
@@ -166,6 +167,8 @@ fn tracks_with_the_shipped_model(label: &str, cwd: &Path, model: &[&str], expect
         "{}",
         used.display()
     );
+    assert_eq!(stats["config"]["encoder_precision"], "auto");
+    assert_eq!(stats["encoder"], encoder, "{expected}");
     let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
     assert!(ate < 1.0, "{expected}: ATE {ate} % of the path");
 }
@@ -177,6 +180,7 @@ fn the_default_model_is_the_learned_one() {
         Path::new(env!("CARGO_MANIFEST_DIR")),
         &[],
         "das128",
+        "int8",
     );
 }
 
@@ -189,7 +193,47 @@ fn a_shipped_model_is_found_by_its_name() {
         &std::env::temp_dir(),
         &["--model", "lite64"],
         "lite64",
+        "f32",
     );
+}
+
+#[test]
+fn the_encoder_graph_is_chosen_by_encoder_precision() {
+    // das128's float32 encoder on request, stated in the statistics; `int8` for a model without an 8-bit
+    // encoder is refused before any frame is read, with the way to make one.
+    let seq = sequence();
+    let out = scratch("encoder-precision");
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .args(["--config", "fast", "--ba", "cpu", "--quiet"])
+        .args(["--set", "encoder_precision=f32"])
+        .arg("--stats")
+        .arg(out.join("stats.json"))
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert!(output.status.success());
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    assert_eq!(
+        (&stats["config"]["encoder_precision"], &stats["encoder"]),
+        (&"f32".into(), &"f32".into())
+    );
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .arg("--model")
+        .arg(classic())
+        .args(["--set", "encoder_precision=int8", "--ba", "cpu"])
+        .arg("--out")
+        .arg(out.join("refused.tum")));
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("encoder_precision = int8") && stderr.contains("python -m export.quantize"),
+        "{stderr}"
+    );
+    assert!(!out.join("refused.tum").exists());
 }
 
 #[test]

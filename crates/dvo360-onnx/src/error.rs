@@ -82,6 +82,19 @@ pub enum OnnxError {
         /// What the file holds.
         found: String,
     },
+    /// `encoder_precision = int8` for a model folder without an 8-bit encoder.
+    #[error(
+        "{}: encoder_precision = int8, but model.json lists no 8-bit encoder (graphs.encoder_int8); make one with \
+         `python -m export.quantize {}`, or use encoder_precision = auto or f32",
+        path.display(),
+        dir.display()
+    )]
+    NoInt8Encoder {
+        /// The model's `model.json`.
+        path: PathBuf,
+        /// The model folder.
+        dir: PathBuf,
+    },
     /// An ONNX file is not a readable ONNX model.
     #[error("{}: not a valid ONNX model: {message}", path.display())]
     Corrupt {

@@ -139,6 +139,9 @@ pub struct ModelInfo {
     pub encoder: PathBuf,
     /// Path of the update graph.
     pub update: PathBuf,
+    /// Path of the 8-bit encoder graph (`graphs.encoder_int8`), if the model has one; the same interface as
+    /// the encoder.
+    pub encoder_int8: Option<PathBuf>,
 }
 
 /// Values `model.json` must hold, as (JSON pointer, expected value).
@@ -197,6 +200,10 @@ impl ModelInfo {
                 })
         };
         let dims = read_dims(&json, &path)?;
+        let encoder_int8 = match json.pointer("/graphs/encoder_int8") {
+            None => None,
+            Some(_) => Some(dir.join(text_field("/graphs/encoder_int8/file")?)),
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
             name: text_field("/name")?,
@@ -205,6 +212,7 @@ impl ModelInfo {
             dims,
             encoder: dir.join(text_field("/graphs/encoder/file")?),
             update: dir.join(text_field("/graphs/update/file")?),
+            encoder_int8,
         })
     }
 }

@@ -10,6 +10,7 @@ use dvo360_core::net::{
     self, CORR_DIM, EdgeGraph, FEATURE_STRIDE, FeatureMaps, FrameRgb, ModelDims, Networks, STEM_TAPS,
     UpdateInput, UpdateOutput,
 };
+use dvo360_core::track::EncoderPrecision;
 use ort::environment::Environment;
 use ort::ep::{CUDA, ExecutionProvider as _, ExecutionProviderDispatch};
 use ort::session::{Session, SessionOutputs};
@@ -68,6 +69,9 @@ pub struct OnnxConfig {
     pub execution_provider: ExecutionProvider,
     /// The onnxruntime library; `None` reads [`ORT_DYLIB_ENV`]. Only the first load in a process loads it.
     pub library: Option<PathBuf>,
+    /// Which encoder graph runs: with [`EncoderPrecision::Auto`] the model's 8-bit encoder on the CPU where it
+    /// has one, the float32 encoder otherwise.
+    pub encoder_precision: EncoderPrecision,
 }
 
 /// Why the onnxruntime environment could not be made: the library path, what went wrong and onnxruntime's
@@ -167,6 +171,8 @@ pub struct OnnxNetworks {
     info: ModelInfo,
     provider: ActiveProvider,
     encoder: Session,
+    /// The encoder graph `encoder` runs: [`EncoderPrecision::F32`] or [`EncoderPrecision::Int8`].
+    encoder_precision: EncoderPrecision,
     update: Session,
     shared_arena: bool,
     stem: Option<StemCache>,
@@ -183,12 +189,37 @@ impl fmt::Debug for OnnxNetworks {
 }
 
 impl OnnxNetworks {
-    /// Loads the model in `dir` (`model.json`, `encoder.onnx`, `update.onnx`), checking `model.json`, each
-    /// file's ONNX header and each graph's declared inputs and outputs against the contract, with the
-    /// widths `model.json`'s `dims` states.
+    /// Loads the model in `dir` (`model.json`, `encoder.onnx` or the 8-bit encoder that
+    /// `config.encoder_precision` picks, `update.onnx`), checking `model.json`, each file's ONNX header and
+    /// each graph's declared inputs and outputs against the contract, with the widths `model.json`'s `dims`
+    /// states.
     pub fn load(dir: &Path, config: &OnnxConfig) -> Result<Self> {
         let info = ModelInfo::read(dir)?;
         let encoder_bytes = model::read_onnx(&info.encoder)?;
+        let int8 = match (config.encoder_precision, &info.encoder_int8) {
+            (EncoderPrecision::Int8, None) => {
+                return Err(OnnxError::NoInt8Encoder {
+                    path: dir.join("model.json"),
+                    dir: dir.to_path_buf(),
+                });
+            }
+            (EncoderPrecision::F32, _) | (EncoderPrecision::Auto, None) => None,
+            (EncoderPrecision::Auto | EncoderPrecision::Int8, Some(path)) => {
+                Some((path.as_path(), model::read_onnx(path)?))
+            }
+        };
+        // On CUDA `auto` keeps the float32 encoder: onnxruntime's CUDA provider has no kernels for the
+        // quantized convolutions and would run them on the CPU.
+        let encoder_graph = |cuda: bool| match &int8 {
+            Some((path, bytes)) if !(cuda && config.encoder_precision == EncoderPrecision::Auto) => {
+                (*path, bytes.as_slice(), EncoderPrecision::Int8)
+            }
+            _ => (
+                info.encoder.as_path(),
+                encoder_bytes.as_slice(),
+                EncoderPrecision::F32,
+            ),
+        };
         let update_bytes = model::read_onnx(&info.update)?;
         let env = environment(config.library.as_deref())?;
         let shared = shared_arena(env);
@@ -234,8 +265,9 @@ impl OnnxNetworks {
             builder.commit_from_memory(bytes).map_err(session_error)
         };
         let both = |cuda: bool| -> Result<(Session, Session)> {
+            let (path, bytes, _) = encoder_graph(cuda);
             Ok((
-                build(&info.encoder, &encoder_bytes, cuda, false)?,
+                build(path, bytes, cuda, false)?,
                 build(&info.update, &update_bytes, cuda, true)?,
             ))
         };
@@ -254,9 +286,10 @@ impl OnnxNetworks {
             },
         };
         let dims = info.dims;
-        model::check_tensors(&info.encoder, "input", encoder.inputs(), &model::encoder_inputs())?;
+        let (encoder_path, _, encoder_precision) = encoder_graph(provider == ActiveProvider::Cuda);
+        model::check_tensors(encoder_path, "input", encoder.inputs(), &model::encoder_inputs())?;
         model::check_tensors(
-            &info.encoder,
+            encoder_path,
             "output",
             encoder.outputs(),
             &model::encoder_outputs(dims),
@@ -277,6 +310,7 @@ impl OnnxNetworks {
             info,
             provider,
             encoder,
+            encoder_precision,
             update,
             shared_arena: shared,
             stem: None,
@@ -292,6 +326,11 @@ impl OnnxNetworks {
     /// The execution provider the sessions run on.
     pub fn provider(&self) -> ActiveProvider {
         self.provider
+    }
+
+    /// The encoder graph that runs: [`EncoderPrecision::F32`] or [`EncoderPrecision::Int8`] (never `Auto`).
+    pub fn encoder_precision(&self) -> EncoderPrecision {
+        self.encoder_precision
     }
 
     /// Whether both sessions allocate their CPU tensors from the one arena of the process (the larger of the

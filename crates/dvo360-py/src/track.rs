@@ -68,6 +68,7 @@ struct Outcome {
     result: dvo360_core::track::TrackResult,
     config: TrackConfig,
     backend: &'static str,
+    encoder: &'static str,
     model: PathBuf,
     wall: Duration,
     /// Reading and decoding, when `track()` read the frames.
@@ -79,11 +80,13 @@ impl Outcome {
     fn finish(tracker: AnyTracker, model: PathBuf, wall: Duration, read: Option<Duration>) -> PyResult<Self> {
         let config = tracker.config().clone();
         let backend = tracker.backend();
+        let encoder = tracker.encoder();
         let result = tracker.finish().map_err(error::core)?;
         Ok(Self {
             result,
             config,
             backend,
+            encoder,
             model,
             wall,
             read,
@@ -97,6 +100,7 @@ impl Outcome {
             input,
             model: &self.model,
             backend: self.backend,
+            encoder: self.encoder,
             wall: self.wall,
             read: self.read,
         };

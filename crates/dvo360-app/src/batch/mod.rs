@@ -161,9 +161,14 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         ..SourceOptions::default()
     };
     let mut source = open_source(&item.input, &source_options, options.read_ahead)?;
-    let networks =
-        crate::models::load_networks(&options.model, options.provider, options.threads, &options.roots)
-            .with_context(|| format!("loading the model in {}", options.model.display()))?;
+    let networks = crate::models::load_networks(
+        &options.model,
+        options.provider,
+        options.threads,
+        config.encoder_precision,
+        &options.roots,
+    )
+    .with_context(|| format!("loading the model in {}", options.model.display()))?;
     let tracker = AnyTracker::new(config, networks, &options.backend)?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let outputs = item_outputs(dir);
@@ -184,6 +189,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
     }
     let config = tracker.config().clone();
     let backend = tracker.backend();
+    let encoder = tracker.encoder();
     let result = match ending {
         Ending::Complete => tracker.finish()?,
         _ => tracker.partial_result()?,
@@ -192,6 +198,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         input: Some(&item.input),
         model: &options.model,
         backend,
+        encoder,
         wall: started.elapsed(),
         read: Some(read),
     };

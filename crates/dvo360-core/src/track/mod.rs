@@ -45,8 +45,8 @@ mod tracker;
 mod update;
 
 pub use config::{
-    CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, Loops, MotionModel, PRESETS,
-    PatchDensity, PatchSelection, REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig,
+    CorrelationMode, EncoderPrecision, FeatureBuffer, FeaturePrecision, FlowThresholds, Loops, MotionModel,
+    PRESETS, PatchDensity, PatchSelection, REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig,
     UnusableFrames,
 };
 pub use health::{

@@ -247,6 +247,12 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         &self.config
     }
 
+    /// The networks the tracker runs.
+    #[must_use]
+    pub fn networks(&self) -> &N {
+        &self.networks
+    }
+
     /// The networks' widths the buffers are sized by.
     #[must_use]
     pub fn dims(&self) -> ModelDims {
