@@ -1,4 +1,4 @@
-"""``python -m export.quantize MODEL``: an 8-bit encoder for a learned model folder, next to its float32 one.
+"""``python -m export.quantize MODEL``: 8-bit graphs for a learned model folder, next to its float32 ones.
 
 The encoder's convolutions become ``QLinearConv`` (onnxruntime's static quantization, QOperator format):
 weights ``int8`` with one scale per output channel, activations ``uint8`` with one scale and zero point per
@@ -18,8 +18,16 @@ about 5 % at the same speed. The choice is validated on tracking before a model 
 
 The result is ``MODEL/encoder.int8.onnx`` and a ``graphs.encoder_int8`` entry in ``MODEL/model.json``: the file,
 its hash and interface (the float32 encoder's), what was quantized, the calibration, and the output error
-against the float32 encoder on held-out frames (rms of the difference over rms of the float32 output). The
-runtime runs it with ``encoder_precision = int8`` (docs/pipeline.md §3.3).
+against the float32 encoder on held-out frames (rms of the difference over rms of the float32 output).
+
+The update operator (``MODEL/update.int8.onnx``, ``graphs.update_int8``) is quantized dynamically: the weights of
+its matrix products in ``int8`` (one scale per matrix), each product's input in ``uint8`` with a scale computed
+from the values at run time (``DynamicQuantizeLinear`` + ``MatMulInteger``), so no calibration is needed; layer
+norms, gates and the softmax aggregations stay in float32. Its error is measured on random inputs over the
+reference's sliding-window edge graph. ``--graphs`` picks which graphs are written (both by default).
+
+The runtime runs them with ``encoder_precision`` / ``update_precision`` = ``auto`` (on the CPU) or ``int8``
+(docs/pipeline.md §3.3, §6.5).
 """
 
 import argparse
@@ -38,6 +46,12 @@ from .train.data import TRAIN_SEED_BASE, broad_options
 
 INT8_FILE = "encoder.int8.onnx"
 GRAPH_KEY = "encoder_int8"
+UPDATE_INT8_FILE = "update.int8.onnx"
+UPDATE_GRAPH_KEY = "update_int8"
+GRAPHS = ("encoder", "update")
+# The edge graph of the update's error measure: the sliding window of `fast` (48 patches, lifetime 11) over 12
+# keyframes.
+UPDATE_ERROR_GRAPH = (12, 48, 11)
 NETS = ("fnet", "inet")
 # Node-name prefixes of the convolutions ``--keep-float`` leaves in float32 by default (see above).
 KEEP_FLOAT = ("/fnet/conv1/", "/fnet/layer2/layer2.0/downsample/")
@@ -97,10 +111,81 @@ def relative_error(test: list[list[np.ndarray]], reference: list[list[np.ndarray
     return float(np.sqrt(num / den))
 
 
+def read_learned(model_dir: Path) -> dict:
+    """``model_dir/model.json`` of a learned model."""
+    meta_path = model_dir / "model.json"
+    meta = json.loads(meta_path.read_text())
+    if meta.get("kind") != "learned":
+        raise SystemExit(f"{meta_path}: kind {meta.get('kind')!r}, expected a learned model")
+    return meta
+
+
+def finish_graph(path: Path, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> None:
+    """The contract's IR version and producer for a written graph, checked, with the interface ``inputs`` ->
+    ``outputs``."""
+    graph = onnx.load(str(path))
+    graph.ir_version = contract.IR_VERSION
+    graph.producer_name = "dvo360-export"
+    onnx.checker.check_model(graph, full_check=True)
+    onnx.save(graph, str(path))
+    contract.check_interface(path, inputs, outputs)
+
+
+def quantize_update(model_dir: Path, meta: dict) -> dict:
+    """Writes ``model_dir/update.int8.onnx``; returns its ``model.json`` entry."""
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    from .reference.graph import sliding_window_edges, update_inputs
+
+    source = model_dir / meta["graphs"]["update"]["file"]
+    out = model_dir / UPDATE_INT8_FILE
+    quantize_dynamic(
+        str(source), str(out), weight_type=QuantType.QInt8, per_channel=False, op_types_to_quantize=["MatMul", "Gemm"]
+    )
+    finish_graph(out, contract.UPDATE_INPUTS, contract.UPDATE_OUTPUTS)
+    products = sum(n.op_type == "MatMulInteger" for n in onnx.load(str(out)).graph.node)
+
+    ii, jj, kk = sliding_window_edges(*UPDATE_ERROR_GRAPH)
+    rng = np.random.default_rng(0)
+    edges, hidden, imap = len(kk), meta["dims"]["hidden"], meta["dims"]["imap"]
+    feeds = {
+        "net": 0.5 * rng.standard_normal((edges, hidden)),
+        "inp": 0.5 * rng.standard_normal((edges, imap)),
+        "corr": np.abs(rng.standard_normal((edges, contract.CORR_DIM))),
+    }
+    feeds = {k: v.astype(np.float32) for k, v in feeds.items()} | update_inputs(ii, jj, kk)
+    feeds = {name: feeds[name] for name in contract.UPDATE_INPUTS}
+    reference, test = (
+        ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, feeds) for path in (source, out)
+    )
+    error = {name: round(relative_error([test], [reference], k), 5) for k, name in enumerate(contract.UPDATE_OUTPUTS)}
+    return contract.describe_graph(out) | {
+        "quantized": {
+            "products": products,
+            "format": "MatMulInteger after DynamicQuantizeLinear (onnxruntime dynamic quantization)",
+            "weights": "int8, symmetric, one scale per matrix",
+            "activations": "uint8, asymmetric, scale and zero point of each product's input computed at run time",
+            "error": error
+            | {
+                "edges": edges,
+                "measure": "rms of (int8 - float32 output) / rms of the float32 output; random net, inp "
+                "(normal, sd 0.5) and corr (|normal|) on the sliding-window edge graph of 12 keyframes, 48 "
+                "patches each, lifetime 11",
+            },
+        }
+    }
+
+
 def quantize(
-    model_dir: Path, nets: tuple[str, ...], keep_float: tuple[str, ...], sequences: int, per_sequence: int, seed: int
+    model_dir: Path,
+    meta: dict,
+    nets: tuple[str, ...],
+    keep_float: tuple[str, ...],
+    sequences: int,
+    per_sequence: int,
+    seed: int,
 ) -> dict:
-    """Writes ``model_dir/encoder.int8.onnx`` and its ``model.json`` entry; returns the entry."""
+    """Writes ``model_dir/encoder.int8.onnx``; returns its ``model.json`` entry."""
     from onnxruntime.quantization import (
         CalibrationDataReader,
         CalibrationMethod,
@@ -110,10 +195,6 @@ def quantize(
     )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
-    meta_path = model_dir / "model.json"
-    meta = json.loads(meta_path.read_text())
-    if meta.get("kind") != "learned":
-        raise SystemExit(f"{meta_path}: kind {meta.get('kind')!r}, expected a learned model")
     source = model_dir / meta["graphs"]["encoder"]["file"]
     frames = calibration_frames(sequences, per_sequence, seed)
     held_out = [f for i, (_, f) in enumerate(frames) if i % 4 == 3]
@@ -153,12 +234,7 @@ def quantize(
             nodes_to_quantize=nodes,
             extra_options={"CalibPercentile": PERCENTILE},
         )
-    graph = onnx.load(str(out))
-    graph.ir_version = contract.IR_VERSION
-    graph.producer_name = "dvo360-export"
-    onnx.checker.check_model(graph, full_check=True)
-    onnx.save(graph, str(out))
-    contract.check_interface(out, contract.ENCODER_INPUTS, contract.ENCODER_OUTPUTS)
+    finish_graph(out, contract.ENCODER_INPUTS, contract.ENCODER_OUTPUTS)
 
     reference = run_encoder(source, held_out, stem_index)
     test = run_encoder(out, held_out, stem_index)
@@ -186,14 +262,17 @@ def quantize(
             },
         }
     }
-    meta["graphs"][GRAPH_KEY] = entry
-    meta_path.write_text(json.dumps(meta, indent=2) + "\n")
     return entry
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m export.quantize", description=__doc__.splitlines()[0])
-    parser.add_argument("model", type=Path, help="a learned model folder (model.json, encoder.onnx)")
+    parser.add_argument("model", type=Path, help="a learned model folder (model.json, encoder.onnx, update.onnx)")
+    parser.add_argument(
+        "--graphs",
+        default=",".join(GRAPHS),
+        help=f"comma-separated graphs to quantize (default {','.join(GRAPHS)})",
+    )
     parser.add_argument(
         "--nets",
         default=",".join(NETS),
@@ -208,6 +287,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--per-sequence", type=int, default=4, help="frames of each (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the calibration sequences (default 0)")
     args = parser.parse_args(argv)
+    graphs = tuple(g for g in args.graphs.split(",") if g)
+    if not graphs or any(g not in GRAPHS for g in graphs):
+        parser.error(f"--graphs {args.graphs!r}: expected a comma-separated subset of {', '.join(GRAPHS)}")
     nets = tuple(n for n in args.nets.split(",") if n)
     unknown = [n for n in nets if n not in NETS]
     if unknown or not nets:
@@ -218,12 +300,26 @@ def main(argv: list[str] | None = None) -> int:
         keep_float = tuple(p for p in KEEP_FLOAT if p.split("/")[1] in nets)
     else:
         keep_float = tuple(p for p in args.keep_float.split(",") if p)
-    entry = quantize(args.model, nets, keep_float, args.sequences, args.per_sequence, args.seed)
-    error = entry["quantized"]["error"]
-    print(
-        f"{args.model / INT8_FILE}: {entry['quantized']['convolutions']} convolutions of {', '.join(nets)} in int8; "
-        f"output error fmap {error['fmap']:.4f}, imap {error['imap']:.4f} (rms relative, {error['frames']} frames)"
-    )
+    meta = read_learned(args.model)
+    if "encoder" in graphs:
+        entry = quantize(args.model, meta, nets, keep_float, args.sequences, args.per_sequence, args.seed)
+        meta["graphs"][GRAPH_KEY] = entry
+        error = entry["quantized"]["error"]
+        print(
+            f"{args.model / INT8_FILE}: {entry['quantized']['convolutions']} convolutions of {', '.join(nets)} in "
+            f"int8; output error fmap {error['fmap']:.4f}, imap {error['imap']:.4f} (rms relative, "
+            f"{error['frames']} frames)"
+        )
+    if "update" in graphs:
+        entry = quantize_update(args.model, meta)
+        meta["graphs"][UPDATE_GRAPH_KEY] = entry
+        error = entry["quantized"]["error"]
+        print(
+            f"{args.model / UPDATE_INT8_FILE}: {entry['quantized']['products']} matrix products in int8; output "
+            f"error net_out {error['net_out']:.4f}, delta {error['delta']:.4f}, weight {error['weight']:.4f} (rms "
+            f"relative, {error['edges']} edges of random inputs)"
+        )
+    (args.model / "model.json").write_text(json.dumps(meta, indent=2) + "\n")
     return 0
 
 

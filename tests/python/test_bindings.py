@@ -114,8 +114,10 @@ def test_track_agrees_with_dvo360_track(result: dvo360_rs.TrackResult, cli_traje
     for key in ("config", "timing_ms", "timing_ms_per_frame"):
         assert set(stats[key]) == set(cli_stats[key]), key
     assert stats["config"] == cli_stats["config"] and stats["ba"] == cli_stats["ba"] == "cpu"
-    # das128 has an 8-bit encoder, which `encoder_precision = auto` runs on the CPU.
-    assert stats["config"]["encoder_precision"] == "auto" and stats["encoder"] == cli_stats["encoder"] == "int8"
+    # das128 has 8-bit graphs: `encoder_precision = auto` runs its encoder on the CPU, `update_precision = f32`
+    # (the default) the float32 update.
+    assert stats["config"]["encoder_precision"] == "auto" and stats["config"]["update_precision"] == "f32"
+    assert stats["graphs"] == cli_stats["graphs"] == {"encoder": "int8", "update": "f32"}
 
 
 def test_the_default_configuration_is_the_preset_named_default(rendered: synth.SynthSequence) -> None:

@@ -34,7 +34,7 @@ def ops(path):
 def test_both_encoders_quantized_with_an_entry_in_model_json(exported, tmp_path):
     model = copy_model(exported, tmp_path / "both")
     before = json.loads((model / "model.json").read_text())
-    assert quantize.main([str(model), "--sequences", "2", "--per-sequence", "4"]) == 0
+    assert quantize.main([str(model), "--graphs", "encoder", "--sequences", "2", "--per-sequence", "4"]) == 0
     meta = json.loads((model / "model.json").read_text())
     entry = meta["graphs"]["encoder_int8"]
     assert entry["file"] == "encoder.int8.onnx"
@@ -46,7 +46,7 @@ def test_both_encoders_quantized_with_an_entry_in_model_json(exported, tmp_path)
     assert q["nets"] == ["fnet", "inet"] and q["convolutions"] == 20
     assert q["kept_float"] == ["/fnet/conv1/Conv", "/fnet/layer2/layer2.0/downsample/downsample.0/Conv"]
     assert q["calibration"]["frames"] == 6 and q["error"]["frames"] == 2
-    # The float32 encoder and the rest of model.json are untouched.
+    # The float32 encoder and the rest of model.json are untouched; the update was not asked for.
     assert {k: v for k, v in meta["graphs"].items() if k != "encoder_int8"} == before["graphs"]
     names = ops(model / "encoder.int8.onnx")
     assert names.count("QLinearConv") == 20 and names.count("Conv") == 2
@@ -68,9 +68,28 @@ def test_both_encoders_quantized_with_an_entry_in_model_json(exported, tmp_path)
         assert 0 < q["error"][key] < 0.5
 
 
+def test_the_update_quantized_dynamically(exported, tmp_path):
+    model = copy_model(exported, tmp_path / "update")
+    before = json.loads((model / "model.json").read_text())
+    assert quantize.main([str(model), "--graphs", "update"]) == 0
+    meta = json.loads((model / "model.json").read_text())
+    assert "encoder_int8" not in meta["graphs"] and not (model / "encoder.int8.onnx").exists()
+    entry = meta["graphs"]["update_int8"]
+    assert entry["file"] == "update.int8.onnx"
+    assert entry["inputs"] == before["graphs"]["update"]["inputs"]
+    assert entry["outputs"] == before["graphs"]["update"]["outputs"]
+    names = ops(model / "update.int8.onnx")
+    assert names.count("MatMulInteger") == entry["quantized"]["products"] > 0 and "MatMul" not in names
+    error = entry["quantized"]["error"]
+    assert error["edges"] > 0 and all(0 < error[k] < 0.2 for k in ("net_out", "delta", "weight")), error
+
+
 def test_one_encoder_only(exported, tmp_path):
     model = copy_model(exported, tmp_path / "inet")
-    assert quantize.main([str(model), "--nets", "inet", "--sequences", "1", "--per-sequence", "4"]) == 0
+    assert (
+        quantize.main([str(model), "--graphs", "encoder", "--nets", "inet", "--sequences", "1", "--per-sequence", "4"])
+        == 0
+    )
     entry = json.loads((model / "model.json").read_text())["graphs"]["encoder_int8"]
     assert entry["quantized"]["nets"] == ["inet"] and entry["quantized"]["convolutions"] == 11
     assert entry["quantized"]["kept_float"] == [] and entry["quantized"]["error"]["fmap"] == 0.0
@@ -80,7 +99,12 @@ def test_one_encoder_only(exported, tmp_path):
 
 def test_every_convolution(exported, tmp_path):
     model = copy_model(exported, tmp_path / "every")
-    assert quantize.main([str(model), "--keep-float", "", "--sequences", "1", "--per-sequence", "4"]) == 0
+    assert (
+        quantize.main(
+            [str(model), "--graphs", "encoder", "--keep-float", "", "--sequences", "1", "--per-sequence", "4"]
+        )
+        == 0
+    )
     assert "Conv" not in ops(model / "encoder.int8.onnx")
     with pytest.raises(SystemExit, match="names no convolution"):
         quantize.main([str(model), "--keep-float", "/fnet/nosuch/", "--sequences", "1", "--per-sequence", "4"])
@@ -91,6 +115,9 @@ def test_refusals(root, tmp_path, capsys):
         quantize.main([str(tmp_path), "--nets", "gnet"])
     assert "--nets" in capsys.readouterr().err
     with pytest.raises(SystemExit):
+        quantize.main([str(tmp_path), "--graphs", "encoder,corr"])
+    assert "--graphs" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
         quantize.main([str(tmp_path), "--sequences", "1", "--per-sequence", "3"])
     assert "at least 4 frames" in capsys.readouterr().err
     classic = copy_model(root / "models" / "classic", tmp_path / "classic")
@@ -98,16 +125,18 @@ def test_refusals(root, tmp_path, capsys):
         quantize.main([str(classic), "--sequences", "1", "--per-sequence", "4"])
 
 
-def test_the_shipped_8bit_encoder_is_reproduced(root, tmp_path):
-    # `python -m export.quantize models/das128` with its defaults makes the committed file byte for byte.
+def test_the_shipped_8bit_graphs_are_reproduced(root, tmp_path):
+    # `python -m export.quantize models/das128` with its defaults makes the committed files byte for byte.
     shipped = root / "models" / "das128"
     model = tmp_path / "das128"
     model.mkdir()
     meta = json.loads((shipped / "model.json").read_text())
-    entry = meta["graphs"].pop("encoder_int8")
+    entries = {key: meta["graphs"].pop(key) for key in ("encoder_int8", "update_int8")}
     (model / "model.json").write_text(json.dumps(meta, indent=2) + "\n")
-    shutil.copy(shipped / "encoder.onnx", model / "encoder.onnx")
+    for name in ("encoder.onnx", "update.onnx"):
+        shutil.copy(shipped / name, model / name)
     assert quantize.main([str(model)]) == 0
-    again = json.loads((model / "model.json").read_text())["graphs"]["encoder_int8"]
-    assert again == entry
-    assert contract.sha256_file(model / "encoder.int8.onnx") == entry["sha256"]
+    again = json.loads((model / "model.json").read_text())["graphs"]
+    for key, entry in entries.items():
+        assert again[key] == entry, key
+        assert contract.sha256_file(model / entry["file"]) == entry["sha256"]

@@ -27,7 +27,7 @@ mod tracker;
 
 pub use backend::{BaChoice, Backend};
 pub use config::{ConfigError, DEFAULT_CONFIG, load_config};
-pub use stats::{Run, RunStats};
+pub use stats::{Graphs, Run, RunStats};
 pub use tracker::AnyTracker;
 
 use dvo360_core::net::FrameRgb;

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dvo360_core::track::EncoderPrecision;
+use dvo360_core::track::{GraphPrecision, TrackConfig};
 use dvo360_onnx::{ExecutionProvider, OnnxConfig, OnnxNetworks, locate};
 
 /// `dir` if given, else the default model found from `roots` (see [`locate::default_model`]). A `dir` that is
@@ -34,13 +34,29 @@ pub fn model_dir(dir: Option<&Path>, roots: &[PathBuf]) -> dvo360_onnx::Result<P
 }
 
 /// Loads the networks in `dir` on `provider` (which falls back from CUDA to the CPU as
-/// [`OnnxNetworks::load`] describes) with `threads` intra-op threads (0: one per core) and the encoder graph
-/// `encoder` picks, with the onnxruntime library found from `roots` if any.
+/// [`OnnxNetworks::load`] describes) with `threads` intra-op threads (0: one per core) and the graphs `config`'s
+/// `encoder_precision` and `update_precision` pick, with the onnxruntime library found from `roots` if any.
 pub fn load_networks(
     dir: &Path,
     provider: ExecutionProvider,
     threads: usize,
-    encoder: EncoderPrecision,
+    config: &TrackConfig,
+    roots: &[PathBuf],
+) -> dvo360_onnx::Result<OnnxNetworks> {
+    load(
+        dir,
+        provider,
+        threads,
+        (config.encoder_precision, config.update_precision),
+        roots,
+    )
+}
+
+fn load(
+    dir: &Path,
+    provider: ExecutionProvider,
+    threads: usize,
+    (encoder, update): (GraphPrecision, GraphPrecision),
     roots: &[PathBuf],
 ) -> dvo360_onnx::Result<OnnxNetworks> {
     let config = OnnxConfig {
@@ -48,13 +64,14 @@ pub fn load_networks(
         execution_provider: provider,
         library: locate::locate_library(roots).ok().map(|l| l.path),
         encoder_precision: encoder,
+        update_precision: update,
     };
     OnnxNetworks::load(dir, &config)
 }
 
 /// The model of `networks` (loaded from `dir`) loaded a second time for encoding frames ahead on a thread of
 /// their own ([`crate::outputs::track_source`]): on the provider `networks` settled on, so that a fallback is
-/// not reported twice, with the encoder graph `networks` runs and half of `threads` (0: the cores).
+/// not reported twice, with the graphs `networks` runs and half of `threads` (0: the cores).
 pub fn load_encoder_ahead(
     networks: &OnnxNetworks,
     dir: &Path,
@@ -65,11 +82,11 @@ pub fn load_encoder_ahead(
         0 => std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get),
         n => n,
     };
-    load_networks(
+    load(
         dir,
         networks.provider().into(),
         threads.div_ceil(2),
-        networks.encoder_precision(),
+        (networks.encoder_precision(), networks.update_precision()),
         roots,
     )
 }

@@ -16,12 +16,22 @@ pub struct Run<'a> {
     pub model: &'a Path,
     /// `"cpu"` or `"gpu"`: the bundle-adjustment backend in use.
     pub backend: &'static str,
-    /// `"f32"` or `"int8"`: the encoder graph that ran.
-    pub encoder: &'static str,
+    /// The graphs the networks ran.
+    pub graphs: Graphs,
     /// Wall time of the run.
     pub wall: Duration,
     /// Time spent reading and decoding frames, when the front end read them.
     pub read: Option<Duration>,
+}
+
+/// The graphs a run's networks ran, `"f32"` or `"int8"` each (`encoder_precision` and `update_precision`
+/// resolved).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Graphs {
+    /// The encoder's.
+    pub encoder: &'static str,
+    /// The update operator's.
+    pub update: &'static str,
 }
 
 /// The run statistics. Field names are the keys of the JSON object and of the Python dict.
@@ -37,8 +47,8 @@ pub struct RunStats {
     pub config: Vec<(&'static str, String)>,
     /// `"cpu"` or `"gpu"`.
     pub ba: &'static str,
-    /// `"f32"` or `"int8"`: the encoder graph that ran (`encoder_precision = auto` resolved).
-    pub encoder: &'static str,
+    /// The graphs the networks ran.
+    pub graphs: Graphs,
     /// Frames pushed.
     pub frames: usize,
     /// Keyframes alive at the end.
@@ -259,7 +269,7 @@ impl RunStats {
             model: run.model.display().to_string(),
             config: config.fields(),
             ba: run.backend,
-            encoder: run.encoder,
+            graphs: run.graphs,
             frames: stats.frames,
             keyframes: stats.keyframes,
             keyframes_accepted: stats.keyframes_accepted,
@@ -322,7 +332,10 @@ mod tests {
             input: Some(Path::new("in.mp4")),
             model: Path::new("models/m"),
             backend: "cpu",
-            encoder: "f32",
+            graphs: Graphs {
+                encoder: "int8",
+                update: "f32",
+            },
             wall: Duration::from_secs(2),
             read: Some(Duration::from_millis(40)),
         };
@@ -384,7 +397,7 @@ mod tests {
             "model",
             "config",
             "ba",
-            "encoder",
+            "graphs",
             "frames",
             "keyframes",
             "keyframes_accepted",
@@ -421,6 +434,8 @@ mod tests {
         assert_eq!(keys, expected);
         assert_eq!(value["config"]["patches_per_frame"], "96");
         assert_eq!(value["frames_per_s"], 2.0);
+        assert_eq!(value["graphs"]["encoder"], "int8");
+        assert_eq!(value["graphs"]["update"], "f32");
         assert_eq!(value["timing_ms"]["read"], 40.0);
         assert_eq!(value["timing_ms_per_frame"]["read"], 10.0);
         assert!(value["evaluation"].is_null());

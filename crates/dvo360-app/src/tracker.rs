@@ -3,13 +3,14 @@
 use dvo360_core::ba::CpuAssembly;
 use dvo360_core::net::FrameRgb;
 use dvo360_core::track::{
-    EncoderPrecision, FrameOutcome, HealthReport, TrackConfig, TrackResult, TrackStats, Tracker, Transition,
+    FrameOutcome, GraphPrecision, HealthReport, TrackConfig, TrackResult, TrackStats, Tracker, Transition,
 };
 use dvo360_core::trajectory::Trajectory;
 use dvo360_gpu::GpuAssembly;
 use dvo360_onnx::OnnxNetworks;
 
 use crate::Backend;
+use crate::stats::Graphs;
 
 /// A [`Tracker`] with CPU or GPU assembly of the normal equations.
 pub enum AnyTracker {
@@ -54,12 +55,17 @@ impl AnyTracker {
         }
     }
 
-    /// `"f32"` or `"int8"`: the encoder graph the networks run (the `encoder_precision` it resolved to).
+    /// The graphs the networks run (what `encoder_precision` and `update_precision` resolved to).
     #[must_use]
-    pub fn encoder(&self) -> &'static str {
-        match each!(self, t => t.networks().encoder_precision()) {
-            EncoderPrecision::Int8 => "int8",
-            EncoderPrecision::F32 | EncoderPrecision::Auto => "f32",
+    pub fn graphs(&self) -> Graphs {
+        let name = |precision| match precision {
+            GraphPrecision::Int8 => "int8",
+            GraphPrecision::F32 | GraphPrecision::Auto => "f32",
+        };
+        let networks = each!(self, t => t.networks());
+        Graphs {
+            encoder: name(networks.encoder_precision()),
+            update: name(networks.update_precision()),
         }
     }
 

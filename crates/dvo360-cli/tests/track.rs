@@ -140,8 +140,8 @@ fn tracks_an_image_folder_and_writes_every_output() {
 
 /// Tracks the walk with `fast` and the CPU bundle adjustment from the working directory `cwd`, with `model`
 /// (the arguments that choose it, if any), and checks that every frame is posed by the model in
-/// `models/<expected>`, with the encoder graph `encoder` (`encoder_precision = auto`), with an ATE below 1 %
-/// of the path.
+/// `models/<expected>`, with the encoder graph of precision `encoder` (`encoder_precision = auto`) and the
+/// float32 update (`update_precision = f32`, the default), with an ATE below 1 % of the path.
 fn tracks_with_the_shipped_model(label: &str, cwd: &Path, model: &[&str], expected: &str, encoder: &str) {
     let seq = sequence();
     let out = scratch(label);
@@ -168,7 +168,11 @@ fn tracks_with_the_shipped_model(label: &str, cwd: &Path, model: &[&str], expect
         used.display()
     );
     assert_eq!(stats["config"]["encoder_precision"], "auto");
-    assert_eq!(stats["encoder"], encoder, "{expected}");
+    assert_eq!(stats["config"]["update_precision"], "f32");
+    assert_eq!(
+        stats["graphs"],
+        serde_json::json!({"encoder": encoder, "update": "f32"})
+    );
     let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
     assert!(ate < 1.0, "{expected}: ATE {ate} % of the path");
 }
@@ -198,16 +202,16 @@ fn a_shipped_model_is_found_by_its_name() {
 }
 
 #[test]
-fn the_encoder_graph_is_chosen_by_encoder_precision() {
-    // das128's float32 encoder on request, stated in the statistics; `int8` for a model without an 8-bit
-    // encoder is refused before any frame is read, with the way to make one.
+fn the_graphs_are_chosen_by_their_precision_settings() {
+    // das128's float32 encoder on request beside its 8-bit update, stated in the statistics; `int8` for a model
+    // without an 8-bit encoder is refused before any frame is read, with the way to make one.
     let seq = sequence();
     let out = scratch("encoder-precision");
     let output = run(dvo360()
         .arg("track")
         .arg(seq.join("frames"))
         .args(["--config", "fast", "--ba", "cpu", "--quiet"])
-        .args(["--set", "encoder_precision=f32"])
+        .args(["--set", "encoder_precision=f32", "--set", "update_precision=auto"])
         .arg("--stats")
         .arg(out.join("stats.json"))
         .arg("--out")
@@ -215,9 +219,10 @@ fn the_encoder_graph_is_chosen_by_encoder_precision() {
     assert!(output.status.success());
     let stats: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    assert_eq!(stats["config"]["encoder_precision"], "f32");
     assert_eq!(
-        (&stats["config"]["encoder_precision"], &stats["encoder"]),
-        (&"f32".into(), &"f32".into())
+        stats["graphs"],
+        serde_json::json!({"encoder": "f32", "update": "int8"})
     );
     let output = run(dvo360()
         .arg("track")

@@ -82,14 +82,16 @@ pub enum OnnxError {
         /// What the file holds.
         found: String,
     },
-    /// `encoder_precision = int8` for a model folder without an 8-bit encoder.
+    /// `encoder_precision = int8` or `update_precision = int8` for a model folder without that 8-bit graph.
     #[error(
-        "{}: encoder_precision = int8, but model.json lists no 8-bit encoder (graphs.encoder_int8); make one with \
-         `python -m export.quantize {}`, or use encoder_precision = auto or f32",
+        "{}: {graph}_precision = int8, but model.json lists no 8-bit {graph} graph (graphs.{graph}_int8); make \
+         one with `python -m export.quantize {}`, or use {graph}_precision = auto or f32",
         path.display(),
         dir.display()
     )]
-    NoInt8Encoder {
+    NoInt8Graph {
+        /// `encoder` or `update`.
+        graph: &'static str,
         /// The model's `model.json`.
         path: PathBuf,
         /// The model folder.

@@ -13,7 +13,7 @@
 //!   `auto | cpu | cuda`, the stem sampling index computed once per frame size, buffers reused, and one
 //!   CPU memory arena shared by both sessions (they run one after the other, so it holds the larger working
 //!   set, not the sum: 1.58 → 1.36 GB peak at 1920×960 with das128), and the choice of the float32 or the
-//!   8-bit encoder graph ([`EncoderPrecision`], `python -m export.quantize`).
+//!   8-bit encoder graph ([`GraphPrecision`], `python -m export.quantize`).
 //!
 //! - [`locate`]: the default model in `models/` and the onnxruntime library linked by the set-up.
 //!
@@ -27,6 +27,6 @@ pub mod locate;
 pub mod model;
 mod networks;
 
-pub use dvo360_core::track::EncoderPrecision;
+pub use dvo360_core::track::GraphPrecision;
 pub use error::{LibraryError, OnnxError, Result};
 pub use networks::{ActiveProvider, ExecutionProvider, ORT_DYLIB_ENV, OnnxConfig, OnnxNetworks};

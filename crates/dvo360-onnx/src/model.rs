@@ -142,6 +142,9 @@ pub struct ModelInfo {
     /// Path of the 8-bit encoder graph (`graphs.encoder_int8`), if the model has one; the same interface as
     /// the encoder.
     pub encoder_int8: Option<PathBuf>,
+    /// Path of the 8-bit update graph (`graphs.update_int8`), if the model has one; the same interface as the
+    /// update.
+    pub update_int8: Option<PathBuf>,
 }
 
 /// Values `model.json` must hold, as (JSON pointer, expected value).
@@ -200,10 +203,14 @@ impl ModelInfo {
                 })
         };
         let dims = read_dims(&json, &path)?;
-        let encoder_int8 = match json.pointer("/graphs/encoder_int8") {
-            None => None,
-            Some(_) => Some(dir.join(text_field("/graphs/encoder_int8/file")?)),
+        let optional_file = |graph: &str| -> Result<Option<PathBuf>> {
+            match json.pointer(&format!("/graphs/{graph}")) {
+                None => Ok(None),
+                Some(_) => Ok(Some(dir.join(text_field(&format!("/graphs/{graph}/file"))?))),
+            }
         };
+        let encoder_int8 = optional_file("encoder_int8")?;
+        let update_int8 = optional_file("update_int8")?;
         Ok(Self {
             dir: dir.to_path_buf(),
             name: text_field("/name")?,
@@ -213,6 +220,7 @@ impl ModelInfo {
             encoder: dir.join(text_field("/graphs/encoder/file")?),
             update: dir.join(text_field("/graphs/update/file")?),
             encoder_int8,
+            update_int8,
         })
     }
 }

@@ -10,7 +10,7 @@ use dvo360_core::net::{
     self, CORR_DIM, EdgeGraph, FEATURE_STRIDE, FeatureMaps, FrameRgb, ModelDims, Networks, STEM_TAPS,
     UpdateInput, UpdateOutput,
 };
-use dvo360_core::track::EncoderPrecision;
+use dvo360_core::track::GraphPrecision;
 use ort::environment::Environment;
 use ort::ep::{CUDA, ExecutionProvider as _, ExecutionProviderDispatch};
 use ort::session::{Session, SessionOutputs};
@@ -69,9 +69,62 @@ pub struct OnnxConfig {
     pub execution_provider: ExecutionProvider,
     /// The onnxruntime library; `None` reads [`ORT_DYLIB_ENV`]. Only the first load in a process loads it.
     pub library: Option<PathBuf>,
-    /// Which encoder graph runs: with [`EncoderPrecision::Auto`] the model's 8-bit encoder on the CPU where it
+    /// Which encoder graph runs: with [`GraphPrecision::Auto`] the model's 8-bit encoder on the CPU where it
     /// has one, the float32 encoder otherwise.
-    pub encoder_precision: EncoderPrecision,
+    pub encoder_precision: GraphPrecision,
+    /// Which update graph runs, likewise.
+    pub update_precision: GraphPrecision,
+}
+
+/// One graph of a model read from its folder: the float32 file and, where `precision` may pick it, the 8-bit
+/// one.
+struct GraphChoice<'a> {
+    f32: (&'a Path, Vec<u8>),
+    int8: Option<(&'a Path, Vec<u8>)>,
+    precision: GraphPrecision,
+}
+
+impl<'a> GraphChoice<'a> {
+    /// Reads the files of the graph `name` (`encoder` or `update`) of the model in `dir` that `precision` may
+    /// run: `f32` always, `int8` (the model's 8-bit graph, if any) unless `precision` is `f32`; `int8` for a
+    /// model without one is an error.
+    fn read(
+        name: &'static str,
+        dir: &Path,
+        f32: &'a Path,
+        int8: Option<&'a Path>,
+        precision: GraphPrecision,
+    ) -> Result<Self> {
+        let int8 = match (precision, int8) {
+            (GraphPrecision::Int8, None) => {
+                return Err(OnnxError::NoInt8Graph {
+                    graph: name,
+                    path: dir.join("model.json"),
+                    dir: dir.to_path_buf(),
+                });
+            }
+            (GraphPrecision::F32, _) | (GraphPrecision::Auto, None) => None,
+            (GraphPrecision::Auto | GraphPrecision::Int8, Some(path)) => {
+                Some((path, model::read_onnx(path)?))
+            }
+        };
+        Ok(Self {
+            f32: (f32, model::read_onnx(f32)?),
+            int8,
+            precision,
+        })
+    }
+
+    /// The file to run, its bytes and its precision. On CUDA `auto` keeps the float32 graph: onnxruntime's CUDA
+    /// provider lacks kernels for some of the quantized operators and would run them on the CPU.
+    fn pick(&self, cuda: bool) -> (&'a Path, &[u8], GraphPrecision) {
+        match &self.int8 {
+            Some((path, bytes)) if !(cuda && self.precision == GraphPrecision::Auto) => {
+                (path, bytes, GraphPrecision::Int8)
+            }
+            _ => (self.f32.0, &self.f32.1, GraphPrecision::F32),
+        }
+    }
 }
 
 /// Why the onnxruntime environment could not be made: the library path, what went wrong and onnxruntime's
@@ -171,9 +224,11 @@ pub struct OnnxNetworks {
     info: ModelInfo,
     provider: ActiveProvider,
     encoder: Session,
-    /// The encoder graph `encoder` runs: [`EncoderPrecision::F32`] or [`EncoderPrecision::Int8`].
-    encoder_precision: EncoderPrecision,
+    /// The encoder graph `encoder` runs: [`GraphPrecision::F32`] or [`GraphPrecision::Int8`].
+    encoder_precision: GraphPrecision,
     update: Session,
+    /// The update graph `update` runs.
+    update_precision: GraphPrecision,
     shared_arena: bool,
     stem: Option<StemCache>,
     image: Vec<f32>,
@@ -189,38 +244,26 @@ impl fmt::Debug for OnnxNetworks {
 }
 
 impl OnnxNetworks {
-    /// Loads the model in `dir` (`model.json`, `encoder.onnx` or the 8-bit encoder that
-    /// `config.encoder_precision` picks, `update.onnx`), checking `model.json`, each file's ONNX header and
-    /// each graph's declared inputs and outputs against the contract, with the widths `model.json`'s `dims`
-    /// states.
+    /// Loads the model in `dir` (`model.json`; `encoder.onnx` and `update.onnx`, or the 8-bit graphs that
+    /// `config.encoder_precision` and `config.update_precision` pick), checking `model.json`, each file's ONNX
+    /// header and each graph's declared inputs and outputs against the contract, with the widths
+    /// `model.json`'s `dims` states.
     pub fn load(dir: &Path, config: &OnnxConfig) -> Result<Self> {
         let info = ModelInfo::read(dir)?;
-        let encoder_bytes = model::read_onnx(&info.encoder)?;
-        let int8 = match (config.encoder_precision, &info.encoder_int8) {
-            (EncoderPrecision::Int8, None) => {
-                return Err(OnnxError::NoInt8Encoder {
-                    path: dir.join("model.json"),
-                    dir: dir.to_path_buf(),
-                });
-            }
-            (EncoderPrecision::F32, _) | (EncoderPrecision::Auto, None) => None,
-            (EncoderPrecision::Auto | EncoderPrecision::Int8, Some(path)) => {
-                Some((path.as_path(), model::read_onnx(path)?))
-            }
-        };
-        // On CUDA `auto` keeps the float32 encoder: onnxruntime's CUDA provider has no kernels for the
-        // quantized convolutions and would run them on the CPU.
-        let encoder_graph = |cuda: bool| match &int8 {
-            Some((path, bytes)) if !(cuda && config.encoder_precision == EncoderPrecision::Auto) => {
-                (*path, bytes.as_slice(), EncoderPrecision::Int8)
-            }
-            _ => (
-                info.encoder.as_path(),
-                encoder_bytes.as_slice(),
-                EncoderPrecision::F32,
-            ),
-        };
-        let update_bytes = model::read_onnx(&info.update)?;
+        let encoder_graph = GraphChoice::read(
+            "encoder",
+            dir,
+            &info.encoder,
+            info.encoder_int8.as_deref(),
+            config.encoder_precision,
+        )?;
+        let update_graph = GraphChoice::read(
+            "update",
+            dir,
+            &info.update,
+            info.update_int8.as_deref(),
+            config.update_precision,
+        )?;
         let env = environment(config.library.as_deref())?;
         let shared = shared_arena(env);
         let providers = choose_provider(config.execution_provider)?;
@@ -265,10 +308,10 @@ impl OnnxNetworks {
             builder.commit_from_memory(bytes).map_err(session_error)
         };
         let both = |cuda: bool| -> Result<(Session, Session)> {
-            let (path, bytes, _) = encoder_graph(cuda);
+            let (encoder, update) = (encoder_graph.pick(cuda), update_graph.pick(cuda));
             Ok((
-                build(path, bytes, cuda, false)?,
-                build(&info.update, &update_bytes, cuda, true)?,
+                build(encoder.0, encoder.1, cuda, false)?,
+                build(update.0, update.1, cuda, true)?,
             ))
         };
         let (provider, (encoder, update)) = match providers {
@@ -286,7 +329,9 @@ impl OnnxNetworks {
             },
         };
         let dims = info.dims;
-        let (encoder_path, _, encoder_precision) = encoder_graph(provider == ActiveProvider::Cuda);
+        let cuda = provider == ActiveProvider::Cuda;
+        let (encoder_path, _, encoder_precision) = encoder_graph.pick(cuda);
+        let (update_path, _, update_precision) = update_graph.pick(cuda);
         model::check_tensors(encoder_path, "input", encoder.inputs(), &model::encoder_inputs())?;
         model::check_tensors(
             encoder_path,
@@ -294,14 +339,9 @@ impl OnnxNetworks {
             encoder.outputs(),
             &model::encoder_outputs(dims),
         )?;
+        model::check_tensors(update_path, "input", update.inputs(), &model::update_inputs(dims))?;
         model::check_tensors(
-            &info.update,
-            "input",
-            update.inputs(),
-            &model::update_inputs(dims),
-        )?;
-        model::check_tensors(
-            &info.update,
+            update_path,
             "output",
             update.outputs(),
             &model::update_outputs(dims),
@@ -312,6 +352,7 @@ impl OnnxNetworks {
             encoder,
             encoder_precision,
             update,
+            update_precision,
             shared_arena: shared,
             stem: None,
             image: Vec::new(),
@@ -328,9 +369,14 @@ impl OnnxNetworks {
         self.provider
     }
 
-    /// The encoder graph that runs: [`EncoderPrecision::F32`] or [`EncoderPrecision::Int8`] (never `Auto`).
-    pub fn encoder_precision(&self) -> EncoderPrecision {
+    /// The encoder graph that runs: [`GraphPrecision::F32`] or [`GraphPrecision::Int8`] (never `Auto`).
+    pub fn encoder_precision(&self) -> GraphPrecision {
         self.encoder_precision
+    }
+
+    /// The update graph that runs: [`GraphPrecision::F32`] or [`GraphPrecision::Int8`] (never `Auto`).
+    pub fn update_precision(&self) -> GraphPrecision {
+        self.update_precision
     }
 
     /// Whether both sessions allocate their CPU tensors from the one arena of the process (the larger of the

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use dvo360_app::{AnyTracker, BaChoice, Backend, ConfigError};
-use dvo360_core::track::{EncoderPrecision, TrackConfig};
+use dvo360_core::track::TrackConfig;
 use dvo360_onnx::{ExecutionProvider, OnnxNetworks, locate};
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeWarning};
 use pyo3::prelude::*;
@@ -87,13 +87,13 @@ impl ModelChoice {
         })
     }
 
-    /// Loads the networks with the encoder graph `encoder` picks (without the GIL) and says which folder they
-    /// came from.
-    pub fn load(&self, encoder: EncoderPrecision) -> PyResult<(OnnxNetworks, PathBuf)> {
+    /// Loads the networks with the graphs `config` picks (without the GIL) and says which folder they came
+    /// from.
+    pub fn load(&self, config: &TrackConfig) -> PyResult<(OnnxNetworks, PathBuf)> {
         let dir = dvo360_app::models::model_dir(self.dir.as_deref(), &self.roots)
             .map_err(|e| PyFileNotFoundError::new_err(format!("{e}; pass model=DIR")))?;
         let networks =
-            dvo360_app::models::load_networks(&dir, self.provider, self.threads, encoder, &self.roots)
+            dvo360_app::models::load_networks(&dir, self.provider, self.threads, config, &self.roots)
                 .map_err(error::onnx)?;
         Ok((networks, dir))
     }
@@ -122,7 +122,7 @@ pub fn start_tracker(
     ba: BaChoice,
 ) -> PyResult<(AnyTracker, PathBuf)> {
     let (tracker, model, fallback) = py.detach(|| -> PyResult<_> {
-        let (networks, model) = choice.load(config.encoder_precision)?;
+        let (networks, model) = choice.load(&config)?;
         let (tracker, fallback) = build_tracker(config, networks, ba)?;
         Ok((tracker, model, fallback))
     })?;

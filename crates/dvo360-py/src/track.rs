@@ -5,7 +5,7 @@ use std::str::FromStr;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use dvo360_app::{AnyTracker, DEFAULT_CONFIG, Run, RunStats};
+use dvo360_app::{AnyTracker, DEFAULT_CONFIG, Graphs, Run, RunStats};
 use dvo360_core::net::FrameRgb;
 use dvo360_core::track::{FrameOutcome, TrackConfig};
 use dvo360_core::trajectory::{Trajectory, tum};
@@ -68,7 +68,7 @@ struct Outcome {
     result: dvo360_core::track::TrackResult,
     config: TrackConfig,
     backend: &'static str,
-    encoder: &'static str,
+    graphs: Graphs,
     model: PathBuf,
     wall: Duration,
     /// Reading and decoding, when `track()` read the frames.
@@ -80,13 +80,13 @@ impl Outcome {
     fn finish(tracker: AnyTracker, model: PathBuf, wall: Duration, read: Option<Duration>) -> PyResult<Self> {
         let config = tracker.config().clone();
         let backend = tracker.backend();
-        let encoder = tracker.encoder();
+        let graphs = tracker.graphs();
         let result = tracker.finish().map_err(error::core)?;
         Ok(Self {
             result,
             config,
             backend,
-            encoder,
+            graphs,
             model,
             wall,
             read,
@@ -100,7 +100,7 @@ impl Outcome {
             input,
             model: &self.model,
             backend: self.backend,
-            encoder: self.encoder,
+            graphs: self.graphs,
             wall: self.wall,
             read: self.read,
         };

@@ -165,7 +165,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         &options.model,
         options.provider,
         options.threads,
-        config.encoder_precision,
+        &config,
         &options.roots,
     )
     .with_context(|| format!("loading the model in {}", options.model.display()))?;
@@ -189,7 +189,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
     }
     let config = tracker.config().clone();
     let backend = tracker.backend();
-    let encoder = tracker.encoder();
+    let graphs = tracker.graphs();
     let result = match ending {
         Ending::Complete => tracker.finish()?,
         _ => tracker.partial_result()?,
@@ -198,7 +198,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         input: Some(&item.input),
         model: &options.model,
         backend,
-        encoder,
+        graphs,
         wall: started.elapsed(),
         read: Some(read),
     };

@@ -206,14 +206,9 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             .num_threads(args.threads)
             .build_global();
     }
-    let networks = dvo360_app::models::load_networks(
-        &model_dir,
-        args.setup.provider,
-        args.threads,
-        config.encoder_precision,
-        &roots,
-    )
-    .with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let networks =
+        dvo360_app::models::load_networks(&model_dir, args.setup.provider, args.threads, &config, &roots)
+            .with_context(|| format!("loading the model in {}", model_dir.display()))?;
     let reference = args.gt.as_deref().map(crate::commands::eval::load).transpose()?;
     let options = SourceOptions {
         size: WorkingSize::choose(args.size, args.max_size.0),
@@ -339,7 +334,7 @@ impl Run<'_> {
         }
         let config = tracker.config().clone();
         let backend = tracker.backend();
-        let encoder = tracker.encoder();
+        let graphs = tracker.graphs();
         let result: TrackResult = match &ending {
             Ending::Complete => tracker.finish()?,
             // Partial: the poses so far without the final iterations.
@@ -356,7 +351,7 @@ impl Run<'_> {
             input: Some(&self.args.input),
             model: self.model_dir,
             backend,
-            encoder,
+            graphs,
             wall,
             read: Some(read_time),
         };

@@ -113,20 +113,19 @@ pub enum FeaturePrecision {
     Bf16Dot,
 }
 
-/// Which of a model's encoder graphs runs (docs/pipeline.md §3.3). The choice is the loader's (the tracking
-/// loop sees the same maps either way); it is part of the configuration so that presets, `--set` and the run
-/// statistics carry it.
+/// Which of a model's graphs runs, for the encoder (`encoder_precision`, docs/pipeline.md §3.3) and the update
+/// operator (`update_precision`, §6.5). The choice is the loader's (the tracking loop is the same either way);
+/// it is part of the configuration so that presets, `--set` and the run statistics carry it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum EncoderPrecision {
-    /// The 8-bit encoder on the CPU where the model folder has one (`graphs.encoder_int8` in `model.json`),
-    /// otherwise, and on CUDA, the float32 encoder.
+pub enum GraphPrecision {
+    /// The 8-bit graph on the CPU where the model folder has one (`graphs.encoder_int8` or `graphs.update_int8`
+    /// in `model.json`), otherwise, and on CUDA, the float32 graph.
     #[default]
     Auto,
-    /// The float32 encoder, the one the model was exported as.
+    /// The float32 graph, the one the model was exported as.
     F32,
-    /// The 8-bit encoder (convolutions in `int8`/`uint8`, calibrated by `python -m export.quantize`); an
-    /// error for a model without one.
+    /// The 8-bit graph (written by `python -m export.quantize`); an error for a model without one.
     Int8,
 }
 
@@ -224,7 +223,10 @@ pub struct TrackConfig {
     /// Number format of the stored feature pyramids the correlation reads.
     pub feature_precision: FeaturePrecision,
     /// The encoder graph the networks run.
-    pub encoder_precision: EncoderPrecision,
+    pub encoder_precision: GraphPrecision,
+    /// The update operator's graph the networks run (`f32` by default: `auto` or `int8` take a model's 8-bit
+    /// update).
+    pub update_precision: GraphPrecision,
     /// The initial and the final iterations stop early once an update's mean correction `|delta|` (feature
     /// pixels, over both axes of every edge) is below this; 0 always runs them all.
     pub early_exit_delta: f64,
@@ -269,7 +271,10 @@ impl Default for TrackConfig {
             flow_thresholds: FlowThresholds::Scaled,
             seed: 0,
             feature_precision: FeaturePrecision::Bf16,
-            encoder_precision: EncoderPrecision::Auto,
+            encoder_precision: GraphPrecision::Auto,
+            // The 8-bit update is 10–20 % faster at 512×256 `default` but cost a success on the broad set
+            // (docs/pipeline.md §6.5), so it is asked for, not picked.
+            update_precision: GraphPrecision::F32,
             early_exit_delta: 0.0,
             unusable_frames: UnusableFrames::Skip,
             recovery: Recovery::On,
@@ -454,7 +459,8 @@ mod tests {
         c.rejected_frames = RejectedFrames::Chain;
         c.flow_thresholds = FlowThresholds::Reference;
         c.feature_precision = FeaturePrecision::F32;
-        c.encoder_precision = EncoderPrecision::Int8;
+        c.encoder_precision = GraphPrecision::Int8;
+        c.update_precision = GraphPrecision::Auto;
         c.early_exit_delta = 0.125;
         c.unusable_frames = UnusableFrames::Track;
         c.recovery = Recovery::Off;
@@ -467,7 +473,7 @@ mod tests {
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 29);
+        assert_eq!(names.len(), 30);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
@@ -493,7 +499,7 @@ mod tests {
 
     #[test]
     fn every_choice_reads_back_its_own_name_in_any_case() {
-        let choices: [(&str, &[&str], &str); 13] = [
+        let choices: [(&str, &[&str], &str); 14] = [
             (
                 "motion_model",
                 &["damped_linear", "constant"],
@@ -527,6 +533,7 @@ mod tests {
                 "f32, bf16 or bf16_dot",
             ),
             ("encoder_precision", &["auto", "f32", "int8"], "auto, f32 or int8"),
+            ("update_precision", &["auto", "f32", "int8"], "auto, f32 or int8"),
             ("unusable_frames", &["skip", "track"], "skip or track"),
             ("recovery", &["on", "off"], "on or off"),
             ("loops", &["off", "on"], "off or on"),
@@ -586,8 +593,8 @@ mod tests {
              optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
              motion_damping, patch_selection, patch_density, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, frame_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
-             rejected_frames, flow_thresholds, seed, feature_precision, encoder_precision, early_exit_delta, \
-             unusable_frames, recovery, loops, loop_memory_mb"
+             rejected_frames, flow_thresholds, seed, feature_precision, encoder_precision, update_precision, \
+             early_exit_delta, unusable_frames, recovery, loops, loop_memory_mb"
         );
         assert!(c.set("patches_per_frame", "0").is_err());
         let e = c.set("seed", "-1").unwrap_err().to_string();

@@ -45,7 +45,7 @@ mod tracker;
 mod update;
 
 pub use config::{
-    CorrelationMode, EncoderPrecision, FeatureBuffer, FeaturePrecision, FlowThresholds, Loops, MotionModel,
+    CorrelationMode, FeatureBuffer, FeaturePrecision, FlowThresholds, GraphPrecision, Loops, MotionModel,
     PRESETS, PatchDensity, PatchSelection, REFERENCE_FEATURE_WIDTH, Recovery, RejectedFrames, TrackConfig,
     UnusableFrames,
 };

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dvo360_onnx::{EncoderPrecision, ExecutionProvider, OnnxConfig};
+use dvo360_onnx::{ExecutionProvider, GraphPrecision, OnnxConfig};
 
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -12,13 +12,14 @@ pub fn data() -> PathBuf {
     root().join("tests/data/onnx_parity")
 }
 
-/// Deterministic settings: one intra-op thread on the CPU and the float32 encoder, as the fixtures were made.
+/// Deterministic settings: one intra-op thread on the CPU and the float32 graphs, as the fixtures were made.
 pub fn config() -> OnnxConfig {
     OnnxConfig {
         intra_op_threads: 1,
         execution_provider: ExecutionProvider::Cpu,
         library: None,
-        encoder_precision: EncoderPrecision::F32,
+        encoder_precision: GraphPrecision::F32,
+        update_precision: GraphPrecision::F32,
     }
 }
 
