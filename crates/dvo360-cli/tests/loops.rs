@@ -2,10 +2,13 @@
 //! their start again at another heading close loops and correct the trajectory; a long walk through a corridor
 //! of one texture that never comes back closes none.
 //!
-//! These runs use the shipped learned model `models/das128` with `fast` at 256×128 and the CPU bundle
-//! adjustment: loop closure is a feature of the learned front end (the classic model's own drift at this size
-//! is too large for its registrations to pass). The bounds leave room for the rounding of other CPUs: the laps
-//! measured 0.355 m without and 0.091 m with loop closure.
+//! These runs use the shipped learned model `models/das128` with `fast` at 256×128, its float32 encoder and the
+//! CPU bundle adjustment: loop closure is a feature of the learned front end (the classic model's own drift at
+//! this size is too large for its registrations to pass). The bounds leave room for the rounding of other CPUs:
+//! the laps measured 0.355 m without and 0.091 m with loop closure. The float32 encoder is the one the README's
+//! loop table was measured with; with the 8-bit encoder (the default on the CPU) these laps drift further
+//! (0.464 m) and close two loops that do not correct them (0.471 m), while a walk of seed 11 goes from 0.243 to
+//! 0.083 m (README, loop closure).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -41,13 +44,15 @@ fn synth(dir: &Path, scene: &str, motion: &str, frames: usize, seed: u64) {
     );
 }
 
-/// Tracks the walk in `dir` with das128, `fast`, the CPU bundle adjustment and `extra` flags; the statistics.
+/// Tracks the walk in `dir` with das128 (its float32 encoder), `fast`, the CPU bundle adjustment and `extra`
+/// flags; the statistics.
 fn track(dir: &Path, label: &str, extra: &[&str]) -> serde_json::Value {
     let stats = dir.join(format!("{label}.json"));
     let output = run(dvo360()
         .arg("track")
         .arg(dir.join("frames"))
         .args(["--fps", "10", "--config", "fast", "--ba", "cpu", "--quiet"])
+        .args(["--set", "encoder_precision=f32"])
         .args(extra)
         .arg("--model")
         .arg(das128())
