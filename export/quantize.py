@@ -44,8 +44,8 @@ from .nets.sphereconv import flat_stem_index
 from .to_onnx import contract
 from .train.data import TRAIN_SEED_BASE, broad_options
 
-INT8_FILE = "encoder.int8.onnx"
-GRAPH_KEY = "encoder_int8"
+ENCODER_INT8_FILE = "encoder.int8.onnx"
+ENCODER_GRAPH_KEY = "encoder_int8"
 UPDATE_INT8_FILE = "update.int8.onnx"
 UPDATE_GRAPH_KEY = "update_int8"
 GRAPHS = ("encoder", "update")
@@ -68,9 +68,9 @@ def normalise(rgb: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((2.0 * bgr / 255.0 - 0.5).transpose(2, 0, 1)[None])
 
 
-def calibration_frames(sequences: int, per_sequence: int, seed: int) -> list[tuple[str, np.ndarray]]:
-    """``sequences`` rendered broad-world sequences, ``per_sequence`` frames of each spread over 30 frames, as
-    ``(name, normalised frame)``."""
+def calibration_frames(sequences: int, per_sequence: int, seed: int) -> list[np.ndarray]:
+    """``sequences`` rendered broad-world sequences, ``per_sequence`` frames of each spread over 30 frames, each
+    normalised as the encoder's input."""
     import dvo360_rs.synth  # built into the project's environment by its set-up
 
     rng = np.random.default_rng(seed)
@@ -80,21 +80,15 @@ def calibration_frames(sequences: int, per_sequence: int, seed: int) -> list[tup
         options = broad_options(rng)
         sequence_seed = CALIBRATION_SEED_BASE + seed * 1_000 + s
         seq = dvo360_rs.synth.render(frames=span, size=CALIBRATION_SIZE, seed=sequence_seed, **options)
-        name = f"{options['scene']}/{options['motion']}@{options['fps']:g}/seed{sequence_seed}"
         for i in np.linspace(0, span - 1, per_sequence).round().astype(int):
-            out.append((f"{name}/frame{i}", normalise(seq.frames[i])))
+            out.append(normalise(seq.frames[i]))
     return out
 
 
-def conv_nodes(model: onnx.ModelProto, nets: tuple[str, ...], keep_float: tuple[str, ...] = ()) -> list[str]:
-    """Names of the ``Conv`` nodes of the encoders ``nets`` (node names start with ``/fnet/`` or ``/inet/``),
-    less those whose names start with one of ``keep_float``."""
+def conv_nodes(model: onnx.ModelProto, nets: tuple[str, ...]) -> list[str]:
+    """Names of the ``Conv`` nodes of the encoders ``nets`` (node names start with ``/fnet/`` or ``/inet/``)."""
     prefixes = tuple(f"/{net}/" for net in nets)
-    return [
-        n.name
-        for n in model.graph.node
-        if n.op_type == "Conv" and n.name.startswith(prefixes) and not (keep_float and n.name.startswith(keep_float))
-    ]
+    return [n.name for n in model.graph.node if n.op_type == "Conv" and n.name.startswith(prefixes)]
 
 
 def run_encoder(path: Path, frames: list[np.ndarray], stem_index: np.ndarray) -> list[list[np.ndarray]]:
@@ -176,7 +170,7 @@ def quantize_update(model_dir: Path, meta: dict) -> dict:
     }
 
 
-def quantize(
+def quantize_encoder(
     model_dir: Path,
     meta: dict,
     nets: tuple[str, ...],
@@ -197,8 +191,8 @@ def quantize(
 
     source = model_dir / meta["graphs"]["encoder"]["file"]
     frames = calibration_frames(sequences, per_sequence, seed)
-    held_out = [f for i, (_, f) in enumerate(frames) if i % 4 == 3]
-    calibration = [f for i, (_, f) in enumerate(frames) if i % 4 != 3]
+    held_out = frames[3::4]
+    calibration = [f for i, f in enumerate(frames) if i % 4 != 3]
     stem_index = flat_stem_index(CALIBRATION_SIZE[1], CALIBRATION_SIZE[0]).astype(np.int32)
 
     class Reader(CalibrationDataReader):
@@ -209,7 +203,7 @@ def quantize(
             frame = next(self.frames, None)
             return None if frame is None else {"image": frame, "stem_index": stem_index}
 
-    out = model_dir / INT8_FILE
+    out = model_dir / ENCODER_INT8_FILE
     with tempfile.TemporaryDirectory() as tmp:
         prepared = Path(tmp) / "prepared.onnx"
         # Shape inference only: the graph optimisations would add opset imports the contract does not have.
@@ -218,7 +212,7 @@ def quantize(
         unmatched = [p for p in keep_float if not any(n.startswith(p) for n in every)]
         if unmatched:
             raise SystemExit(f"{source}: --keep-float {', '.join(unmatched)} names no convolution of {', '.join(nets)}")
-        nodes = conv_nodes(onnx.load(str(prepared)), nets, keep_float)
+        nodes = [n for n in every if not n.startswith(keep_float)]
         if not nodes:
             raise SystemExit(f"{source}: no convolutions of {', '.join(nets)} (is this a DAS-Feat encoder?)")
         quantize_static(
@@ -302,13 +296,13 @@ def main(argv: list[str] | None = None) -> int:
         keep_float = tuple(p for p in args.keep_float.split(",") if p)
     meta = read_learned(args.model)
     if "encoder" in graphs:
-        entry = quantize(args.model, meta, nets, keep_float, args.sequences, args.per_sequence, args.seed)
-        meta["graphs"][GRAPH_KEY] = entry
+        entry = quantize_encoder(args.model, meta, nets, keep_float, args.sequences, args.per_sequence, args.seed)
+        meta["graphs"][ENCODER_GRAPH_KEY] = entry
         error = entry["quantized"]["error"]
         print(
-            f"{args.model / INT8_FILE}: {entry['quantized']['convolutions']} convolutions of {', '.join(nets)} in "
-            f"int8; output error fmap {error['fmap']:.4f}, imap {error['imap']:.4f} (rms relative, "
-            f"{error['frames']} frames)"
+            f"{args.model / ENCODER_INT8_FILE}: {entry['quantized']['convolutions']} convolutions of "
+            f"{', '.join(nets)} in int8; output error fmap {error['fmap']:.4f}, imap {error['imap']:.4f} (rms "
+            f"relative, {error['frames']} frames)"
         )
     if "update" in graphs:
         entry = quantize_update(args.model, meta)

@@ -47,7 +47,8 @@ pub fn load_networks(
         dir,
         provider,
         threads,
-        (config.encoder_precision, config.update_precision),
+        config.encoder_precision,
+        config.update_precision,
         roots,
     )
 }
@@ -56,7 +57,8 @@ fn load(
     dir: &Path,
     provider: ExecutionProvider,
     threads: usize,
-    (encoder, update): (GraphPrecision, GraphPrecision),
+    encoder: GraphPrecision,
+    update: GraphPrecision,
     roots: &[PathBuf],
 ) -> dvo360_onnx::Result<OnnxNetworks> {
     let config = OnnxConfig {
@@ -86,7 +88,8 @@ pub fn load_encoder_ahead(
         dir,
         networks.provider().into(),
         threads.div_ceil(2),
-        (networks.encoder_precision(), networks.update_precision()),
+        networks.encoder_precision(),
+        networks.update_precision(),
         roots,
     )
 }
