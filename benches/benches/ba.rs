@@ -1,5 +1,6 @@
-//! ODBA on the CPU: one bundle-adjustment call (2 Gauss–Newton iterations, 10 free poses) and the Hessian
-//! assembly alone, at the edge counts of `dvo360_benches::BA_SIZES`.
+//! ODBA on the CPU: one bundle-adjustment call as the tracker makes it (2 Gauss–Newton iterations, 10 free
+//! poses, no cost pass after the last) and the Hessian assembly alone, at the edge counts of
+//! `dvo360_benches::BA_SIZES`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -29,6 +30,8 @@ fn ba_call_with(c: &mut Criterion, name: &str, par: Par) {
         let (poses0, patches0) = data.perturbed(FRAMES - FREE_POSES, 0.01, 0.02, 0.1, 1);
         let mut params = BaParams::new(FRAMES - FREE_POSES, FRAMES);
         params.par = par;
+        // As the tracker calls it: nothing there reads the cost of the returned state.
+        params.final_cost = false;
         let mut ba = BundleAdjuster::new();
         let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
         group.throughput(Throughput::Elements(edges as u64));

@@ -250,6 +250,11 @@ struct ChunkSums {
 #[derive(Clone, Debug, Default)]
 pub struct CpuAssembly {
     poses: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    /// `G_ij` of every frame pair `(i, j)` an edge joins, at `i · poses + j` (other entries are stale): the
+    /// tracker's edges join a few hundred pairs.
+    relatives: Vec<RelativePose>,
+    /// Which entries of `relatives` the edges use.
+    pairs: Vec<bool>,
     bearings: Vec<Vector3<f64>>,
     chunks: Vec<ChunkSums>,
     terms: Vec<EdgeTerms>,
@@ -267,11 +272,31 @@ impl CpuAssembly {
         self.poses.clear();
         self.poses
             .extend(problem.poses.iter().map(|t| (t.rotation_matrix(), t.translation)));
+        let n = self.poses.len();
+        self.pairs.clear();
+        self.pairs.resize(n * n, false);
+        for edge in problem.edges {
+            self.pairs[edge.source as usize * n + edge.target as usize] = true;
+        }
+        let unset = RelativePose {
+            rotation: Matrix3::identity(),
+            translation: Vector3::zeros(),
+        };
+        self.relatives.resize(n * n, unset);
+        for pair in (0..n * n).filter(|&pair| self.pairs[pair]) {
+            self.relatives[pair] = RelativePose::between(&self.poses[pair / n], &self.poses[pair % n]);
+        }
         self.bearings.clear();
         self.bearings.extend(columns.patches.iter().map(|&k| {
             let patch = &problem.patches[k as usize];
             problem.intrinsics.pixel_to_bearing(patch.x, patch.y)
         }));
+    }
+
+    /// `G_ij` of `edge`, from [`CpuAssembly::prepare`].
+    #[inline]
+    fn relative(&self, edge: &super::Edge) -> &RelativePose {
+        &self.relatives[edge.source as usize * self.poses.len() + edge.target as usize]
     }
 }
 
@@ -288,7 +313,7 @@ fn slots(window: PoseWindow, edge: &super::Edge) -> (Option<usize>, Option<usize
 
 /// Adds `w · aᵀ b` to the 6×6 block at `(row, col)` of the column-major `n × n` matrix `m`, upper triangle
 /// only when the block is on the diagonal.
-#[inline]
+#[inline(always)]
 fn add_block(
     m: &mut [f64],
     n: usize,
@@ -309,7 +334,7 @@ fn add_block(
     }
 }
 
-#[inline]
+#[inline(always)]
 fn rows_of(j: &super::residual::PoseJacobian) -> [[f64; 6]; 2] {
     let mut out = [[0.0; 6]; 2];
     for c in 0..6 {
@@ -357,14 +382,11 @@ impl CpuAssembly {
             let edge = &problem.edges[index];
             *term = [0.0; 14];
             let column = columns.of_edge[index] as usize;
-            let relative = RelativePose::between(
-                &self.poses[edge.source as usize],
-                &self.poses[edge.target as usize],
-            );
+            let relative = self.relative(edge);
             let d = problem.patches[edge.patch as usize].inverse_range;
             let lin = linearize_edge(
                 &problem.intrinsics,
-                &relative,
+                relative,
                 &self.bearings[column],
                 d,
                 problem.targets[index],
@@ -508,10 +530,7 @@ impl HessianAssembly for CpuAssembly {
             let last = (first + EDGE_CHUNK).min(problem.edges.len());
             for index in first..last {
                 let edge = &problem.edges[index];
-                let relative = RelativePose::between(
-                    &this.poses[edge.source as usize],
-                    &this.poses[edge.target as usize],
-                );
+                let relative = this.relative(edge);
                 let patch = &problem.patches[edge.patch as usize];
                 let point_source = this.bearings[columns.of_edge[index] as usize] / patch.inverse_range;
                 let point_target = relative.rotation * point_source + relative.translation;

@@ -83,6 +83,7 @@ pub struct RelativePose {
 impl RelativePose {
     /// `T_j T_i⁻¹` from the rotation matrices and translations of `T_i` and `T_j` (both `cam_from_world`).
     #[must_use]
+    #[inline(always)]
     pub fn between(source: &(Matrix3<f64>, Vector3<f64>), target: &(Matrix3<f64>, Vector3<f64>)) -> Self {
         let rotation = target.0 * source.0.transpose();
         Self {
@@ -96,6 +97,7 @@ impl RelativePose {
 ///
 /// `bearing` is the unit bearing of the patch centre in the source frame and `inverse_range` its `d`.
 #[must_use]
+#[inline(always)]
 pub fn linearize_edge(
     intrinsics: &Intrinsics,
     relative: &RelativePose,
@@ -132,8 +134,23 @@ pub fn linearize_edge(
     }
 }
 
+/// `√squared < bound`, as the square root would decide it, with the root taken only where `squared` is
+/// within a relative `1e-12` of `bound²` (the root's latency was a fifth of an edge's residual).
+#[inline(always)]
+fn norm_below(squared: f64, bound: f64) -> bool {
+    let square = bound * bound;
+    if squared < square * (1.0 - 1e-12) {
+        bound > 0.0
+    } else if squared > square * (1.0 + 1e-12) {
+        false
+    } else {
+        squared.sqrt() < bound
+    }
+}
+
 /// Residual, range and mask of a target-frame point, without Jacobians.
 #[must_use]
+#[inline(always)]
 pub fn residual_of(
     intrinsics: &Intrinsics,
     point_target: &Vector3<f64>,
@@ -148,7 +165,7 @@ pub fn residual_of(
     }
     let ry = target[1] - y;
     let margin = params.bounds_margin;
-    let valid = (rx * rx + ry * ry).sqrt() < params.max_residual
+    let valid = norm_below(rx * rx + ry * ry, params.max_residual)
         && projection.valid
         && x > -margin
         && y > -margin
@@ -611,6 +628,50 @@ mod tests {
                     },
                 );
                 assert_eq!((r, range, v), (residual, 1.0, valid));
+            }
+        }
+    }
+
+    #[test]
+    fn the_residual_norm_test_decides_as_the_square_root_does() {
+        // `norm_below` skips the root away from the bound; at and around it (a few ulps either side, where
+        // rounding of the root and of the square could disagree) it must give the root's answer.
+        let mut rng = rng(41);
+        for bound in [128.0, 0.1, 3.0_f64.sqrt(), 1e-3, 77.7] {
+            let square = bound * bound;
+            let mut cases: Vec<f64> = (0..2000).map(|_| rng.random_range(0.0..4.0 * square)).collect();
+            let mut near = square;
+            for _ in 0..64 {
+                near = near.next_down();
+                cases.push(near);
+            }
+            near = square;
+            for _ in 0..64 {
+                near = near.next_up();
+                cases.push(near);
+            }
+            cases.extend([
+                0.0,
+                square,
+                (bound.next_down()).powi(2),
+                (bound.next_up()).powi(2),
+                f64::NAN,
+            ]);
+            for squared in cases {
+                assert_eq!(
+                    norm_below(squared, bound),
+                    squared.sqrt() < bound,
+                    "{squared} against {bound}"
+                );
+            }
+        }
+        for bound in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            for squared in [0.0, 1.0, f64::NAN, f64::INFINITY] {
+                assert_eq!(
+                    norm_below(squared, bound),
+                    squared.sqrt() < bound,
+                    "{squared} against {bound}"
+                );
             }
         }
     }

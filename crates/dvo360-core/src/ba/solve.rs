@@ -56,6 +56,10 @@ pub struct BaParams {
     /// Parallelism of the edge passes. The result is identical for every choice; `Par::Seq` never
     /// allocates once warmed up, `Par::Rayon` may allocate inside rayon's scheduler.
     pub par: Par,
+    /// Whether to measure the cost of the returned state ([`BaReport::cost_after`]): one more pass over the
+    /// edges after the last iteration, a fifth of a two-iteration call. The tracker does not read it and
+    /// turns it off; with no iterations the cost is measured either way.
+    pub final_cost: bool,
 }
 
 impl BaParams {
@@ -71,6 +75,7 @@ impl BaParams {
             reset_inverse_range: 1.0,
             min_inverse_range: 1e-4,
             par: Par::rayon(0),
+            final_cost: true,
         }
     }
 }
@@ -82,12 +87,12 @@ pub struct BaReport {
     pub iterations: usize,
     /// Cost at the first linearisation.
     pub cost_before: f64,
-    /// Cost of the returned state.
-    pub cost_after: f64,
+    /// Cost of the returned state; `None` when [`BaParams::final_cost`] was off.
+    pub cost_after: Option<f64>,
     /// Edges rejected by the mask at the first linearisation.
     pub masked_edges: usize,
-    /// Edges rejected by the mask in the returned state.
-    pub masked_edges_after: usize,
+    /// Edges rejected by the mask in the returned state; `None` when [`BaParams::final_cost`] was off.
+    pub masked_edges_after: Option<usize>,
     /// The reduced pose system was not positive definite (or produced a non-finite step). The iteration that
     /// failed applied nothing; earlier iterations' updates are kept, as in the reference.
     pub cholesky_failed: bool,
@@ -222,16 +227,18 @@ impl<A: HessianAssembly> BundleAdjuster<A> {
             }
             report.iterations += 1;
         }
-        let after = self.assembly.cost(&assembly_input(
-            observations.with_state(intrinsics, poses, patches),
-            params,
-            &self.columns,
-        ))?;
-        report.cost_after = after.cost;
-        report.masked_edges_after = edges - after.valid_edges;
-        if params.iterations == 0 {
-            report.cost_before = after.cost;
-            report.masked_edges = report.masked_edges_after;
+        if params.final_cost || params.iterations == 0 {
+            let after = self.assembly.cost(&assembly_input(
+                observations.with_state(intrinsics, poses, patches),
+                params,
+                &self.columns,
+            ))?;
+            report.cost_after = Some(after.cost);
+            report.masked_edges_after = Some(edges - after.valid_edges);
+            if params.iterations == 0 {
+                report.cost_before = after.cost;
+                report.masked_edges = edges - after.valid_edges;
+            }
         }
         Ok(report)
     }

@@ -51,6 +51,7 @@ impl RangeGuard {
 
     /// Returns the guarded inverse range and the validity flag for a point at range `range`.
     #[must_use]
+    #[inline(always)]
     pub fn apply(self, range: f64) -> (f64, bool) {
         match self {
             Self::Clamp { min_range } => (1.0 / range.max(min_range), true),
@@ -162,6 +163,7 @@ impl Intrinsics {
 
     /// Projects a camera-frame point with the given range guard.
     #[must_use]
+    #[inline(always)]
     pub fn project(&self, point: &Vector3<f64>, guard: RangeGuard) -> Projection {
         let range = point.norm();
         let (inverse_range, valid) = guard.apply(range);
@@ -181,6 +183,7 @@ impl Intrinsics {
     /// With `s = X² + Z²` and `ρ² = s + Y²`: the x row is `f_x (Z/s, 0, −X/s)` and the y row is
     /// `f_y (XY/(ρ²√s), −√s/ρ², YZ/(ρ²√s))`. It is finite but unbounded near the poles (`s → 0`).
     #[must_use]
+    #[inline(always)]
     pub fn project_jacobian(&self, point: &Vector3<f64>) -> Matrix2x3<f64> {
         let (x, y, z) = (point.x, point.y, point.z);
         let s = x * x + z * z;
@@ -199,6 +202,7 @@ impl Intrinsics {
 
     /// Wraps a longitude difference in pixels of this grid into `(−W/2, W/2]` with `W = 2π f_x`.
     #[must_use]
+    #[inline(always)]
     pub fn wrap_dx(&self, dx: f64) -> f64 {
         wrap_longitude_px(dx, self.width())
     }
@@ -224,6 +228,7 @@ pub fn bearing_to_angles(direction: &Vector3<f64>) -> (f64, f64) {
 
 /// Wraps a longitude difference `dx` (pixels) into `(−width/2, width/2]`.
 #[must_use]
+#[inline(always)]
 pub fn wrap_longitude_px(dx: f64, width: f64) -> f64 {
     dx + width * ((0.5 * width - dx) / width).floor()
 }

@@ -17,6 +17,7 @@ use nalgebra::{Matrix3, Vector3};
 
 /// The skew-symmetric matrix `[v]×` with `[v]× u = v × u`.
 #[must_use]
+#[inline(always)]
 pub fn hat(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }

@@ -115,6 +115,8 @@ impl<A: HessianAssembly> Optimizer<A> {
             ..ResidualParams::default()
         };
         params.damping.depth = BA_LAMBDA;
+        // Nothing here reads the cost of the returned state.
+        params.final_cost = false;
         self.saved_poses.clear();
         self.saved_poses.extend_from_slice(&keyframes.poses()[t0..n]);
         self.saved_patches.clear();

@@ -338,6 +338,8 @@ impl Anchors {
             ..ResidualParams::default()
         };
         params.damping.depth = BA_LAMBDA;
+        // Nothing here reads the cost of the returned state.
+        params.final_cost = false;
         let mut failed = false;
         for _ in 0..JOIN_ITERATIONS {
             let sources = Sources {

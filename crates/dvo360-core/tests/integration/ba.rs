@@ -50,7 +50,7 @@ fn solve(data: &BaProblemData, mode: ResidualMode, t0: usize, iterations: usize,
         max_rotation,
         max_translation,
         max_depth_rel,
-        final_cost: report.cost_after,
+        final_cost: report.cost_after.unwrap(),
     }
 }
 
@@ -133,7 +133,53 @@ fn one_call_reduces_the_cost() {
         )
         .unwrap();
     assert_eq!(report.iterations, 2);
-    assert!(report.cost_after < 0.1 * report.cost_before, "{report:?}");
+    let after = report.cost_after.unwrap();
+    assert!(after < 0.1 * report.cost_before, "{report:?}");
+    assert_eq!(report.masked_edges_after, Some(0), "{report:?}");
+}
+
+#[test]
+fn without_the_final_cost_the_call_changes_the_state_the_same_way() {
+    // The tracker turns the last pass off: the poses and inverse ranges it returns are the same bit for bit,
+    // only the cost of the returned state is not measured.
+    let data = across_seam();
+    let (poses0, patches0) = data.perturbed(2, 0.03, 0.05, 0.3, 3);
+    let mut params = BaParams::new(2, data.poses_true.len());
+    let mut results = Vec::new();
+    for final_cost in [true, false] {
+        params.final_cost = final_cost;
+        let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
+        let report = BundleAdjuster::new()
+            .run(
+                &data.intrinsics,
+                &mut poses,
+                &mut patches,
+                data.observations(),
+                &params,
+            )
+            .unwrap();
+        results.push((poses, patches, report));
+    }
+    let (with, without) = (&results[0], &results[1]);
+    assert_eq!(with.0, without.0);
+    assert_eq!(with.1, without.1);
+    assert_eq!(with.2.cost_before, without.2.cost_before);
+    assert_eq!(with.2.iterations, without.2.iterations);
+    assert!(with.2.cost_after.is_some() && with.2.masked_edges_after.is_some());
+    assert_eq!((without.2.cost_after, without.2.masked_edges_after), (None, None));
+    // With no iterations the cost is measured either way: it is the only thing such a call returns.
+    params.iterations = 0;
+    let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
+    let report = BundleAdjuster::new()
+        .run(
+            &data.intrinsics,
+            &mut poses,
+            &mut patches,
+            data.observations(),
+            &params,
+        )
+        .unwrap();
+    assert_eq!(report.cost_after, Some(report.cost_before));
 }
 
 #[test]
@@ -461,7 +507,7 @@ fn empty_window_updates_depths_only() {
             &BaParams::new(12, 12),
         )
         .unwrap();
-    assert!(report.cost_after < report.cost_before);
+    assert!(report.cost_after.unwrap() < report.cost_before);
     assert_eq!(poses, data.poses_true.clone());
     assert_ne!(patches, before);
 }
