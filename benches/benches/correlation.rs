@@ -32,9 +32,20 @@ fn correlation(c: &mut Criterion) {
         c,
         "correlation",
         FMAP_DIM,
-        &["f32_portable", "f32_native", "bf16_widening", "bf16_native"],
+        &[
+            "f32_portable",
+            "f32_native",
+            "bf16_avx2",
+            "bf16_widening",
+            "bf16_native",
+        ],
     );
-    width(c, "correlation_64", 64, &["bf16_widening", "bf16_native"]);
+    width(
+        c,
+        "correlation_64",
+        64,
+        &["bf16_avx2", "bf16_widening", "bf16_native"],
+    );
 }
 
 /// The benchmark group `name` over features `channels` wide, the `variants` named.
@@ -105,6 +116,7 @@ fn width(c: &mut Criterion, name: &str, channels: usize, variants: &[&str]) {
         let all = [
             ("f32_portable", &f32_edges, Kernel::Portable),
             ("f32_native", &f32_edges, Kernel::Native),
+            ("bf16_avx2", &bf16_edges, Kernel::NativeAvx2),
             ("bf16_widening", &bf16_edges, Kernel::NativeWidening),
             ("bf16_native", &bf16_edges, Kernel::Native),
         ];

@@ -45,8 +45,11 @@ pub enum Kernel {
     /// bfloat16 as well and `vdpbf16ps` multiplies 32 channels at once (products exact, sums in `f32`).
     Native,
     /// [`Kernel::Native`] without the AVX-512 bfloat16 kernel: patch features stay `f32` and bfloat16 taps are
-    /// widened exactly, as on a CPU without `avx512bf16`.
+    /// widened exactly, as on a CPU without `avx512bf16`. Where the CPU has AVX-512 (`avx512f`) the widening
+    /// runs on 512-bit vectors, two taps a register, the same bit for bit as on 256-bit ones.
     NativeWidening,
+    /// [`Kernel::NativeWidening`] on 256-bit vectors only, as on a CPU without AVX-512.
+    NativeAvx2,
 }
 
 /// Whether [`Kernel::Native`] has a kernel of its own on this CPU (otherwise it runs [`Kernel::Portable`]).
@@ -380,13 +383,16 @@ pub fn correlate_with(
         }
     }
     let native = kernel != Kernel::Portable && native::available();
-    let bf16_dot = kernel == Kernel::Native && native::bf16_dot_available();
+    let extensions = native::Extensions {
+        wide: kernel != Kernel::NativeAvx2 && native::wide_available(),
+        bf16_dot: kernel == Kernel::Native && native::bf16_dot_available(),
+    };
     let arch = Arch::new();
     out.par_chunks_mut(CORR_DIM * EDGES_PER_TASK)
         .zip(edges.par_chunks(EDGES_PER_TASK))
         .for_each(|(out, edges)| {
             if native {
-                native::correlate_run(edges, mode, bf16_dot, out, |edges, out| {
+                native::correlate_run(edges, mode, extensions, out, |edges, out| {
                     arch.dispatch(Task { edges, mode, out });
                 });
             } else {
@@ -410,14 +416,24 @@ mod native {
         false
     }
 
+    pub(super) fn wide_available() -> bool {
+        false
+    }
+
     pub(super) fn bf16_dot_available() -> bool {
         false
+    }
+
+    #[derive(Clone, Copy, Debug)]
+    pub(super) struct Extensions {
+        pub(super) wide: bool,
+        pub(super) bf16_dot: bool,
     }
 
     pub(super) fn correlate_run(
         edges: &[CorrEdge<'_>],
         _: CorrelationMode,
-        _: bool,
+        _: Extensions,
         out: &mut [f32],
         mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
     ) {

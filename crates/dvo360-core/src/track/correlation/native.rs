@@ -4,10 +4,13 @@
 //! instructions.
 
 use std::arch::x86_64::{
-    __m256, __m512, __m512bh, _mm256_add_ps, _mm256_and_si256, _mm256_castpd_ps, _mm256_castsi256_ps,
-    _mm256_fmadd_ps, _mm256_hadd_ps, _mm256_loadu_ps, _mm256_loadu_si256, _mm256_permute2f128_ps,
-    _mm256_set1_epi32, _mm256_setzero_ps, _mm256_slli_epi32, _mm256_storeu_ps, _mm512_castps_pd,
-    _mm512_castps512_ps256, _mm512_dpbf16_ps, _mm512_extractf64x4_pd, _mm512_loadu_si512, _mm512_setzero_ps,
+    __m256, __m512, __m512bh, _mm256_add_ps, _mm256_and_si256, _mm256_castpd_ps, _mm256_castps_pd,
+    _mm256_castsi256_ps, _mm256_fmadd_ps, _mm256_hadd_ps, _mm256_loadu_ps, _mm256_loadu_si256,
+    _mm256_permute2f128_ps, _mm256_set1_epi32, _mm256_setzero_ps, _mm256_slli_epi32, _mm256_storeu_ps,
+    _mm512_and_si512, _mm512_castpd_ps, _mm512_castpd256_pd512, _mm512_castps_pd, _mm512_castps512_ps256,
+    _mm512_castsi256_si512, _mm512_castsi512_ps, _mm512_dpbf16_ps, _mm512_extractf64x4_pd, _mm512_fmadd_ps,
+    _mm512_insertf64x4, _mm512_inserti64x4, _mm512_loadu_si512, _mm512_set1_epi32, _mm512_setzero_ps,
+    _mm512_slli_epi32,
 };
 
 use super::{
@@ -20,18 +23,32 @@ pub(super) fn available() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
+/// AVX-512 (foundation) as well, detected once: the widening kernel on 512-bit vectors.
+pub(super) fn wide_available() -> bool {
+    available() && std::is_x86_feature_detected!("avx512f")
+}
+
 /// AVX-512 with its bfloat16 dot products (`vdpbf16ps`) as well, detected once.
 pub(super) fn bf16_dot_available() -> bool {
     available() && std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bf16")
 }
 
+/// Which native kernels a run may use, beyond AVX2 and FMA.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Extensions {
+    /// The widening bfloat16 kernel on 512-bit vectors (only when [`wide_available`]).
+    pub(super) wide: bool,
+    /// The bfloat16 dot-product kernel (only when [`bf16_dot_available`]).
+    pub(super) bf16_dot: bool,
+}
+
 /// The correlation of a run of edges; edges whose widths the kernels do not take go to `portable`, one
-/// at a time. Only called when [`available`]. With `bf16_dot` (only when [`bf16_dot_available`]), bfloat16
-/// maps whose width is a multiple of 32 take the AVX-512 kernel.
+/// at a time. Only called when [`available`]. With `bf16_dot`, bfloat16 maps whose width is a multiple of
+/// 32 take the AVX-512 BF16 kernel; with `wide`, the others the widening kernel on 512-bit vectors.
 pub(super) fn correlate_run(
     edges: &[CorrEdge<'_>],
     mode: CorrelationMode,
-    bf16_dot: bool,
+    Extensions { wide, bf16_dot }: Extensions,
     out: &mut [f32],
     mut portable: impl FnMut(&[CorrEdge<'_>], &mut [f32]),
 ) {
@@ -53,18 +70,19 @@ pub(super) fn correlate_run(
                         )
                     };
                 }
-                _ => widening_run(&edges[e..=e], mode, &mut scratch, row, &mut portable),
+                _ => widening_run(&edges[e..=e], mode, wide, &mut scratch, row, &mut portable),
             }
         }
     } else {
-        widening_run(edges, mode, &mut scratch, out, &mut portable);
+        widening_run(edges, mode, wide, &mut scratch, out, &mut portable);
     }
 }
 
-/// [`correlate_run`] with the AVX2 kernels.
+/// [`correlate_run`] with the widening kernels (bfloat16 maps on 512-bit vectors with `wide`).
 fn widening_run(
     edges: &[CorrEdge<'_>],
     mode: CorrelationMode,
+    wide: bool,
     scratch: &mut Scratch,
     out: &mut [f32],
     portable: &mut impl FnMut(&[CorrEdge<'_>], &mut [f32]),
@@ -86,17 +104,14 @@ fn widening_run(
                 true
             }
             PyramidRef::Bf16(frame) if frame.level0.channels.is_multiple_of(16) => {
-                // SAFETY: as above.
-                unsafe {
-                    edge_bf16(
-                        edge.patch,
-                        [&frame.level0, &frame.level1],
-                        edge.coords,
-                        mode,
-                        scratch,
-                        out,
-                    )
-                };
+                let levels = [&frame.level0, &frame.level1];
+                if wide {
+                    // SAFETY: the caller found AVX-512 (`wide`), and `available` AVX2 and FMA.
+                    unsafe { edge_bf16_wide(edge.patch, levels, edge.coords, mode, scratch, out) };
+                } else {
+                    // SAFETY: as above.
+                    unsafe { edge_bf16(edge.patch, levels, edge.coords, mode, scratch, out) };
+                }
                 true
             }
             _ => false,
@@ -198,6 +213,69 @@ fn row_bf16(even: &[f32], odd: &[f32], taps: [&[Bf16]; GRID], out: &mut [f32; GR
     }
     // SAFETY: `out` holds 8 values.
     unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum8(acc)) };
+}
+
+/// [`row_bf16`] on 512-bit vectors: each register holds the eight lanes of two taps, and every lane goes
+/// through the same fused multiply-adds in the same order as in [`row_bf16`], so the sums are the same bit
+/// for bit with half the instructions.
+#[inline]
+#[target_feature(enable = "avx2,fma,avx512f")]
+fn row_bf16_wide(even: &[f32], odd: &[f32], taps: [&[Bf16]; GRID], out: &mut [f32; GRID]) {
+    let n = even.len();
+    debug_assert!(n.is_multiple_of(8) && odd.len() == n && taps.iter().all(|t| t.len() == 2 * n));
+    if odd.len() != n || taps.iter().any(|t| t.len() != 2 * n) {
+        return;
+    }
+    let high = _mm512_set1_epi32(0xffff_0000_u32 as i32);
+    // The same eight values in both halves.
+    let twice = |v: __m256| {
+        let v = _mm256_castps_pd(v);
+        _mm512_castpd_ps(_mm512_insertf64x4::<1>(_mm512_castpd256_pd512(v), v))
+    };
+    let mut acc = [_mm512_setzero_ps(); GRID / 2];
+    let mut c = 0;
+    while c + 8 <= n {
+        // SAFETY: `c + 8 <= n`, and `even` and `odd` hold `n` values.
+        let (ae, ao) = unsafe {
+            (
+                twice(_mm256_loadu_ps(even.as_ptr().add(c))),
+                twice(_mm256_loadu_ps(odd.as_ptr().add(c))),
+            )
+        };
+        for (k, acc) in acc.iter_mut().enumerate() {
+            // SAFETY: each tap holds `2n` 16-bit values and this reads 16 of them from `2c`, `2c + 16 <= 2n`.
+            let b = unsafe {
+                let low = _mm256_loadu_si256(taps[2 * k].as_ptr().add(2 * c).cast());
+                let high = _mm256_loadu_si256(taps[2 * k + 1].as_ptr().add(2 * c).cast());
+                _mm512_inserti64x4::<1>(_mm512_castsi256_si512(low), high)
+            };
+            let be = _mm512_castsi512_ps(_mm512_slli_epi32::<16>(b));
+            let bo = _mm512_castsi512_ps(_mm512_and_si512(b, high));
+            *acc = _mm512_fmadd_ps(ae, be, *acc);
+            *acc = _mm512_fmadd_ps(ao, bo, *acc);
+        }
+        c += 8;
+    }
+    // Back to one eight-lane sum per tap, in the order of `row_bf16`.
+    let half = |v: __m512, upper: bool| {
+        if upper {
+            _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v)))
+        } else {
+            _mm512_castps512_ps256(v)
+        }
+    };
+    let sums = [
+        half(acc[0], false),
+        half(acc[0], true),
+        half(acc[1], false),
+        half(acc[1], true),
+        half(acc[2], false),
+        half(acc[2], true),
+        half(acc[3], false),
+        half(acc[3], true),
+    ];
+    // SAFETY: `out` holds 8 values.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum8(sums)) };
 }
 
 /// The dot products of a feature rounded to bfloat16 with the eight bfloat16 taps of one grid row, all of a
@@ -315,6 +393,54 @@ fn edge_bf16(
     scratch: &mut Scratch,
     out: &mut [f32],
 ) {
+    edge_widening(
+        patch,
+        levels,
+        coords,
+        mode,
+        scratch,
+        out,
+        |even, odd, taps, sums| {
+            row_bf16(even, odd, taps, sums);
+        },
+    );
+}
+
+/// [`edge_bf16`] on 512-bit vectors ([`row_bf16_wide`]), the same bit for bit.
+#[target_feature(enable = "avx2,fma,avx512f")]
+fn edge_bf16_wide(
+    patch: &[f32],
+    levels: [&FeatureMap<Bf16>; 2],
+    coords: &[[f32; 2]; super::PATCH_PIXELS],
+    mode: CorrelationMode,
+    scratch: &mut Scratch,
+    out: &mut [f32],
+) {
+    edge_widening(
+        patch,
+        levels,
+        coords,
+        mode,
+        scratch,
+        out,
+        |even, odd, taps, sums| {
+            row_bf16_wide(even, odd, taps, sums);
+        },
+    );
+}
+
+/// Both levels' windows of every patch pixel of one edge on a bfloat16 pyramid, each pixel's features split
+/// into even and odd channels for `row`.
+#[inline(always)]
+fn edge_widening(
+    patch: &[f32],
+    levels: [&FeatureMap<Bf16>; 2],
+    coords: &[[f32; 2]; super::PATCH_PIXELS],
+    mode: CorrelationMode,
+    scratch: &mut Scratch,
+    out: &mut [f32],
+    row: impl Fn(&[f32], &[f32], [&[Bf16]; GRID], &mut [f32; GRID]),
+) {
     let channels = levels[0].channels;
     scratch.zeros_bf16.resize(channels, Bf16::default());
     let Scratch {
@@ -332,7 +458,7 @@ fn edge_bf16(
             even.extend(feature.iter().step_by(2));
             odd.extend(feature.iter().skip(1).step_by(2));
             pixel_windows(levels, coords, (p, q), mode, zeros, out, |taps, sums| {
-                row_bf16(even, odd, taps, sums);
+                row(even, odd, taps, sums);
             });
         }
     }

@@ -252,6 +252,43 @@ fn native_and_portable_kernels_agree() {
 }
 
 #[test]
+fn the_widening_kernel_gives_the_same_bits_on_512_and_256_bit_vectors() {
+    // Where the CPU has AVX-512 the widening kernel puts two taps in a register; every lane takes the same
+    // fused multiply-adds in the same order, so the outputs must be equal, not close. Widths that are
+    // multiples of 16 take it; reprojections off the map and across the seam included.
+    if !native_kernel_available() {
+        eprintln!("no AVX2 on this CPU: the widening kernels do not run");
+        return;
+    }
+    if !native::wide_available() {
+        eprintln!("no AVX-512 on this CPU: both kernels run on 256-bit vectors");
+    }
+    for channels in [128, 64, 48, 16] {
+        let frame = random_pyramid(channels, 16, 32, 13);
+        let mut rounded = FramePyramid::<Bf16>::default();
+        rounded.fill_rounded(&frame);
+        let (patches, coords) = random_edges(channels, 90, 14);
+        for mode in [CorrelationMode::SeamAware, CorrelationMode::Reference] {
+            let on = |kernel| run(&patches, &coords, PyramidRef::Bf16(&rounded), mode, kernel);
+            let (wide, narrow) = (on(Kernel::NativeWidening), on(Kernel::NativeAvx2));
+            let differing = wide
+                .iter()
+                .zip(&narrow)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            assert_eq!(
+                differing, 0,
+                "{channels} channels, {mode:?}: {differing} outputs differ"
+            );
+            assert!(
+                wide.iter().any(|&v| v != 0.0),
+                "{channels} channels, {mode:?}: all zero"
+            );
+        }
+    }
+}
+
+#[test]
 fn bfloat16_maps_correlate_their_own_values() {
     // The bfloat16 path is the f32 path on the rounded values (products and sums in f32), for either
     // kernel.
@@ -263,7 +300,7 @@ fn bfloat16_maps_correlate_their_own_values() {
         let (patches, coords) = random_edges(channels, 40, 8);
         let mode = CorrelationMode::SeamAware;
         let exact = run(&patches, &coords, PyramidRef::F32(&wide), mode, Kernel::Portable);
-        for kernel in [Kernel::Portable, Kernel::NativeWidening] {
+        for kernel in [Kernel::Portable, Kernel::NativeWidening, Kernel::NativeAvx2] {
             let got = run(&patches, &coords, PyramidRef::Bf16(&rounded), mode, kernel);
             assert_close(&got, &exact, &format!("{channels} channels, {kernel:?}"));
         }
