@@ -49,8 +49,8 @@ demo: build
 
 # Training of the learned model (export/train/README.md): continues the committed run of its last stage for
 # TRAIN_MINUTES of wall time (checkpointing every 8 minutes), then exports it to models/$(TRAIN_NAME) with its
-# model card. The stages before it (export/runs/das128, graph; das128m, matching; das128g and das128h, graph on 7-
-# and 9-frame clips) are in the card.
+# model card and its 8-bit graphs. The stages before it (export/runs/das128, graph; das128m, matching; das128g and
+# das128h, graph on 7- and 9-frame clips) are in the card.
 TRAIN_NAME := das128
 TRAIN_RUN := export/runs/das128i
 TRAIN_MINUTES ?= 60
@@ -62,6 +62,7 @@ train: setup
 	$(PY) -m export.train --out $(TRAIN_RUN) $(TRAIN_ARGS) --device $(TRAIN_DEVICE) --checkpoint-minutes 8 \
 		--max-minutes $(TRAIN_MINUTES)
 	$(PY) -m export.train.export $(TRAIN_RUN) models/$(TRAIN_NAME)
+	$(PY) -m export.quantize models/$(TRAIN_NAME)
 
 # The shipped model's training again from random weights: every stage of $(TRAIN_RUN)'s chain, each with its own
 # settings up to the step it reached, under TRAIN_AGAIN, then exported to $(TRAIN_AGAIN)/model. Resumable: each
