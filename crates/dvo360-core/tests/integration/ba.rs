@@ -144,10 +144,7 @@ fn without_the_final_cost_the_call_changes_the_state_the_same_way() {
     // only the cost of the returned state is not measured.
     let data = across_seam();
     let (poses0, patches0) = data.perturbed(2, 0.03, 0.05, 0.3, 3);
-    let mut params = BaParams::new(2, data.poses_true.len());
-    let mut results = Vec::new();
-    for final_cost in [true, false] {
-        params.final_cost = final_cost;
+    let run = |params: &BaParams| {
         let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
         let report = BundleAdjuster::new()
             .run(
@@ -155,12 +152,15 @@ fn without_the_final_cost_the_call_changes_the_state_the_same_way() {
                 &mut poses,
                 &mut patches,
                 data.observations(),
-                &params,
+                params,
             )
             .unwrap();
-        results.push((poses, patches, report));
-    }
-    let (with, without) = (&results[0], &results[1]);
+        (poses, patches, report)
+    };
+    let mut params = BaParams::new(2, data.poses_true.len());
+    let with = run(&params);
+    params.final_cost = false;
+    let without = run(&params);
     assert_eq!(with.0, without.0);
     assert_eq!(with.1, without.1);
     assert_eq!(with.2.cost_before, without.2.cost_before);
@@ -169,16 +169,7 @@ fn without_the_final_cost_the_call_changes_the_state_the_same_way() {
     assert_eq!((without.2.cost_after, without.2.masked_edges_after), (None, None));
     // With no iterations the cost is measured either way: it is the only thing such a call returns.
     params.iterations = 0;
-    let (mut poses, mut patches) = (poses0.clone(), patches0.clone());
-    let report = BundleAdjuster::new()
-        .run(
-            &data.intrinsics,
-            &mut poses,
-            &mut patches,
-            data.observations(),
-            &params,
-        )
-        .unwrap();
+    let (_, _, report) = run(&params);
     assert_eq!(report.cost_after, Some(report.cost_before));
 }
 
