@@ -10,7 +10,8 @@
 //!   keyframes stay spread along the path.
 //! - **Candidates.** Once [`LOOP_EVERY`] keyframes have settled since the last probe, the keyframe
 //!   [`LOOP_PROBE_AGE`] behind the one culling may remove (out of its reach, its inverse ranges settled) is the
-//!   probe. Remembered keyframes at least [`LOOP_MIN_GAP`] keyframes older than the probe's window, from which
+//!   probe. Remembered keyframes at least [`LOOP_MIN_GAP`] keyframes older than the probe's reach (the
+//!   `patch_lifetime` keyframes before it, the oldest its edges join), from which
 //!   the estimated path to the probe is at least [`LOOP_DETOUR`] times their distance (the camera went away and
 //!   came back), are candidates when their signature's similarity with the probe's is at least
 //!   [`LOOP_SIMILARITY`], or at least [`LOOP_NEAR_SIMILARITY`] when the estimated trajectory puts them within
@@ -50,8 +51,8 @@ pub const LOOP_MEMORY_BYTES: usize = 384 << 20;
 pub const LOOP_EVERY: usize = 1;
 /// The probe is this many keyframes behind the one culling may remove (`keyframe_index` behind the newest).
 pub const LOOP_PROBE_AGE: usize = 2;
-/// A candidate is at least this many keyframes older than the probe's window (the window's own keyframes are
-/// joined to it by the odometry).
+/// A candidate is at least this many keyframes older than the probe's reach (the keyframes within
+/// `patch_lifetime` of the probe are joined to it by edges of the patch graph).
 pub const LOOP_MIN_GAP: usize = 2;
 /// ... and the estimated path from it to the probe is at least this many times their distance: the camera went
 /// away and came back (a keyframe just behind the window of a straight walk is no loop).
@@ -318,10 +319,15 @@ impl LoopCloser {
     }
 
     /// The candidate for probe keyframe `probe` of `keyframes`, if one passes the appearance or proximity
-    /// test; `window` is the removal window (keyframes whose patches the probe's edges still reach).
-    pub(super) fn candidate(&self, keyframes: &Keyframes, probe: usize, window: usize) -> Option<Candidate> {
+    /// test; `reach` is the patch lifetime: the probe's edges join it to the keyframes that many before it and
+    /// no older ones (edges join a patch to the frames within its lifetime, in both directions).
+    ///
+    /// Not the removal window, which is longer: where keyframes are sparse (a slow walk at 10 frames/s keeps
+    /// about one frame in ten at 256×128) its 16–22 keyframes span more than a lap of a room, and the previous
+    /// lap, the one a revisit passes closest, would never be a candidate.
+    pub(super) fn candidate(&self, keyframes: &Keyframes, probe: usize, reach: usize) -> Option<Candidate> {
         let signature = self.signature_of(keyframes.frames()[probe])?;
-        let oldest = probe.checked_sub(window + LOOP_MIN_GAP)?;
+        let oldest = probe.checked_sub(reach + LOOP_MIN_GAP)?;
         let centre = |kf: usize| keyframes.pose(kf).inverse().translation;
         // Each keyframe's step from the one before (`None` where not finite), the median step, and the path
         // from keyframe k to the probe, `path[probe] - path[k]`.

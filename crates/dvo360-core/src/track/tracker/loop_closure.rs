@@ -51,7 +51,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     fn close_loop_at(&mut self, kf: usize) -> Result<()> {
         let Some(candidate) = self
             .loops
-            .candidate(&self.keyframes, kf, self.config.removal_window)
+            .candidate(&self.keyframes, kf, self.config.patch_lifetime)
         else {
             return Ok(());
         };
