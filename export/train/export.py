@@ -139,10 +139,12 @@ def _arguments(s: dict) -> str:
     return " ".join(f"--{k.replace('_', '-')} {s[k]}" for k in shown)
 
 
-def _reproduce_text(s: dict, chain: list[tuple[Path, dict]], run: Path) -> str:
+def _reproduce_text(s: dict, step: int, chain: list[tuple[Path, dict]], run: Path) -> str:
     """The commands that train ``run``'s stages again one by one, each under ``ROOT/<run name>`` and started from
-    the stage before it there (as ``reproduce`` does), so that none writes into the original runs."""
-    stages = [(stage.name, b["settings"], f" --stop-at {b['step']}") for stage, b in chain] + [(run.name, s, "")]
+    the stage before it there (as ``reproduce`` does), so that none writes into the original runs. Each stops at
+    the step its run reached; the last one, exported at ``step``, only where that is short of its schedule."""
+    last = f" --stop-at {step}" if step < s["steps"] else ""
+    stages = [(stage.name, b["settings"], f" --stop-at {b['step']}") for stage, b in chain] + [(run.name, s, last)]
     lines, before = [], ""
     for name, settings, stop in stages:
         start = f"ROOT/{before}/{CHECKPOINT}" if before else ""
@@ -234,7 +236,7 @@ run it again to continue; it trains every stage again under `ROOT` and exports `
 `python -m export.quantize OUT` for the 8-bit encoder that `encoder_precision = auto` runs on the CPU):
 
 ```sh
-{_reproduce_text(s, chain, run)}
+{_reproduce_text(s, state["step"], chain, run)}
 ```
 
 {VALIDATION_MARK}

@@ -387,6 +387,13 @@ def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, mo
     assert f"`{matching}` (matching stage, step 2 of 2" in card
     assert f"--out ROOT/{matching.name} --stage matching --steps 2" in card and "--stop-at 2" in card
     assert f"--init-from ROOT/{matching.name}/{loop.CHECKPOINT}" in card
+    # The graph run finished its schedule, so its own command has no stop; exported short of it, it stops there.
+    assert card.count("--stop-at") == 1
+    short = tmp_path / "short"
+    loop.train(loop.build_parser().parse_args(["--out", str(short), *argv[2:], "--steps", "4", "--stop-at", "3"]))
+    assert export.main([str(short), str(tmp_path / "model3")]) == 0
+    card = (tmp_path / "model3" / "README.md").read_text()
+    assert card.count("--stop-at") == 2 and "--steps 4" in card and "--seed 0 --stop-at 3\n" in card
     with pytest.raises(SystemExit, match="--init-from .*width 32, expected --dim 64"):
         loop.train(
             loop.build_parser().parse_args(
