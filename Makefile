@@ -49,14 +49,14 @@ demo: build
 
 # Training of the learned model (export/train/README.md): continues the committed run of its last stage for
 # TRAIN_MINUTES of wall time (checkpointing every 8 minutes), then exports it to models/$(TRAIN_NAME) with its
-# model card and its 8-bit graphs. The stages before it (export/runs/das128, graph; das128m, matching; das128g and
-# das128h, graph on 7- and 9-frame clips) are in the card.
+# model card and its 8-bit graphs. The stages before it (export/runs/das128, graph; das128m, matching; das128g,
+# das128h and das128i, graph on 7- to 11-frame clips of the first world) are in the card.
 TRAIN_NAME := das128
-TRAIN_RUN := export/runs/das128i
+TRAIN_RUN := export/runs/das128o
 TRAIN_MINUTES ?= 60
 TRAIN_DEVICE ?= cpu
-TRAIN_ARGS := --init-from export/runs/das128h/checkpoint.pt --steps 400 --dim 128 --patches 32 --frames 11 \
-	--init-frames 7 --update-steps 7 --structure-only 0 --lr 5e-5 --seed 4
+TRAIN_ARGS := --init-from export/runs/das128i/checkpoint.pt --steps 2000 --dim 128 --stage graph --patches 32 \
+	--frames 11 --init-frames 7 --update-steps 7 --structure-only 0 --lr 5e-5 --world broad --fast-share 0.4 --seed 9
 
 train: setup
 	$(PY) -m export.train --out $(TRAIN_RUN) $(TRAIN_ARGS) --device $(TRAIN_DEVICE) --checkpoint-minutes 8 \

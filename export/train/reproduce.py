@@ -61,7 +61,7 @@ def commands(run: Path, root: Path) -> list[list[str]]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m export.train.reproduce", description=__doc__.split("\n")[0])
-    p.add_argument("run", type=Path, help="the last stage's run folder, e.g. export/runs/das128i")
+    p.add_argument("run", type=Path, help="the last stage's run folder, e.g. export/runs/das128o")
     p.add_argument("root", type=Path, help="folder for the new runs (one per stage) and the exported model")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--threads", type=int, default=0, help="CPU threads for torch (0: torch's default)")

@@ -167,10 +167,25 @@ def _export_as_shipped(name: str, tmp_path: Path) -> tuple[object, dict, dict, d
     return model, meta, shipped, state
 
 
-def test_das128_checkpoint_loads_and_exports_exactly_as_before(tmp_path):
+def test_the_shipped_default_model_is_its_run_exported(tmp_path):
     model, meta, shipped, state = _export_as_shipped("das128", tmp_path)
-    assert shipped["source"]["run"] == "export/runs/das128i"
-    assert model.arch == REFERENCE and "arch" not in state["settings"] and "architecture" not in meta
+    assert shipped["source"]["run"] == "export/runs/das128o"
+    assert state["step"] == shipped["source"]["step"] == 509
+    assert model.arch == REFERENCE and state["settings"]["arch"] == REFERENCE and "architecture" not in meta
+
+
+def test_a_checkpoint_saved_before_architectures_were_named_loads_as_the_reference_one(tmp_path):
+    # das128i, the previous default, was saved before `--arch` existed: it counts as the reference architecture
+    # and exports the same networks' shapes as the shipped model.
+    from export.train.export import load_run
+
+    shipped = json.loads((ROOT / "models" / "das128" / "model.json").read_text())
+    model, state = load_run(ROOT / "export" / "runs" / "das128i")
+    assert "arch" not in state["settings"] and model.arch == REFERENCE
+    meta = export_model(model, tmp_path, shipped["source"], name="das128")
+    for key in ("dims", "parameters", "description", "stem"):
+        assert meta[key] == shipped[key], key
+    assert "architecture" not in meta
 
 
 def test_the_shipped_light_model_is_its_run_exported(tmp_path):
