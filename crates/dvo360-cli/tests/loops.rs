@@ -5,10 +5,10 @@
 //! These runs use the shipped learned model `models/das128` with `fast` at 256×128, its float32 encoder and the
 //! CPU bundle adjustment: loop closure is a feature of the learned front end (the classic model's own drift at
 //! this size is too large for its registrations to pass). The bounds leave room for the rounding of other CPUs:
-//! the laps measured 0.355 m without and 0.091 m with loop closure. The float32 encoder is the one the README's
-//! loop table was measured with; with the 8-bit encoder (the default on the CPU) these laps drift further
-//! (0.464 m) and close two loops that do not correct them (0.471 m), while a walk of seed 11 goes from 0.243 to
-//! 0.083 m (README, loop closure).
+//! the laps measured 0.207 m without and 0.066 m with loop closure (13 loops). The float32 encoder is pinned
+//! because its maps are the same on every CPU, where the 8-bit kernels onnxruntime picks depend on the
+//! instruction set; with the 8-bit encoder (the default on the CPU, the README's loop table) these laps go from
+//! 0.169 to 0.075 m here.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
