@@ -52,6 +52,15 @@ pub enum Kernel {
     NativeAvx2,
 }
 
+/// Which native kernels a run may use, beyond AVX2 and FMA (both `false` where the CPU has no native kernels).
+#[derive(Clone, Copy, Debug)]
+struct Extensions {
+    /// The widening bfloat16 kernel on 512-bit vectors (only where `native::wide_available`).
+    wide: bool,
+    /// The bfloat16 dot-product kernel (only where `native::bf16_dot_available`).
+    bf16_dot: bool,
+}
+
 /// Whether [`Kernel::Native`] has a kernel of its own on this CPU (otherwise it runs [`Kernel::Portable`]).
 #[must_use]
 pub fn native_kernel_available() -> bool {
@@ -383,7 +392,7 @@ pub fn correlate_with(
         }
     }
     let native = kernel != Kernel::Portable && native::available();
-    let extensions = native::Extensions {
+    let extensions = Extensions {
         wide: kernel != Kernel::NativeAvx2 && native::wide_available(),
         bf16_dot: kernel == Kernel::Native && native::bf16_dot_available(),
     };
@@ -410,7 +419,7 @@ mod native;
 /// No native kernels off x86-64: [`Kernel::Native`] runs the portable path.
 #[cfg(not(target_arch = "x86_64"))]
 mod native {
-    use super::{CorrEdge, CorrelationMode};
+    use super::{CorrEdge, CorrelationMode, Extensions};
 
     pub(super) fn available() -> bool {
         false
@@ -422,12 +431,6 @@ mod native {
 
     pub(super) fn bf16_dot_available() -> bool {
         false
-    }
-
-    #[derive(Clone, Copy, Debug)]
-    pub(super) struct Extensions {
-        pub(super) wide: bool,
-        pub(super) bf16_dot: bool,
     }
 
     pub(super) fn correlate_run(

@@ -14,8 +14,8 @@ use std::arch::x86_64::{
 };
 
 use super::{
-    Bf16, CORR_DIM, Cell, CorrEdge, CorrelationMode, FeatureMap, GRID, PATCH, PyramidRef, Taps, blend,
-    level_coords, zero_window,
+    Bf16, CORR_DIM, Cell, CorrEdge, CorrelationMode, Extensions, FeatureMap, GRID, PATCH, PyramidRef, Taps,
+    blend, level_coords, zero_window,
 };
 
 /// AVX2 and FMA, detected once.
@@ -31,15 +31,6 @@ pub(super) fn wide_available() -> bool {
 /// AVX-512 with its bfloat16 dot products (`vdpbf16ps`) as well, detected once.
 pub(super) fn bf16_dot_available() -> bool {
     available() && std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bf16")
-}
-
-/// Which native kernels a run may use, beyond AVX2 and FMA.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct Extensions {
-    /// The widening bfloat16 kernel on 512-bit vectors (only when [`wide_available`]).
-    pub(super) wide: bool,
-    /// The bfloat16 dot-product kernel (only when [`bf16_dot_available`]).
-    pub(super) bf16_dot: bool,
 }
 
 /// The correlation of a run of edges; edges whose widths the kernels do not take go to `portable`, one
