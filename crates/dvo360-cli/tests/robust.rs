@@ -22,10 +22,17 @@ use dvo360_core::trajectory::Trajectory;
 
 /// Renders the walk into `dir`, with `faults` (`KIND:START:FRAMES`).
 fn synth(dir: &Path, faults: &[&str], video: bool) {
+    synth_seeded(dir, 21, faults, video);
+}
+
+/// [`synth`] of the room walk of another seed.
+fn synth_seeded(dir: &Path, seed: u64, faults: &[&str], video: bool) {
     let mut command = dvo360();
-    command.arg("synth").arg(dir).args([
-        "--scene", "room", "--frames", "64", "--seed", "21", "--size", "512x256",
-    ]);
+    command
+        .arg("synth")
+        .arg(dir)
+        .args(["--scene", "room", "--frames", "64", "--size", "512x256", "--seed"]);
+    command.arg(seed.to_string());
     for fault in faults {
         command.args(["--fault", fault]);
     }
@@ -466,6 +473,49 @@ fn the_default_model_keeps_the_walk_around_a_fast_spin_within_the_bound() {
         ate <= 1.5 * clean_ate + 0.0005,
         "spin, default model: ATE outside the fault {ate} m against {clean_ate} m clean"
     );
+}
+
+#[test]
+fn the_default_model_carries_a_map_just_initialised_across_saturated_frames() {
+    // Seed 25 with the default model and configuration: the map is initialised at frame 29 from keyframes
+    // four frames apart (the motion probe rejected the frames between), and eight saturated frames follow at
+    // once. The first frame after them is nine frames after the newest keyframe, a bit over two of the last
+    // keyframe step's spans. Its prediction takes the damped step once and the rest of the gap whole
+    // (docs/pipeline.md §7.10); taking the four-frame step damped once per frame skipped, as before, put it
+    // 18 frames on instead of 9, every frame after the gap was withdrawn, and the run ended in two segments
+    // (exit 5, the second never initialised: ATE 0.39 m).
+    let (clean_dir, faulted_dir) = (scratch("clean-25-default"), scratch("saturated-25-default"));
+    synth_seeded(&clean_dir, 25, &[], false);
+    synth_seeded(&faulted_dir, 25, &["saturated:30:8"], false);
+    let frames = faulted(&faulted_dir);
+    assert_eq!(frames, (30..38).collect::<Vec<_>>());
+    let clean = track_with(&clean_dir.join("frames"), &clean_dir, &das128(), "default", &[]);
+    let tracked = track_with(
+        &faulted_dir.join("frames"),
+        &faulted_dir,
+        &das128(),
+        "default",
+        &[],
+    );
+    assert!(clean.output.status.success());
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["frames_withdrawn"], 0);
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_lost_over(&tracked, &frames, "saturated");
+    let clean_ate = ate_outside(
+        &read(&clean_dir.join("groundtruth.tum")),
+        &clean.trajectory,
+        &frames,
+    );
+    let ate = ate_outside(
+        &read(&faulted_dir.join("groundtruth.tum")),
+        &tracked.trajectory,
+        &frames,
+    );
+    eprintln!(
+        "saturated after initialisation, default model: ATE outside {ate:.4} m, clean {clean_ate:.4} m"
+    );
+    assert_within_bound("saturated after initialisation", ate, clean_ate);
 }
 
 #[test]

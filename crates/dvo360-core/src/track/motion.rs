@@ -11,11 +11,14 @@ use crate::ba::ResidualMode;
 use crate::camera::{FEATURE_STRIDE, Intrinsics, RangeGuard};
 use crate::lie::Se3;
 
-/// The predicted pose of the next keyframe from the live ones, `steps` frames after the newest (more than one
-/// when frames were skipped): the identity for the first two, then the configuration's motion model, its
-/// damped step taken `steps` times; the last pose if the prediction is not finite.
+/// The predicted pose of the next keyframe from the live ones, `steps` of the last step's time after the newest:
+/// 1 for the frame after it, as the reference predicts (whatever time the last two keyframes are apart), and
+/// the time since the newest keyframe over the time between the last two when frames were skipped in between
+/// ([`gap_steps`]). The identity for the first two, then the configuration's motion model: the last step
+/// damped, and across a gap that damped step followed by whole ones; the last pose if the prediction is not
+/// finite.
 #[must_use]
-pub(super) fn predict(poses: &[Se3], config: &TrackConfig, steps: usize) -> Se3 {
+pub(super) fn predict(poses: &[Se3], config: &TrackConfig, steps: f64) -> Se3 {
     let n = poses.len();
     if n <= 1 {
         return poses.first().copied().unwrap_or_else(Se3::identity);
@@ -23,17 +26,29 @@ pub(super) fn predict(poses: &[Se3], config: &TrackConfig, steps: usize) -> Se3 
     let (p1, p2) = (poses[n - 1], poses[n - 2]);
     let predicted = match config.motion_model {
         MotionModel::Constant => p1,
-        MotionModel::DampedLinear if steps <= 1 => {
-            Se3::exp(&((p1 * p2.inverse()).log() * config.motion_damping)) * p1
-        }
         MotionModel::DampedLinear => {
-            Se3::exp(&((p1 * p2.inverse()).log() * (config.motion_damping * steps as f64))) * p1
+            let factor = gap_steps(config.motion_damping, steps);
+            Se3::exp(&((p1 * p2.inverse()).log() * factor)) * p1
         }
     };
     if predicted.to_array().iter().all(|v| v.is_finite()) {
         predicted
     } else {
         p1
+    }
+}
+
+/// How many of the last step the damped linear motion model continues over `steps` of its time (a fraction
+/// where the gap is shorter than the last step): the first damped by `damping`, as the reference predicts
+/// every frame, and the rest whole. Damping every step of a gap would leave a camera that kept its
+/// speed behind by `(1 − damping)` of the gap's motion: half of it, 20 cm after eight lost frames of a walk,
+/// far beyond the correlation window the update operator can correct from.
+#[must_use]
+pub(super) fn gap_steps(damping: f64, steps: f64) -> f64 {
+    if steps <= 1.0 {
+        damping * steps
+    } else {
+        damping + (steps - 1.0)
     }
 }
 
@@ -134,16 +149,20 @@ mod tests {
             motion_damping: 0.5,
             ..TrackConfig::default()
         };
-        assert_eq!(predict(&[], &config, 1), Se3::identity());
+        assert_eq!(predict(&[], &config, 1.0), Se3::identity());
         let step = Se3::exp(&nalgebra::Vector6::new(0.2, 0.0, 0.0, 0.0, 0.0, 0.0));
         let poses = [Se3::identity(), step];
-        let predicted = predict(&poses, &config, 1);
+        let predicted = predict(&poses, &config, 1.0);
         let half = Se3::exp(&nalgebra::Vector6::new(0.3, 0.0, 0.0, 0.0, 0.0, 0.0));
         assert!((predicted.translation - half.translation).norm() < 1e-12);
-        // Two frames skipped since the newest keyframe: the damped step three times.
-        let after_gap = predict(&poses, &config, 3);
-        assert!((after_gap.translation.x - 0.5).abs() < 1e-12, "{after_gap:?}");
+        // Two frames skipped since the newest keyframe: the damped step, then two whole ones.
+        let after_gap = predict(&poses, &config, 3.0);
+        assert!((after_gap.translation.x - 0.7).abs() < 1e-12, "{after_gap:?}");
+        assert_eq!(gap_steps(0.5, 1.0), 0.5);
+        assert_eq!(gap_steps(0.5, 0.5), 0.25);
+        assert_eq!(gap_steps(0.5, 9.0), 8.5);
+        assert_eq!(gap_steps(1.0, 4.0), 4.0);
         config.motion_model = MotionModel::Constant;
-        assert_eq!(predict(&poses, &config, 1), step);
+        assert_eq!(predict(&poses, &config, 1.0), step);
     }
 }

@@ -373,6 +373,25 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         )
     }
 
+    /// The time since the newest keyframe over the time between the last two, the steps of the motion model
+    /// to the frame at `timestamp` when frames were skipped since the newest keyframe (1 otherwise, and
+    /// their count plus one where the last two keyframes' times give no ratio).
+    fn gap_steps(&self, timestamp: f64) -> f64 {
+        let skipped = self.skipped_since_keyframe;
+        let frames = self.keyframes.frames();
+        if skipped == 0 || frames.len() < 2 {
+            return 1.0;
+        }
+        let time = |k: usize| self.poses.timestamp(frames[k]);
+        let (newest, before) = (time(frames.len() - 1), time(frames.len() - 2));
+        let ratio = (timestamp - newest) / (newest - before);
+        if ratio.is_finite() && ratio > 0.0 {
+            ratio
+        } else {
+            (skipped + 1) as f64
+        }
+    }
+
     /// The pipeline for a frame that can be tracked.
     fn track(&mut self, image: FrameRgb<'_>, timestamp: f64) -> Result<FrameOutcome> {
         // The candidate keyframe.
@@ -396,11 +415,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let mut predicted = if n == 0 {
             self.origin
         } else {
-            motion::predict(
-                self.keyframes.poses(),
-                &self.config,
-                self.skipped_since_keyframe + 1,
-            )
+            motion::predict(self.keyframes.poses(), &self.config, self.gap_steps(timestamp))
         };
         // Before initialisation too: a spin among the first keyframes would enter the initial optimisation a
         // whole turn from its truth (§7.11).
