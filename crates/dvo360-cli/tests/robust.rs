@@ -475,20 +475,15 @@ fn the_default_model_keeps_the_walk_around_a_fast_spin_within_the_bound() {
     );
 }
 
-#[test]
-fn the_default_model_carries_a_map_just_initialised_across_saturated_frames() {
-    // Seed 25 with the default model and configuration: the map is initialised at frame 29 from keyframes
-    // four frames apart (the motion probe rejected the frames between), and eight saturated frames follow at
-    // once. The first frame after them is nine frames after the newest keyframe, a bit over two of the last
-    // keyframe step's spans. Its prediction takes the damped step once and the rest of the gap whole
-    // (docs/pipeline.md §7.10); taking the four-frame step damped once per frame skipped, as before, put it
-    // 18 frames on instead of 9, every frame after the gap was withdrawn, and the run ended in two segments
-    // (exit 5, the second never initialised: ATE 0.39 m).
-    let (clean_dir, faulted_dir) = (scratch("clean-25-default"), scratch("saturated-25-default"));
-    synth_seeded(&clean_dir, 25, &[], false);
-    synth_seeded(&faulted_dir, 25, &["saturated:30:8"], false);
+/// The room walk of `seed` clean and with `fault`, tracked with the default model and configuration: the
+/// faulted run, the faulted frames and the ATE outside them against the clean run's over the same frames.
+fn default_model_run(seed: u64, fault: &str) -> (Tracked, Vec<usize>, f64, f64) {
+    let label = fault.split(':').next().unwrap();
+    let clean_dir = scratch(&format!("clean-{seed}-default"));
+    let faulted_dir = scratch(&format!("{label}-{seed}-default"));
+    synth_seeded(&clean_dir, seed, &[], false);
+    synth_seeded(&faulted_dir, seed, &[fault], false);
     let frames = faulted(&faulted_dir);
-    assert_eq!(frames, (30..38).collect::<Vec<_>>());
     let clean = track_with(&clean_dir.join("frames"), &clean_dir, &das128(), "default", &[]);
     let tracked = track_with(
         &faulted_dir.join("frames"),
@@ -498,10 +493,6 @@ fn the_default_model_carries_a_map_just_initialised_across_saturated_frames() {
         &[],
     );
     assert!(clean.output.status.success());
-    assert_eq!(tracked.output.status.code(), Some(0));
-    assert_eq!(tracked.stats["frames_withdrawn"], 0);
-    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
-    assert_lost_over(&tracked, &frames, "saturated");
     let clean_ate = ate_outside(
         &read(&clean_dir.join("groundtruth.tum")),
         &clean.trajectory,
@@ -512,10 +503,56 @@ fn the_default_model_carries_a_map_just_initialised_across_saturated_frames() {
         &tracked.trajectory,
         &frames,
     );
-    eprintln!(
-        "saturated after initialisation, default model: ATE outside {ate:.4} m, clean {clean_ate:.4} m"
-    );
+    eprintln!("{fault}, seed {seed}, default model: ATE outside {ate:.4} m, clean {clean_ate:.4} m");
+    (tracked, frames, ate, clean_ate)
+}
+
+#[test]
+fn the_default_model_carries_a_map_just_initialised_across_saturated_frames() {
+    // Seed 25 with the default model and configuration: the map is initialised at frame 29 from keyframes
+    // four frames apart (the motion probe rejected the frames between), and eight saturated frames follow at
+    // once. The first frame after them is nine frames after the newest keyframe, a bit over two of the last
+    // keyframe step's spans. Its prediction takes the damped step once and the rest of the gap whole
+    // (docs/pipeline.md §7.10); taking the four-frame step damped once per frame skipped, as before, put it
+    // 18 frames on instead of 9, every frame after the gap was withdrawn, and the run ended in two segments
+    // (exit 5, the second never initialised: ATE 0.39 m).
+    let (tracked, frames, ate, clean_ate) = default_model_run(25, "saturated:30:8");
+    assert_eq!(frames, (30..38).collect::<Vec<_>>());
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["frames_withdrawn"], 0);
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_lost_over(&tracked, &frames, "saturated");
     assert_within_bound("saturated after initialisation", ate, clean_ate);
+}
+
+#[test]
+fn noise_before_initialisation_is_left_out_of_the_first_keyframes() {
+    // Seed 23 with the default model and configuration: three noise frames at frame 30, while the map still
+    // waits for its eighth keyframe. The motion probe takes noise for motion; before the rule for pictures
+    // unlike the frames before them (§7.11), the first noise frame completed the initial map, the walk after
+    // it never registered against that map, and the run ended in two segments (exit 5, the second from frame
+    // 42: 43× the clean run's ATE).
+    let (tracked, frames, ate, clean_ate) = default_model_run(23, "noise:30:3");
+    assert_eq!(frames, [30, 31, 32]);
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_eq!(tracked.stats["frames_withdrawn"], 3);
+    let rows = rows(&tracked.csv);
+    for &f in &frames {
+        assert_eq!(
+            rows[f][2..5],
+            ["degraded", "interpolated", "incoherent"],
+            "frame {f}"
+        );
+    }
+    let spans = tracked.stats["health"]["spans"].as_array().unwrap();
+    assert!(
+        spans
+            .iter()
+            .any(|s| s["first_frame"] == 30 && s["cause"] == "incoherent"),
+        "{spans:?}"
+    );
+    assert_within_bound("noise before initialisation", ate, clean_ate);
 }
 
 #[test]

@@ -184,6 +184,9 @@ pub enum Cause {
     /// are missing (a dropped chunk of a recording, a cut). Found on the trajectory once the run ends
     /// ([`HealthReport::mark_jumps`]); the frame is degraded.
     Jump,
+    /// Before initialisation, the picture is unlike both the map's newest keyframe and the frame before it
+    /// (noise, a flash): it is not taken as a keyframe (§7.11).
+    Incoherent,
 }
 
 impl Cause {
@@ -200,6 +203,7 @@ impl Cause {
             Self::Frozen => "frozen picture (a repeat of the previous frame)",
             Self::FastTurn => "fast turn (prediction turned to the measured heading)",
             Self::Jump => "jump (the camera moved several times as far as around it: frames missing?)",
+            Self::Incoherent => "picture unlike the frames before it (noise, a flash)",
         }
     }
 
@@ -216,6 +220,7 @@ impl Cause {
             Self::Frozen => "frozen",
             Self::FastTurn => "fast_turn",
             Self::Jump => "jump",
+            Self::Incoherent => "incoherent",
         }
     }
 

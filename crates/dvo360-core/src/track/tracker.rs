@@ -152,6 +152,8 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     ba_failed: bool,
     /// Whether the prediction of the frame being pushed was turned to the measured heading.
     turned: bool,
+    /// Whether the frame being pushed was left out before initialisation as unlike the frames before it.
+    incoherent: bool,
     /// The first frame of the latest run of turned frames that came after initialisation: keyframes before
     /// it are held in the optimisation while it is in the window (§7.11).
     turn_start: Option<usize>,
@@ -232,6 +234,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             event: None,
             reseeded: false,
             turned: false,
+            incoherent: false,
             turn_start: None,
             last_turned: None,
             repeats: Repeats::default(),
@@ -321,6 +324,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         }
         self.ba_failed = false;
         self.turned = false;
+        self.incoherent = false;
         let outcome = self.track(image, timestamp)?;
         let registration = match outcome {
             FrameOutcome::Keyframe if self.initialized => Some(self.registration()),
@@ -329,7 +333,8 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         };
         let cause = unusable
             .or_else(|| registration.and_then(|r| r.poor()))
-            .or_else(|| self.turned.then_some(Cause::FastTurn));
+            .or_else(|| self.turned.then_some(Cause::FastTurn))
+            .or_else(|| self.incoherent.then_some(Cause::Incoherent));
         self.health.record(pixels, cause, registration);
         Ok(outcome)
     }
@@ -445,6 +450,17 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             }
             // The candidate goes on as the second keyframe of the map begun again.
             n = 1;
+        }
+        if n > 0 && !self.initialized && recovery && self.incoherent_before_initialisation(n) {
+            // Noise or a flash among the first keyframes would enter the initial optimisation (the motion
+            // probe takes a changed picture for motion); it is posed between the frames around it, like a
+            // withdrawn frame, and the next frame is predicted across it.
+            self.poses.skip(frame);
+            self.keyframes.reject();
+            self.stats.frames_withdrawn += 1;
+            self.skipped_since_keyframe += 1;
+            self.incoherent = true;
+            return Ok(FrameOutcome::Withdrawn);
         }
         if n > 0 && !self.initialized && self.too_little_motion(n)? {
             // Chain to the previous frame; the slot is overwritten by the next frame.

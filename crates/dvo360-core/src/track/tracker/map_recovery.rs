@@ -35,6 +35,25 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             && frames.last().is_some_and(|&newest| frame > newest)
     }
 
+    /// Whether the candidate after the `n` keyframes of a map not yet initialised shows a picture unlike both
+    /// the frame before it and the newest keyframe ([`UNLIKE_SIMILARITY`]): noise or a flash, which the motion
+    /// probe would let through as motion. A new scene (a cut) is like itself from its second frame on, and a
+    /// turn of the camera keeps the signatures alike, so only such frames are left out. Not on a map that a
+    /// new segment began and that has not begun again yet: there the first frame unlike the map's keyframes
+    /// is the one [`Tracker::reseed_at_newest`] begins the map again on (the first frame after a card held
+    /// over the lens).
+    pub(super) fn incoherent_before_initialisation(&self, n: usize) -> bool {
+        let fresh_segment = self.segments.len() >= 2 && !self.reseeded;
+        if fresh_segment || self.headings.coherent() {
+            return false;
+        }
+        let newest = self.keyframes.frames()[n - 1];
+        self.headings
+            .kept(newest)
+            .and_then(|s| s.similarity(self.headings.candidate()))
+            .is_some_and(|s| s < UNLIKE_SIMILARITY)
+    }
+
     /// Begins the map not yet initialised again at frame `frame` (§7.12): its keyframes so far are dropped
     /// and posed like skipped frames, and the frame becomes keyframe 0 at the segment's first pose.
     pub(super) fn reseed(&mut self, image: FrameRgb<'_>, frame: usize) -> Result<()> {
