@@ -4,10 +4,10 @@
 For each seed, renders the 64-frame room walk of the robustness tests (512x256) clean and with each fault of
 those tests (`dvo360 synth --fault`), tracks every sequence with one model and configuration (`--ba cpu`), and
 prints one markdown row per fault: for each seed, the ATE outside the fault (Sim(3), the faulted frames left
-out) over the clean run's ATE over the same frames, the bound of the tests being 1.5. A run that ends in
-several segments that were not joined is marked with its exit status, and its ratio is its worst segment's (each
-aligned on its own, against the clean run over the same frames). A last column says, per fault, how many seeds
-keep the bound.
+out) over the clean run's ATE over the same frames. A run that ends in several segments that were not joined
+is marked with its exit status, and its ratio is its worst segment's (each aligned on its own, against the
+clean run over the same frames). A last column says, per fault, how many seeds
+keep the robustness tests' bound (1.5 times the clean run's ATE plus 2 mm; in every segment).
 
 Usage: .venv/bin/python scripts/fault-table.py [--model models/das128] [--config default] [--seeds 21-26]
            [--work DIR] [--fault KIND:START:FRAMES ...] [--reuse]
@@ -34,7 +34,8 @@ FAULTS = [
     "spin:30:3",
     "cover:24:16",
 ]
-BOUND = 1.5
+# The tests' bound: the ATE outside the fault at most 1.5 times the clean run's plus 2 mm (metres).
+BOUND, ALLOWANCE = 1.5, 0.002
 
 
 def render(binary: Path, out: Path, seed: int, fault: str | None) -> None:
@@ -80,7 +81,7 @@ def ate(truth: np.ndarray, estimate: np.ndarray) -> float:
     return float(np.sqrt(((aligned - truth) ** 2).sum(1).mean()))
 
 
-def ratio(binary: Path, work: Path, seed: int, fault: str, clean: tuple, args) -> tuple[float, int]:
+def ratio(binary: Path, work: Path, seed: int, fault: str, clean: tuple, args) -> tuple[float, bool, int]:
     clean_truth, clean_estimate = clean
     seq = work / f"{seed}-{fault.replace(':', '-')}"
     render(binary, seq, seed, fault)
@@ -92,7 +93,7 @@ def ratio(binary: Path, work: Path, seed: int, fault: str, clean: tuple, args) -
     # each); segments of fewer than three frames outside the fault are left out.
     clean_rows = {round(t, 6): i for i, t in enumerate(clean_truth[:, 0])}
     spans = [(0, len(truth))] if len(segments) < 2 else [(s["first_frame"], s["end_frame"]) for s in segments]
-    worst = 0.0
+    worst, within = 0.0, True
     for first, end in spans:
         keep = [i for i in range(first, end) if i not in faulted]
         if len(keep) < 3:
@@ -101,7 +102,8 @@ def ratio(binary: Path, work: Path, seed: int, fault: str, clean: tuple, args) -
         faulted_ate = ate(truth[keep, 1:4], estimate[keep])
         clean_ate = ate(clean_truth[clean_keep, 1:4], clean_estimate[clean_keep])
         worst = max(worst, faulted_ate / clean_ate)
-    return worst, code
+        within &= faulted_ate <= BOUND * clean_ate + ALLOWANCE
+    return worst, within, code
 
 
 def main() -> int:
@@ -132,8 +134,8 @@ def main() -> int:
     for fault in args.fault or FAULTS:
         cells, within = [], 0
         for seed in seeds:
-            value, code = ratio(binary, args.work, seed, fault, cleans[seed], args)
-            within += value <= BOUND
+            value, kept, code = ratio(binary, args.work, seed, fault, cleans[seed], args)
+            within += kept
             cells.append(f"{value:.2f}" + (f" (exit {code})" if code else ""))
         print(f"| `{fault}` | " + " | ".join(cells) + f" | {within} of {len(seeds)} |", flush=True)
     return 0
