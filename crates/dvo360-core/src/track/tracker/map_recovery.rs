@@ -36,8 +36,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     }
 
     /// Whether the candidate after the `n` keyframes of a map not yet initialised shows a picture unlike both
-    /// the frame before it and the newest keyframe ([`UNLIKE_SIMILARITY`]): noise or a flash, which the motion
-    /// probe would let through as motion. A new scene (a cut) is like itself from its second frame on, and a
+    /// the frame before it and each of the map's newest keyframes whose signatures are kept (four;
+    /// [`UNLIKE_SIMILARITY`]):
+    /// noise or a flash, which the motion probe would let through as motion. (The first frame after a card
+    /// held over the lens is unlike the card's keyframe, but like the keyframes before it.) A new scene (a cut) is like itself from its second frame on, and a
     /// turn of the camera keeps the signatures alike, so only such frames are left out. Not on a map that a
     /// new segment began and that has not begun again yet: there the first frame unlike the map's keyframes
     /// is the one [`Tracker::reseed_at_newest`] begins the map again on (the first frame after a card held
@@ -47,11 +49,15 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         if fresh_segment || self.headings.coherent() {
             return false;
         }
-        let newest = self.keyframes.frames()[n - 1];
-        self.headings
-            .kept(newest)
-            .and_then(|s| s.similarity(self.headings.candidate()))
-            .is_some_and(|s| s < UNLIKE_SIMILARITY)
+        let candidate = self.headings.candidate();
+        let kept: Vec<_> = self.keyframes.frames()[..n]
+            .iter()
+            .filter_map(|&f| self.headings.kept(f))
+            .collect();
+        !kept.is_empty()
+            && kept
+                .iter()
+                .all(|s| s.similarity(candidate).is_none_or(|v| v < UNLIKE_SIMILARITY))
     }
 
     /// Begins the map not yet initialised again at frame `frame` (§7.12): its keyframes so far are dropped
