@@ -41,8 +41,7 @@ pub(super) fn predict(poses: &[Se3], config: &TrackConfig, steps: f64) -> Se3 {
 /// How many of the last step the damped linear motion model continues over `steps` of its time (a fraction
 /// where the gap is shorter than the last step): the first damped by `damping`, as the reference predicts
 /// every frame, and the rest whole. Damping every step of a gap would leave a camera that kept its
-/// speed behind by `(1 − damping)` of the gap's motion: half of it, 20 cm after eight lost frames of a walk,
-/// far beyond the correlation window the update operator can correct from.
+/// speed behind by `(1 − damping)` of the gap's motion: half of it, 20 cm after eight lost frames of a walk.
 #[must_use]
 pub(super) fn gap_steps(damping: f64, steps: f64) -> f64 {
     if steps <= 1.0 {
