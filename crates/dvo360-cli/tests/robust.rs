@@ -515,7 +515,7 @@ fn the_default_model_carries_a_map_just_initialised_across_saturated_frames() {
     // keyframe step's spans. Its prediction takes the damped step once and the rest of the gap whole
     // (docs/pipeline.md §7.10); taking the four-frame step damped once per frame skipped, as before, put it
     // 18 frames on instead of 9, every frame after the gap was withdrawn, and the run ended in two segments
-    // (exit 5, the second never initialised: ATE 0.39 m).
+    // (exit 5, the second never initialised: ATE outside the fault 0.37 m).
     let (tracked, frames, ate, clean_ate) = default_model_run(25, "saturated:30:8");
     assert_eq!(frames, (30..38).collect::<Vec<_>>());
     assert_eq!(tracked.output.status.code(), Some(0));
@@ -531,7 +531,7 @@ fn noise_before_initialisation_is_left_out_of_the_first_keyframes() {
     // waits for its eighth keyframe. The motion probe takes noise for motion; before the rule for pictures
     // unlike the frames before them (§7.11), the first noise frame completed the initial map, the walk after
     // it never registered against that map, and the run ended in two segments (exit 5, the second from frame
-    // 42: 43× the clean run's ATE).
+    // 42; ATE outside the noise 0.59 m over the whole walk).
     let (tracked, frames, ate, clean_ate) = default_model_run(23, "noise:30:3");
     assert_eq!(frames, [30, 31, 32]);
     assert_eq!(tracked.output.status.code(), Some(0));
