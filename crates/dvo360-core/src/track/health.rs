@@ -184,7 +184,7 @@ pub enum Cause {
     /// are missing (a dropped chunk of a recording, a cut). Found on the trajectory once the run ends
     /// ([`HealthReport::mark_jumps`]); the frame is degraded.
     Jump,
-    /// Before initialisation, the picture is unlike both the map's newest keyframe and the frame before it
+    /// Before initialisation, the picture is unlike both the frame before it and the map's newest keyframes
     /// (noise, a flash): it is not taken as a keyframe (§7.11).
     Incoherent,
 }

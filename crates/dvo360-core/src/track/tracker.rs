@@ -378,10 +378,10 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         )
     }
 
-    /// The time since the newest keyframe over the time between the last two, the steps of the motion model
-    /// to the frame at `timestamp` when frames were skipped since the newest keyframe (1 otherwise, and
-    /// their count plus one where the last two keyframes' times give no ratio).
-    fn gap_steps(&self, timestamp: f64) -> f64 {
+    /// The steps of the motion model to the frame at `timestamp` ([`motion::predict`]): when frames were
+    /// skipped since the newest keyframe, the time since it over the time between the last two keyframes
+    /// (their count plus one where those times give no ratio); 1 otherwise.
+    fn steps_since_newest(&self, timestamp: f64) -> f64 {
         let skipped = self.skipped_since_keyframe;
         let frames = self.keyframes.frames();
         if skipped == 0 || frames.len() < 2 {
@@ -420,7 +420,11 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let mut predicted = if n == 0 {
             self.origin
         } else {
-            motion::predict(self.keyframes.poses(), &self.config, self.gap_steps(timestamp))
+            motion::predict(
+                self.keyframes.poses(),
+                &self.config,
+                self.steps_since_newest(timestamp),
+            )
         };
         // Before initialisation too: a spin among the first keyframes would enter the initial optimisation a
         // whole turn from its truth (§7.11).

@@ -37,13 +37,11 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
 
     /// Whether the candidate after the `n` keyframes of a map not yet initialised shows a picture unlike both
     /// the frame before it and each of the map's newest keyframes whose signatures are kept (four;
-    /// [`UNLIKE_SIMILARITY`]):
-    /// noise or a flash, which the motion probe would let through as motion. (The first frame after a card
-    /// held over the lens is unlike the card's keyframe, but like the keyframes before it.) A new scene (a cut) is like itself from its second frame on, and a
-    /// turn of the camera keeps the signatures alike, so only such frames are left out. Not on a map that a
-    /// new segment began and that has not begun again yet: there the first frame unlike the map's keyframes
-    /// is the one [`Tracker::reseed_at_newest`] begins the map again on (the first frame after a card held
-    /// over the lens).
+    /// [`UNLIKE_SIMILARITY`]): noise or a flash, which the motion probe would let through as motion. A new
+    /// scene (a cut) is like itself from its second frame on, the first frame after a card held over the lens
+    /// is like the keyframes before the card, and a turn of the camera keeps the signatures alike, so only
+    /// such frames are left out. Not on a map that a new segment began and that has not begun again yet: there
+    /// the first frame unlike the map's keyframes is the one [`Tracker::reseed_at_newest`] begins it again on.
     pub(super) fn incoherent_before_initialisation(&self, n: usize) -> bool {
         let fresh_segment = self.segments.len() >= 2 && !self.reseeded;
         if fresh_segment || self.headings.coherent() {
