@@ -166,7 +166,28 @@ fn faulted_run_ending(label: &str, fault: &str, code: i32) -> (Tracked, Vec<usiz
             "{row:?}"
         );
     }
-    // The clean run, evaluated over the frames the faulted run kept (a drop keeps fewer, at the same times).
+    let (ate, clean_ate) = ates_outside(clean_dir, clean_estimate, &dir, &tracked, &faulted);
+    eprintln!("{fault}: ATE outside the fault {ate:.4} m, clean {clean_ate:.4} m");
+    (tracked, faulted, ate, clean_ate)
+}
+
+/// The ATE outside the `faulted` frames of the run `tracked` of the sequence in `dir`, and that of the clean
+/// run `clean_estimate` of the sequence in `clean_dir` over the same frames (a drop keeps fewer frames, at the
+/// times they had). An image folder is timed by --fps, so after a drop the frames are compared with the
+/// ground truth by number.
+fn ates_outside(
+    clean_dir: &Path,
+    clean_estimate: &Trajectory,
+    dir: &Path,
+    tracked: &Tracked,
+    faulted: &[usize],
+) -> (f64, f64) {
+    let rendered_truth = read(&dir.join("groundtruth.tum"));
+    let truth = Trajectory::new(
+        tracked.trajectory.timestamps.clone(),
+        rendered_truth.poses.clone(),
+    )
+    .unwrap();
     let clean_truth = read(&clean_dir.join("groundtruth.tum"));
     let faulted_times: Vec<f64> = faulted.iter().map(|&i| rendered_truth.timestamps[i]).collect();
     let clean_excluded: Vec<usize> = (0..clean_truth.len())
@@ -176,9 +197,7 @@ fn faulted_run_ending(label: &str, fault: &str, code: i32) -> (Tracked, Vec<usiz
         })
         .collect();
     let clean_ate = ate_outside(&clean_truth, clean_estimate, &clean_excluded);
-    let ate = ate_outside(&truth, &tracked.trajectory, &faulted);
-    eprintln!("{fault}: ATE outside the fault {ate:.4} m, clean {clean_ate:.4} m");
-    (tracked, faulted, ate, clean_ate)
+    (ate_outside(&truth, &tracked.trajectory, faulted), clean_ate)
 }
 
 fn assert_within_bound(fault: &str, ate: f64, clean_ate: f64) {
@@ -493,16 +512,7 @@ fn default_model_run(seed: u64, fault: &str) -> (Tracked, Vec<usize>, f64, f64) 
         &[],
     );
     assert!(clean.output.status.success());
-    let clean_ate = ate_outside(
-        &read(&clean_dir.join("groundtruth.tum")),
-        &clean.trajectory,
-        &frames,
-    );
-    let ate = ate_outside(
-        &read(&faulted_dir.join("groundtruth.tum")),
-        &tracked.trajectory,
-        &frames,
-    );
+    let (ate, clean_ate) = ates_outside(&clean_dir, &clean.trajectory, &faulted_dir, &tracked, &frames);
     eprintln!("{fault}, seed {seed}, default model: ATE outside {ate:.4} m, clean {clean_ate:.4} m");
     (tracked, frames, ate, clean_ate)
 }
@@ -553,6 +563,26 @@ fn noise_before_initialisation_is_left_out_of_the_first_keyframes() {
         "{spans:?}"
     );
     assert_within_bound("noise before initialisation", ate, clean_ate);
+}
+
+#[test]
+fn frames_dropped_just_before_initialisation_leave_the_frames_before_the_gap_where_they_were() {
+    // Seed 24 with the default model and configuration: six frames dropped at frame 30, while the map still
+    // waits for its eighth keyframe. The motion probe rejected frames 28 and 29 (too little motion since
+    // keyframe 27), and frame 30, nine frames of motion on, became the eighth keyframe. The folder's frames
+    // are evenly timed, so placed by timestamp frames 28 and 29 took a third and two thirds of that jump
+    // (ATE outside the drop 5.1 times the clean run's). The probe's flows say they moved a ninth and two
+    // ninths of it, and they are placed so (docs/pipeline.md §7.9).
+    let (tracked, frames, ate, clean_ate) = default_model_run(24, "drop:30:6");
+    assert_eq!(frames, [30]);
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    let rows = rows(&tracked.csv);
+    for f in [28, 29] {
+        assert_eq!(rows[f][3], "interpolated", "frame {f}");
+    }
+    assert_eq!(rows[30][2..5], ["degraded", "tracked", "jump"]);
+    assert_within_bound("drop before initialisation", ate, clean_ate);
 }
 
 #[test]

@@ -10,6 +10,10 @@ use crate::Result;
 use crate::lie::Se3;
 use crate::trajectory::Trajectory;
 
+/// A run of probe-rejected frames is placed by the probe's flows instead of by timestamp when a frame's share
+/// of the flow and its share of the time differ by more than this ([`FramePoses::shares`]).
+const FLOW_SHARE_GAP: f64 = 0.25;
+
 /// How a frame that is not a keyframe is posed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Link {
@@ -31,6 +35,8 @@ enum Link {
 pub(super) struct FramePoses {
     timestamps: Vec<f64>,
     links: Vec<Link>,
+    /// The motion probe's flow of each frame it measured (§7.3 step 6), against the keyframe before it.
+    flows: Vec<Option<f64>>,
 }
 
 impl FramePoses {
@@ -53,7 +59,13 @@ impl FramePoses {
     pub(super) fn push(&mut self, timestamp: f64) -> usize {
         self.timestamps.push(timestamp);
         self.links.push(Link::None);
+        self.flows.push(None);
         self.timestamps.len() - 1
+    }
+
+    /// The motion probe measured `flow` for frame `frame`, against the keyframe before it.
+    pub(super) fn probed(&mut self, frame: usize, flow: f64) {
+        self.flows[frame] = Some(flow).filter(|f| f.is_finite());
     }
 
     /// Frame `frame` was rejected by the motion probe.
@@ -190,9 +202,9 @@ impl FramePoses {
             match (f.checked_sub(1), follows) {
                 (Some(start), true) => {
                     let (a, b) = (cam_from_world[start], cam_from_world[end]);
-                    let (ta, tb) = (self.timestamps[start], self.timestamps[end]);
-                    for (pose, &t) in cam_from_world[f..end].iter_mut().zip(&self.timestamps[f..end]) {
-                        *pose = a.interpolate(&b, (t - ta) / (tb - ta));
+                    let shares = self.shares(start, f..end);
+                    for (pose, share) in cam_from_world[f..end].iter_mut().zip(shares) {
+                        *pose = a.interpolate(&b, share);
                     }
                 }
                 (None, true) => {
@@ -213,6 +225,44 @@ impl FramePoses {
             }
             f = end;
         }
+    }
+
+    /// Where each frame of `run` lies between the posed frames `start` and `run.end`, from 0 to 1: by timestamp,
+    /// unless the motion probe says the image moved otherwise. For a run of probe-rejected frames whose flows,
+    /// and that of the frame after it, the probe measured (all against the keyframe `start`), each frame's flow
+    /// over the last one's (never decreasing) is its share of the image motion; where that differs from its
+    /// share of the time by more than [`FLOW_SHARE_GAP`] for some frame of the run, the flow shares are taken.
+    /// Frames dropped from a video or a folder of images keep their spacing in time, and the frames before the
+    /// gap would be spread over the jump.
+    fn shares(&self, start: usize, run: std::ops::Range<usize>) -> Vec<f64> {
+        let end = run.end;
+        let (ta, tb) = (self.timestamps[start], self.timestamps[end]);
+        let by_time: Vec<f64> = self.timestamps[run.clone()]
+            .iter()
+            .map(|&t| (t - ta) / (tb - ta))
+            .collect();
+        let flows: Option<Vec<f64>> = run
+            .map(|g| match self.links[g] {
+                Link::Probe => self.flows[g],
+                _ => None,
+            })
+            .collect();
+        let (Some(flows), Some(last)) = (flows, self.flows[end].filter(|&f| f > 0.0)) else {
+            return by_time;
+        };
+        let mut share = 0.0f64;
+        let by_flow: Vec<f64> = flows
+            .iter()
+            .map(|&f| {
+                share = share.max((f / last).clamp(0.0, 1.0));
+                share
+            })
+            .collect();
+        let uneven = by_flow
+            .iter()
+            .zip(&by_time)
+            .any(|(f, t)| (f - t).abs() > FLOW_SHARE_GAP);
+        if uneven { by_flow } else { by_time }
     }
 
     /// Poses of the frames `run` after the last posed frame `last` by the motion model: with
@@ -304,6 +354,49 @@ mod tests {
             (sources[0], sources[3]),
             (PoseSource::Tracked, PoseSource::Tracked)
         );
+    }
+
+    /// Frames 0–4, keyframes 0 and 4 nine apart in x, frames 1–3 rejected by the probe with `flows` (frame
+    /// 4's flow 2.7) or skipped where `None`; their x placed as `interpolate` places them.
+    fn placed(flows: [Option<f64>; 3]) -> Vec<f64> {
+        let mut poses = frames(5);
+        for (f, flow) in (1..4).zip(flows) {
+            match flow {
+                Some(flow) => {
+                    poses.probed(f, flow);
+                    poses.reject(f);
+                }
+                None => poses.skip(f),
+            }
+        }
+        poses.probed(4, 2.7);
+        let keyframes = [Se3::identity(), shifted(9.0)];
+        let (trajectory, sources) = poses
+            .trajectory(&[0, 4], &keyframes, &config(RejectedFrames::Interpolate))
+            .unwrap();
+        assert_eq!(sources[1..4], [PoseSource::Interpolated; 3]);
+        (1..4).map(|f| inverse_x(&trajectory, f)).collect()
+    }
+
+    fn assert_placed(got: &[f64], want: [f64; 3]) {
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-12, "{got:?}, not {want:?}");
+        }
+    }
+
+    #[test]
+    fn rejected_frames_go_where_the_probe_saw_the_image_move_when_it_moved_unevenly() {
+        // The image moved a ninth and two ninths of the way, then jumped (frames dropped): by the flows, never
+        // back (the third flow, below the second, stays at its share).
+        assert_placed(&placed([Some(0.3), Some(0.6), Some(0.45)]), [1.0, 2.0, 2.0]);
+        // Flows within 0.25 of the time shares (0.25, 0.46, 0.75 against 0.25, 0.5, 0.75): by timestamp.
+        assert_placed(&placed([Some(0.7), Some(1.3), Some(2.1)]), [2.25, 4.5, 6.75]);
+        // A flow unknown (not finite), or a skipped frame in the run: by timestamp.
+        assert_placed(
+            &placed([Some(0.3), Some(f64::NAN), Some(0.45)]),
+            [2.25, 4.5, 6.75],
+        );
+        assert_placed(&placed([Some(0.3), None, Some(0.45)]), [2.25, 4.5, 6.75]);
     }
 
     #[test]

@@ -467,7 +467,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             self.incoherent = true;
             return Ok(FrameOutcome::Withdrawn);
         }
-        if n > 0 && !self.initialized && self.too_little_motion(n)? {
+        if n > 0 && !self.initialized && self.too_little_motion(n, frame)? {
             // Chain to the previous frame; the slot is overwritten by the next frame.
             self.poses.reject(frame);
             self.stats.frames_rejected += 1;

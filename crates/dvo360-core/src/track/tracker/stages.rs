@@ -118,8 +118,9 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     }
 
     /// The motion probe of §7.3 step 6: whether the median flow of the last keyframe's patches into the
-    /// candidate `n`, by one update from zero hidden states, is below the probe threshold.
-    pub(super) fn too_little_motion(&mut self, n: usize) -> Result<bool> {
+    /// candidate `n` (frame `frame`), by one update from zero hidden states, is below the probe threshold.
+    /// The flow is recorded for the frame's pose ([`crate::track::poses`]).
+    pub(super) fn too_little_motion(&mut self, n: usize, frame: usize) -> Result<bool> {
         let m = self.config.patches_per_frame;
         let t = Instant::now();
         let edges: Vec<Edge> = (m * (n - 1)..m * n)
@@ -144,6 +145,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         let outputs = self.update.run(&mut self.networks, &net, &structure, self.dims)?;
         let flow = motion::probe_statistic(&outputs.delta);
         self.stats.timings.update += t.elapsed();
+        self.poses.probed(frame, flow);
         Ok(flow < self.flow_threshold(self.config.motion_probe_threshold))
     }
 
