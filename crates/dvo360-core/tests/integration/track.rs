@@ -544,12 +544,28 @@ fn still_frames_are_rejected_by_the_probe_and_interpolated() {
     let (a, b) = (cam_from_world[0], cam_from_world[end]);
     let step = (b * a.inverse()).log();
     assert!(step.norm() > 1e-3, "keyframe {end} did not move: {step:?}");
-    // Every rejected frame between them is placed at its share of the time (timestamps are evenly spaced).
+    // Every rejected frame between them is placed on the way from one to the other (centre on the line,
+    // orientation on the short arc). The camera stood still over them and the probe saw next to no flow, so
+    // they are placed by flow, near frame 0 (0.003 of the way here), not at their share of the time
+    // (docs/pipeline.md §7.9).
+    let centre = |pose: &Se3| pose.inverse().translation;
+    let (ca, cb) = (centre(&a), centre(&b));
+    let mut before = 0.0;
     for (f, pose) in cam_from_world.iter().enumerate().take(end).skip(1) {
-        let expected = a.interpolate(&b, f as f64 / end as f64);
+        let share = (centre(pose) - ca).dot(&(cb - ca)) / (cb - ca).norm_squared();
+        let expected = a.interpolate(&b, share);
         let error = (*pose * expected.inverse()).log().norm();
         assert!(error < 1e-9, "frame {f} of 0..{end}: {error}");
+        assert!(
+            share >= before - 1e-12 && share < 0.25,
+            "frame {f} of 0..{end}: share {share}"
+        );
+        before = share;
     }
+    assert!(
+        (end - 1) as f64 / end as f64 - before > 0.25,
+        "the last rejected frame at {before} of the way"
+    );
 }
 
 #[test]
