@@ -141,14 +141,8 @@ fn faulted_run_ending(label: &str, fault: &str, code: i32) -> (Tracked, Vec<usiz
     let faulted = faulted(&dir);
     let tracked = track(&dir.join("frames"), &dir, &[]);
     assert_eq!(tracked.output.status.code(), Some(code), "{fault}");
-    // Every frame has a finite pose and a state. An image folder is timed by --fps, so after a drop the
-    // frames are compared with the ground truth by number.
+    // Every frame has a finite pose and a state.
     assert_eq!(tracked.trajectory.len(), rendered_truth.len(), "{fault}");
-    let truth = Trajectory::new(
-        tracked.trajectory.timestamps.clone(),
-        rendered_truth.poses.clone(),
-    )
-    .unwrap();
     assert!(
         tracked
             .trajectory
@@ -158,7 +152,7 @@ fn faulted_run_ending(label: &str, fault: &str, code: i32) -> (Tracked, Vec<usiz
         "{fault}: a pose is not finite"
     );
     let rows = rows(&tracked.csv);
-    assert_eq!(rows.len(), truth.len(), "{fault}");
+    assert_eq!(rows.len(), rendered_truth.len(), "{fault}");
     for (i, row) in rows.iter().enumerate() {
         assert_eq!(row[0], i.to_string());
         assert!(

@@ -342,13 +342,7 @@ impl Anchors {
         params.final_cost = false;
         let mut failed = false;
         for _ in 0..JOIN_ITERATIONS {
-            let sources = Sources {
-                keyframes: &self.keyframes,
-                features: &self.features,
-                intrinsics,
-                mode: config.correlation_mode,
-                kernel: config.correlation_kernel(),
-            };
+            let sources = Sources::new(&self.keyframes, &self.features, intrinsics, config);
             self.update.correlate(edges, &sources)?;
             let outputs = self.update.run(networks, &net, structure, dims)?;
             net.copy_from_slice(&outputs.net);

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::config::CorrelationMode;
+use super::config::{CorrelationMode, TrackConfig};
 use super::correlation::{CORR_DIM, CorrEdge, Kernel, PATCH_PIXELS, correlate_with};
 use super::feature_buffer::FeatureRing;
 use super::keyframes::Keyframes;
@@ -36,6 +36,24 @@ pub(super) struct Sources<'a> {
     pub intrinsics: &'a Intrinsics,
     pub mode: CorrelationMode,
     pub kernel: Kernel,
+}
+
+impl<'a> Sources<'a> {
+    /// The sources of a map's `keyframes` and `features`, correlated as `config` says.
+    pub(super) fn new(
+        keyframes: &'a Keyframes,
+        features: &'a FeatureRing,
+        intrinsics: &'a Intrinsics,
+        config: &TrackConfig,
+    ) -> Self {
+        Self {
+            keyframes,
+            features,
+            intrinsics,
+            mode: config.correlation_mode,
+            kernel: config.correlation_kernel(),
+        }
+    }
 }
 
 impl UpdateStage {

@@ -130,13 +130,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 patch: k as u32,
             })
             .collect();
-        let sources = Sources {
-            keyframes: &self.keyframes,
-            features: &self.features,
-            intrinsics: &self.intrinsics,
-            mode: self.config.correlation_mode,
-            kernel: self.config.correlation_kernel(),
-        };
+        let sources = Sources::new(&self.keyframes, &self.features, &self.intrinsics, &self.config);
         self.update.correlate(&edges, &sources)?;
         self.stats.timings.correlation += t.elapsed();
         let t = Instant::now();
@@ -167,13 +161,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.stats.max_edges = self.stats.max_edges.max(edges);
 
         let t = Instant::now();
-        let sources = Sources {
-            keyframes: &self.keyframes,
-            features: &self.features,
-            intrinsics: &self.intrinsics,
-            mode: self.config.correlation_mode,
-            kernel: self.config.correlation_kernel(),
-        };
+        let sources = Sources::new(&self.keyframes, &self.features, &self.intrinsics, &self.config);
         self.update.correlate(self.graph.edges(), &sources)?;
         self.stats.timings.correlation += t.elapsed();
 
