@@ -123,6 +123,8 @@ pub struct LoopStats {
     pub remembered_keyframes: usize,
     /// Bytes they hold.
     pub memory_bytes: usize,
+    /// Keyframes not remembered because a remembered keyframe of an earlier pass held their place.
+    pub known_places: usize,
     /// Every candidate verified, in order: the probe's and the candidate's frames, their signature
     /// similarity, whether the candidate was near in the estimated trajectory, the registration's
     /// confidence, whether the loop was closed or why not, and the correction at the probe
@@ -289,6 +291,7 @@ impl RunStats {
                 closed: stats.loops_closed,
                 remembered_keyframes: stats.loop_keyframes,
                 memory_bytes: stats.loop_bytes,
+                known_places: stats.loop_known_places,
                 candidates: result.loops.clone(),
             },
             initialized: stats.initialized,

@@ -96,6 +96,7 @@ fn laps_that_pass_their_start_again_close_loops_and_halve_the_error() {
     }
     assert!(loops["remembered_keyframes"].as_u64().unwrap() > 0);
     assert!(loops["memory_bytes"].as_u64().unwrap() > 0);
+    assert!(loops["known_places"].is_u64(), "{loops}");
     assert!(closed["timing_ms"]["loops"].as_f64().unwrap() > 0.0);
     assert_eq!(closed["frames"], 300);
     let (before, after) = (ate(&odometry), ate(&closed));

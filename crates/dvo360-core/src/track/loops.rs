@@ -43,6 +43,7 @@ use crate::ba::Patch;
 use crate::lie::{Se3, Sim3};
 use crate::pose_graph::{GraphEdge, Information, Kernel, PoseGraph, PoseGraphParams};
 use crate::{Error, Result};
+use nalgebra::Vector3;
 
 /// Bytes the memory of remembered keyframes holds at most by default (`loop_memory_mb`); their features
 /// dominate: about 3 MB a keyframe at 512×256 in bfloat16.
@@ -178,6 +179,8 @@ pub(super) struct LoopCloser {
     records: Vec<LoopRecord>,
     /// The frame of the last probe.
     last_probe: Option<usize>,
+    /// Keyframes not remembered because the memory held their place.
+    known_places: usize,
 }
 
 /// A candidate chosen for verification.
@@ -199,6 +202,7 @@ impl LoopCloser {
             edges: Vec::new(),
             records: Vec::new(),
             last_probe: None,
+            known_places: 0,
         }
     }
 
@@ -212,11 +216,12 @@ impl LoopCloser {
         self.signatures.retain(|(f, _)| *f != frame);
     }
 
-    /// Forgets everything of the map (a new segment, a map begun again); the records stay.
+    /// Forgets everything of the map (a new segment, a map begun again); the records and counts stay.
     pub(super) fn clear(&mut self) {
         let records = std::mem::take(&mut self.records);
         *self = Self {
             records,
+            known_places: self.known_places,
             ..Self::with_budget(self.budget)
         };
     }
@@ -245,6 +250,10 @@ impl LoopCloser {
         (first, end): (usize, usize),
         time_of: impl Fn(usize) -> f64,
     ) {
+        let Some(last) = end.checked_sub(1) else {
+            return;
+        };
+        let path = KeyframePath::new(keyframes, last);
         for kf in first..end {
             let frame = keyframes.frames()[kf];
             let Some(at) = self.signatures.iter().position(|(f, _)| *f == frame) else {
@@ -257,6 +266,10 @@ impl LoopCloser {
                 .next_back()
                 .map(|(_, s)| s)
                 .unwrap_or_default();
+            if self.holds_place(&path, kf, &signature) {
+                self.known_places += 1;
+                continue;
+            }
             let (patches, colours) = keyframes.keyframe_patches(kf);
             let features = features.tail(kf, 1, 0);
             let bytes = features.bytes()
@@ -283,6 +296,27 @@ impl LoopCloser {
             });
             self.bytes = self.entries.iter().map(|e| e.bytes).sum();
         }
+    }
+
+    /// Whether the memory holds the place of keyframe `kf` (of `path`, whose signature is `signature`) from an
+    /// earlier pass: a remembered keyframe the camera went away from and came back near ([`KeyframePath::returned`],
+    /// [`KeyframePath::near`]), at least [`LOOP_SIMILARITY`] alike. A probe at that place finds the remembered one
+    /// as it would find `kf`, so remembering both would only spend memory (a walk that passes the same rooms
+    /// again and again would fill it at the rate of its frames).
+    fn holds_place(&self, path: &KeyframePath, kf: usize, signature: &Signature) -> bool {
+        self.entries.iter().any(|e| {
+            e.keyframe < kf
+                && path.returned(e.keyframe, kf)
+                && path.near(e.keyframe, kf)
+                && e.signature
+                    .similarity(signature)
+                    .is_some_and(|s| s >= LOOP_SIMILARITY)
+        })
+    }
+
+    /// Keyframes not remembered because the memory held their place ([`Self::holds_place`]).
+    pub(super) fn known_places(&self) -> usize {
+        self.known_places
     }
 
     /// The probe due now, keyframe number, if any: [`LOOP_PROBE_AGE`] behind the keyframe culling may remove
@@ -328,31 +362,19 @@ impl LoopCloser {
     pub(super) fn candidate(&self, keyframes: &Keyframes, probe: usize, reach: usize) -> Option<Candidate> {
         let signature = self.signature_of(keyframes.frames()[probe])?;
         let oldest = probe.checked_sub(reach + LOOP_MIN_GAP)?;
-        let centre = |kf: usize| keyframes.pose(kf).inverse().translation;
-        // Each keyframe's step from the one before (`None` where not finite), the median step, and the path
-        // from keyframe k to the probe, `path[probe] - path[k]`.
-        let steps: Vec<Option<f64>> = (1..=probe)
-            .map(|k| Some((centre(k) - centre(k - 1)).norm()).filter(|d| d.is_finite()))
-            .collect();
-        let step = super::recovery::median(steps.iter().flatten().copied()).unwrap_or(0.0);
-        let mut path = vec![0.0; probe + 1];
-        for (k, d) in steps.iter().enumerate() {
-            path[k + 1] = path[k] + d.unwrap_or(0.0);
-        }
-        let here = centre(probe);
+        let path = KeyframePath::new(keyframes, probe);
         let mut best: Option<(usize, f64, bool)> = None;
         for (at, entry) in self.entries.iter().enumerate() {
             if entry.keyframe > oldest {
                 break;
             }
-            let distance = (centre(entry.keyframe) - here).norm();
-            if path[probe] - path[entry.keyframe] < LOOP_DETOUR * distance {
+            if !path.returned(entry.keyframe, probe) {
                 continue;
             }
             let Some(similarity) = entry.signature.similarity(signature) else {
                 continue;
             };
-            let near = step > 0.0 && distance <= LOOP_NEAR_STEPS * step;
+            let near = path.near(entry.keyframe, probe);
             let passes = similarity >= LOOP_SIMILARITY || (near && similarity >= LOOP_NEAR_SIMILARITY);
             if passes && best.is_none_or(|(_, s, _)| similarity > s) {
                 best = Some((at, similarity, near));
@@ -557,6 +579,47 @@ impl LoopCloser {
     }
 }
 
+/// The estimated path through keyframes `0..=last` of a map: each one's centre, the length of the path from
+/// keyframe 0 to it (steps that are not finite count as none) and the median step.
+struct KeyframePath {
+    centres: Vec<Vector3<f64>>,
+    along: Vec<f64>,
+    step: f64,
+}
+
+impl KeyframePath {
+    fn new(keyframes: &Keyframes, last: usize) -> Self {
+        let centres: Vec<Vector3<f64>> = (0..=last)
+            .map(|k| keyframes.pose(k).inverse().translation)
+            .collect();
+        let steps: Vec<Option<f64>> = centres
+            .windows(2)
+            .map(|w| Some((w[1] - w[0]).norm()).filter(|d| d.is_finite()))
+            .collect();
+        let step = super::recovery::median(steps.iter().flatten().copied()).unwrap_or(0.0);
+        let mut along = vec![0.0; centres.len()];
+        for (k, d) in steps.iter().enumerate() {
+            along[k + 1] = along[k] + d.unwrap_or(0.0);
+        }
+        Self { centres, along, step }
+    }
+
+    fn distance(&self, a: usize, b: usize) -> f64 {
+        (self.centres[a] - self.centres[b]).norm()
+    }
+
+    /// Whether the camera went away from keyframe `old` and came back at keyframe `new`: the path between them
+    /// is at least [`LOOP_DETOUR`] times their distance.
+    fn returned(&self, old: usize, new: usize) -> bool {
+        self.along[new] - self.along[old] >= LOOP_DETOUR * self.distance(old, new)
+    }
+
+    /// Whether keyframes `a` and `b` are within [`LOOP_NEAR_STEPS`] median steps of each other.
+    fn near(&self, a: usize, b: usize) -> bool {
+        self.step > 0.0 && self.distance(a, b) <= LOOP_NEAR_STEPS * self.step
+    }
+}
+
 /// The correction `C` makes at a keyframe at `cam_from_world`: how far it moves the camera's centre (map
 /// units), how far it turns it (degrees) and its scale.
 fn correction_at(world_old_from_world_new: &Sim3, cam_from_world: &Se3) -> [f64; 3] {
@@ -691,6 +754,32 @@ mod tests {
         let kept: Vec<usize> = loops.entries.iter().map(|e| e.keyframe).collect();
         // 20 → 10 → 5 entries, every fourth keyframe.
         assert_eq!(kept, [0, 4, 8, 12, 16]);
+    }
+
+    #[test]
+    fn a_walk_that_passes_its_places_again_remembers_each_place_once() {
+        // Three laps of 40 keyframes; a place looks the same on every lap, at another heading each time.
+        let place = |k: usize| signature((k % 40) as u64, 7 * (k / 40));
+        let (keyframes, loops) = walk(120, 10, circle, place, usize::MAX);
+        // The first lap is remembered whole; the next laps' keyframes (40..110) find their places held.
+        assert_eq!(loops.remembered(), 40);
+        assert_eq!(loops.known_places(), 70);
+        let kept: Vec<usize> = loops.entries.iter().map(|e| e.keyframe).collect();
+        assert_eq!(kept, (0..40).collect::<Vec<_>>());
+        // A probe of the third lap still finds its place, on the first lap.
+        let found = loops.candidate(&keyframes, 113, 10).expect("a candidate");
+        assert!(found.similarity > 0.99 && found.near, "{:.3}", found.similarity);
+        assert_eq!(loops.anchor_keyframes(&found), [32, 33, 34]);
+
+        // The same pictures where the estimate puts the second lap 3 units aside (drift no loop has closed
+        // yet): nothing there is near a remembered place, so every keyframe is remembered.
+        let aside = |k: usize| circle(k) + Vector3::new(0.0, if k >= 40 { 3.0 } else { 0.0 }, 0.0);
+        let (_, loops) = walk(120, 10, aside, place, usize::MAX);
+        assert_eq!(loops.known_places(), 30, "the third lap is near the second");
+        assert_eq!(loops.remembered(), 80);
+        // And pictures unlike each other on every lap: nothing is held twice.
+        let (_, loops) = walk(120, 10, circle, |k| signature(k as u64, 0), usize::MAX);
+        assert_eq!((loops.remembered(), loops.known_places()), (110, 0));
     }
 
     #[test]

@@ -75,6 +75,8 @@ pub struct TrackStats {
     pub loop_keyframes: usize,
     /// Bytes they hold.
     pub loop_bytes: usize,
+    /// Keyframes the loop closer did not remember because it held their place from an earlier pass.
+    pub loop_known_places: usize,
     /// Edges alive now.
     pub edges: usize,
     /// The most edges any update saw.

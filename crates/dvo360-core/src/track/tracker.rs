@@ -273,6 +273,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         stats.feature_bytes = self.features.bytes();
         stats.loop_keyframes = self.loops.remembered();
         stats.loop_bytes = self.loops.bytes();
+        stats.loop_known_places = self.loops.known_places();
         stats
     }
 
