@@ -492,7 +492,7 @@ fn the_default_model_keeps_the_walk_around_a_fast_spin_within_the_bound() {
 /// faulted run, the faulted frames and the ATE outside them against the clean run's over the same frames.
 fn default_model_run(seed: u64, fault: &str) -> (Tracked, Vec<usize>, f64, f64) {
     let label = fault.split(':').next().unwrap();
-    let clean_dir = scratch(&format!("clean-{seed}-default"));
+    let clean_dir = scratch(&format!("clean-{seed}-{label}-default"));
     let faulted_dir = scratch(&format!("{label}-{seed}-default"));
     synth_seeded(&clean_dir, seed, &[], false);
     synth_seeded(&faulted_dir, seed, &[fault], false);
@@ -577,6 +577,32 @@ fn frames_dropped_just_before_initialisation_leave_the_frames_before_the_gap_whe
     }
     assert_eq!(rows[30][2..5], ["degraded", "tracked", "jump"]);
     assert_within_bound("drop before initialisation", ate, clean_ate);
+}
+
+#[test]
+fn a_spin_before_initialisation_does_not_carry_its_turn_into_the_frames_after_it() {
+    // Seed 23 with the default model and configuration: the walk initialises at frame 43, so the spin at
+    // frame 30 comes while the map has six keyframes. The spin's first keyframe is turned to the measured
+    // heading; the motion model then continued the turn from the keyframe before it (180° in seven frames)
+    // onto every frame after it, each turned back by the signatures (20 predictions turned), and the map
+    // initialised across the turn at a confidence of 0.07–0.1, was lost at frame 49 and ended in two
+    // segments (exit 5, 75 times the clean run's ATE in its worst). Before initialisation the pose of a
+    // turned keyframe is now the prediction until the next keyframe (docs/pipeline.md §7.11).
+    let (tracked, frames, ate, clean_ate) = default_model_run(23, "spin:30:3");
+    assert_eq!(frames, [30, 31, 32]);
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    let realigned = tracked.stats["headings_realigned"].as_u64().unwrap();
+    assert!((3..=10).contains(&realigned), "{realigned} predictions turned");
+    assert_eq!(tracked.stats["health"]["lost"], 0);
+    let spans = tracked.stats["health"]["spans"].as_array().unwrap();
+    assert!(
+        spans
+            .iter()
+            .any(|s| s["first_frame"] == 30 && s["cause"] == "fast_turn"),
+        "{spans:?}"
+    );
+    assert_within_bound("spin before initialisation, default model", ate, clean_ate);
 }
 
 #[test]

@@ -380,6 +380,13 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         )
     }
 
+    /// Whether the prediction of the newest of the `n` keyframes, or of a frame after it, was turned to the
+    /// heading the signatures measured (§7.11).
+    fn turned_since_newest_keyframe(&self, n: usize) -> bool {
+        let newest = self.keyframes.frames()[n - 1];
+        self.last_turned.is_some_and(|turned| turned >= newest)
+    }
+
     /// The steps of the motion model to the frame at `timestamp` ([`motion::predict`]): when frames were
     /// skipped since the newest keyframe, the time since it over the time between the last two keyframes
     /// (their count plus one where those times give no ratio); 1 otherwise.
@@ -428,6 +435,13 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 self.steps_since_newest(timestamp),
             )
         };
+        if n > 0 && !self.initialized && self.turned_since_newest_keyframe(n) {
+            // Before initialisation, a heading the signatures turned is no motion to extrapolate: continued,
+            // the turn between the keyframe before it and the turned one (180° in a few frames) would be
+            // predicted again for every frame after it. The newest keyframe's pose is the prediction until a
+            // keyframe after the turn is taken.
+            predicted = self.keyframes.pose(n - 1);
+        }
         // Before initialisation too: a spin among the first keyframes would enter the initial optimisation a
         // whole turn from its truth (§7.11).
         if recovery && n > 0 {
