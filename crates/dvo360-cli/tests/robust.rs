@@ -560,6 +560,43 @@ fn noise_before_initialisation_is_left_out_of_the_first_keyframes() {
 }
 
 #[test]
+fn a_card_over_the_lens_before_initialisation_is_left_out_of_the_first_keyframes() {
+    // Seed 26 with the default model and configuration: sixteen frames of the same card at frame 24, while
+    // the map still waits for its eighth keyframe. The first card frame is unlike the frame before it and is
+    // left out as noise is; the second is like the first, so it completed the initial map, nothing after the
+    // card registered against it, and the run ended in two segments (exit 5, 11.8 times the clean run's ATE
+    // in the worse). A run of left-out frames now goes on while its frames are like its first and unlike the
+    // map's keyframes, for up to a second (docs/pipeline.md §7.11).
+    let (tracked, frames, ate, clean_ate) = default_model_run(26, "cover:24:16");
+    assert_eq!(frames, (24..40).collect::<Vec<_>>());
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_eq!(tracked.stats["frames_withdrawn"], 16);
+    let rows = rows(&tracked.csv);
+    for &f in &frames {
+        assert_eq!(rows[f][3..5], ["interpolated", "incoherent"], "frame {f}");
+    }
+    assert_eq!(rows[40][4], "", "the walk after the card is taken in again");
+    assert_within_bound("card before initialisation", ate, clean_ate);
+}
+
+#[test]
+fn the_walk_after_black_frames_before_initialisation_is_taken_in_again() {
+    // Seed 21 with the default model and configuration: fifteen black frames at frame 22, before
+    // initialisation. The first frame after them is unlike the black frame before it and unlike the keyframes
+    // (the camera walked on half a metre), and is left out; the walk after it is like that frame. Had it begun
+    // a run of left-out frames as a card's first frame does, every frame to the end of the walk would have been
+    // left out (20.9 times the clean run's ATE outside the black frames).
+    let (tracked, frames, ate, clean_ate) = default_model_run(21, "black:22:15");
+    assert_eq!(frames, (22..37).collect::<Vec<_>>());
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_eq!(tracked.stats["frames_skipped_unusable"], 15);
+    assert_eq!(tracked.stats["frames_withdrawn"], 1);
+    assert_within_bound("black before initialisation", ate, clean_ate);
+}
+
+#[test]
 fn frames_dropped_just_before_initialisation_leave_the_frames_before_the_gap_where_they_were() {
     // Seed 24 with the default model and configuration: six frames dropped at frame 30, while the map still
     // waits for its eighth keyframe. The motion probe rejected frames 28 and 29 (too little motion since

@@ -54,6 +54,9 @@ const CONFIDENCE_HISTORY_MIN: usize = 3;
 /// across a jump of six frames in a small room; a textured card held over the lens is at about 0.26 against
 /// the room it hides, noise against a scene at 0.05–0.2.
 pub const UNLIKE_SIMILARITY: f64 = 0.3;
+/// Before initialisation, a run of frames alike each other and unlike the map's keyframes is left out for at most
+/// this long (seconds) from its first frame: a hand or a card over the lens for up to a second, not a new scene.
+pub const INCOHERENT_RUN_SECONDS: f64 = 1.0;
 /// A prediction is re-aligned only when its heading is at least this many feature columns from the
 /// alignment's peak (at 128 columns, about 11°).
 pub const REALIGN_COLUMNS: f64 = 4.0;

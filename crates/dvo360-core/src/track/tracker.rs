@@ -40,7 +40,7 @@ use super::loops::{LoopCloser, LoopRecord};
 use super::motion;
 use super::optimize::Optimizer;
 use super::poses::FramePoses;
-use super::recovery::{Headings, UNLIKE_SIMILARITY, Verdict, Withdrawals};
+use super::recovery::{Headings, Signature, UNLIKE_SIMILARITY, Verdict, Withdrawals};
 use super::segments::{Anchors, SegmentInfo};
 use super::stats::{TrackStats, low_confidence};
 use super::update::UpdateStage;
@@ -155,6 +155,10 @@ pub struct Tracker<N: Networks, A: HessianAssembly = CpuAssembly> {
     turned: bool,
     /// Whether the frame being pushed was left out before initialisation as unlike the frames before it.
     incoherent: bool,
+    /// The first frame of the run of frames left out so before the frame being pushed, and its signature, if
+    /// the frame before it was one and the run may go on
+    /// ([`Tracker::incoherent_before_initialisation`]).
+    incoherent_run: Option<(usize, Signature)>,
     /// The first frame of the latest run of turned frames that came after initialisation: keyframes before
     /// it are held in the optimisation while it is in the window (§7.11).
     turn_start: Option<usize>,
@@ -236,6 +240,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             reseeded: false,
             turned: false,
             incoherent: false,
+            incoherent_run: None,
             turn_start: None,
             last_turned: None,
             repeats: Repeats::default(),
@@ -463,6 +468,7 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         self.keyframes.init_depths(n, self.initialized, &mut self.rng);
         self.stats.timings.bookkeeping += t.elapsed();
 
+        let incoherent_run = self.incoherent_run.take();
         if n > 0 && !self.initialized && recovery && self.unlike_the_first_keyframes(n, frame) {
             if !self.reseed_at_newest(image, frame)? {
                 self.reseed(image, frame)?;
@@ -471,7 +477,11 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             // The candidate goes on as the second keyframe of the map begun again.
             n = 1;
         }
-        if n > 0 && !self.initialized && recovery && self.incoherent_before_initialisation(n) {
+        if n > 0
+            && !self.initialized
+            && recovery
+            && self.incoherent_before_initialisation(n, frame, incoherent_run.as_ref())
+        {
             // Noise or a flash among the first keyframes would enter the initial optimisation (the motion
             // probe takes a changed picture for motion); it is posed between the frames around it, like a
             // withdrawn frame, and the next frame is predicted across it.
@@ -480,6 +490,11 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
             self.stats.frames_withdrawn += 1;
             self.skipped_since_keyframe += 1;
             self.incoherent = true;
+            // A run begun right after frames skipped as unusable does not go on: the walk after a black
+            // gap can be unlike the keyframes before it (the camera moved on), and like itself.
+            self.incoherent_run = incoherent_run.or_else(|| {
+                (!self.unusable_since_keyframe).then(|| (frame, self.headings.candidate().clone()))
+            });
             return Ok(FrameOutcome::Withdrawn);
         }
         if n > 0 && !self.initialized && self.too_little_motion(n, frame)? {

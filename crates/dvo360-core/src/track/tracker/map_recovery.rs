@@ -11,7 +11,9 @@ use crate::lie::Sim3;
 use crate::net::{FrameRgb, Networks};
 use crate::track::graph::PatchGraph;
 use crate::track::keyframes::Keyframes;
-use crate::track::recovery::{UNLIKE_SIMILARITY, Withdrawals};
+use crate::track::recovery::{
+    COHERENT_SIMILARITY, INCOHERENT_RUN_SECONDS, Signature, UNLIKE_SIMILARITY, Withdrawals,
+};
 use crate::track::segments::{Anchors, JOIN_ATTEMPTS, JOIN_FRAMES, Probe, SEGMENTS_KEPT, SegmentInfo};
 
 impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
@@ -42,9 +44,25 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
     /// is like the keyframes before the card, and a turn of the camera keeps the signatures alike, so only
     /// such frames are left out. Not on a map that a new segment began and that has not begun again yet: there
     /// the first frame unlike the map's keyframes is the one [`Tracker::reseed_at_newest`] begins it again on.
-    pub(super) fn incoherent_before_initialisation(&self, n: usize) -> bool {
+    ///
+    /// A run of such frames (`run`: its first frame and that frame's signature) goes on while each frame is
+    /// like the run's first ([`COHERENT_SIMILARITY`]) and unlike those keyframes, for at most
+    /// [`INCOHERENT_RUN_SECONDS`]: a card held over the lens is the same picture in each of its frames, and
+    /// its second frame would otherwise complete the initial map. The walk after the card is unlike the card.
+    pub(super) fn incoherent_before_initialisation(
+        &self,
+        n: usize,
+        frame: usize,
+        run: Option<&(usize, Signature)>,
+    ) -> bool {
         let fresh_segment = self.segments.len() >= 2 && !self.reseeded;
-        if fresh_segment || self.headings.coherent() {
+        let continues = run.is_some_and(|(first, picture)| {
+            self.poses.timestamp(frame) - self.poses.timestamp(*first) < INCOHERENT_RUN_SECONDS
+                && picture
+                    .similarity(self.headings.candidate())
+                    .is_some_and(|s| s >= COHERENT_SIMILARITY)
+        });
+        if fresh_segment || (self.headings.coherent() && !continues) {
             return false;
         }
         let candidate = self.headings.candidate();
