@@ -488,6 +488,12 @@ fn the_default_model_keeps_the_walk_around_a_fast_spin_within_the_bound() {
     );
 }
 
+/// The run ended with exit status 0, in one segment.
+fn assert_one_segment(tracked: &Tracked) {
+    assert_eq!(tracked.output.status.code(), Some(0));
+    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+}
+
 /// The room walk of `seed` clean and with `fault`, tracked with the default model and configuration: the
 /// faulted run, the faulted frames and the ATE outside them against the clean run's over the same frames.
 fn default_model_run(seed: u64, fault: &str) -> (Tracked, Vec<usize>, f64, f64) {
@@ -538,8 +544,7 @@ fn noise_before_initialisation_is_left_out_of_the_first_keyframes() {
     // 42; ATE outside the noise 0.59 m over the whole walk).
     let (tracked, frames, ate, clean_ate) = default_model_run(23, "noise:30:3");
     assert_eq!(frames, [30, 31, 32]);
-    assert_eq!(tracked.output.status.code(), Some(0));
-    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_one_segment(&tracked);
     assert_eq!(tracked.stats["frames_withdrawn"], 3);
     let rows = rows(&tracked.csv);
     for &f in &frames {
@@ -569,8 +574,7 @@ fn a_card_over_the_lens_before_initialisation_is_left_out_of_the_first_keyframes
     // map's keyframes, for up to a second (docs/pipeline.md §7.11).
     let (tracked, frames, ate, clean_ate) = default_model_run(26, "cover:24:16");
     assert_eq!(frames, (24..40).collect::<Vec<_>>());
-    assert_eq!(tracked.output.status.code(), Some(0));
-    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_one_segment(&tracked);
     assert_eq!(tracked.stats["frames_withdrawn"], 16);
     let rows = rows(&tracked.csv);
     for &f in &frames {
@@ -589,8 +593,7 @@ fn the_walk_after_black_frames_before_initialisation_is_taken_in_again() {
     // left out (20.9 times the clean run's ATE outside the black frames).
     let (tracked, frames, ate, clean_ate) = default_model_run(21, "black:22:15");
     assert_eq!(frames, (22..37).collect::<Vec<_>>());
-    assert_eq!(tracked.output.status.code(), Some(0));
-    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_one_segment(&tracked);
     assert_eq!(tracked.stats["frames_skipped_unusable"], 15);
     assert_eq!(tracked.stats["frames_withdrawn"], 1);
     assert_within_bound("black before initialisation", ate, clean_ate);
@@ -606,8 +609,7 @@ fn frames_dropped_just_before_initialisation_leave_the_frames_before_the_gap_whe
     // ninths of it, and they are placed so (docs/pipeline.md §7.9).
     let (tracked, frames, ate, clean_ate) = default_model_run(24, "drop:30:6");
     assert_eq!(frames, [30]);
-    assert_eq!(tracked.output.status.code(), Some(0));
-    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_one_segment(&tracked);
     let rows = rows(&tracked.csv);
     for f in [28, 29] {
         assert_eq!(rows[f][3], "interpolated", "frame {f}");
@@ -627,8 +629,7 @@ fn a_spin_before_initialisation_does_not_carry_its_turn_into_the_frames_after_it
     // turned keyframe is now the prediction until the next keyframe (docs/pipeline.md §7.11).
     let (tracked, frames, ate, clean_ate) = default_model_run(23, "spin:30:3");
     assert_eq!(frames, [30, 31, 32]);
-    assert_eq!(tracked.output.status.code(), Some(0));
-    assert_eq!(tracked.stats["segments"].as_array().unwrap().len(), 1);
+    assert_one_segment(&tracked);
     let realigned = tracked.stats["headings_realigned"].as_u64().unwrap();
     assert!((3..=10).contains(&realigned), "{realigned} predictions turned");
     assert_eq!(tracked.stats["health"]["lost"], 0);
