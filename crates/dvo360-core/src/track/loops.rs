@@ -250,10 +250,12 @@ impl LoopCloser {
         (first, end): (usize, usize),
         time_of: impl Fn(usize) -> f64,
     ) {
-        let Some(last) = end.checked_sub(1) else {
+        // Called at every frame's bookkeeping, mostly with nothing to remember: the path is built only when
+        // a keyframe is.
+        if first >= end {
             return;
-        };
-        let path = KeyframePath::new(keyframes, last);
+        }
+        let path = KeyframePath::new(keyframes, end - 1);
         for kf in first..end {
             let frame = keyframes.frames()[kf];
             let Some(at) = self.signatures.iter().position(|(f, _)| *f == frame) else {
