@@ -4,8 +4,14 @@
 //! ever needed. The encoder and the update operator run one after the other, so two arenas hold the sum of the
 //! two working sets where one would hold the larger: at 1920×960 with das128 about 0.45 GB for the encoder and
 //! 0.2 GB for the update at 33 000 edges. An arena registered on the environment and used by both sessions
-//! (`session.use_env_allocators`) holds the larger alone. It grows by what is asked for, not by the next power
-//! of two, which is what keeps it near the working set.
+//! (`session.use_env_allocators`) holds the larger alone.
+//!
+//! It grows by regions that double in size. The update operator's edge count changes from frame to frame and
+//! its session plans one block per run for all its intermediate tensors; an arena that grew by exactly what
+//! each run asked for would add a region for every run larger than the ones before and never merge the freed
+//! smaller ones, so it would hold the sum of the working sets seen instead of the largest (on a 300-frame walk
+//! of `models/classic` at 256×128: 565 MB resident against 264 MB, and growing with the walk; test
+//! `tests/memory.rs`).
 //!
 //! The C API calls need raw pointers, hence `unsafe` here (and only here in this crate).
 
@@ -22,11 +28,11 @@ use ort::sys::{OrtArenaCfg, OrtStatusPtr};
 /// The session option that makes a session allocate from the environment's arena.
 pub(crate) const USE_ENV_ALLOCATORS: &str = "session.use_env_allocators";
 
-/// onnxruntime's `kSameAsRequested` arena extension strategy.
-const EXTEND_AS_REQUESTED: i32 = 1;
+/// onnxruntime's `kNextPowerOfTwo` arena extension strategy: each new region at least twice the last.
+const EXTEND_BY_DOUBLING: i32 = 0;
 
-/// Registers one CPU arena on `env` for the sessions that ask for it ([`USE_ENV_ALLOCATORS`]), growing by what
-/// is requested. Returns onnxruntime's message if it refused.
+/// Registers one CPU arena on `env` for the sessions that ask for it ([`USE_ENV_ALLOCATORS`]), growing by
+/// doubling regions. Returns onnxruntime's message if it refused.
 pub(crate) fn register_shared_arena(env: &Environment) -> std::result::Result<(), String> {
     let info = MemoryInfo::new(
         AllocationDevice::CPU,
@@ -39,7 +45,7 @@ pub(crate) fn register_shared_arena(env: &Environment) -> std::result::Result<()
     let mut config: *mut OrtArenaCfg = ptr::null_mut();
     // SAFETY: plain integers in; on success `config` points to a configuration this function releases below.
     // 0 and -1 are onnxruntime's defaults for the size limit, the first chunk and the dead bytes per chunk.
-    check(unsafe { (api.CreateArenaCfg)(0, EXTEND_AS_REQUESTED, -1, -1, &mut config) })?;
+    check(unsafe { (api.CreateArenaCfg)(0, EXTEND_BY_DOUBLING, -1, -1, &mut config) })?;
     // SAFETY: `env` and `info` are live for the call and `config` was created above; onnxruntime copies what it
     // keeps of the configuration, and registering an allocator is thread-safe on the environment.
     let registered =
