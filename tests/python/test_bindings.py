@@ -111,8 +111,11 @@ def test_track_agrees_with_dvo360_track(result: dvo360_rs.TrackResult, cli_traje
     # One schema: the keys of `dvo360 track --stats`, at every level.
     cli_stats = json.loads((cli_trajectory.parent / "cli-stats.json").read_text())
     assert set(stats) == set(cli_stats) and stats["evaluation"] is None and stats["evaluation_error"] is None
-    for key in ("config", "timing_ms", "timing_ms_per_frame"):
+    for key in ("config", "timing_ms", "timing_ms_per_frame", "loops"):
         assert set(stats[key]) == set(cli_stats[key]), key
+    # Remembered features go where the command line puts them by default: a file in the temporary folder.
+    assert stats["loops"]["store"] == cli_stats["loops"]["store"]
+    assert stats["loops"]["store"].startswith("a file in ")
     assert stats["config"] == cli_stats["config"] and stats["ba"] == cli_stats["ba"] == "cpu"
     # das128 has 8-bit graphs: `encoder_precision = auto` runs its encoder on the CPU, `update_precision = f32`
     # (the default) the float32 update.

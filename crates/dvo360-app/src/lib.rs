@@ -11,12 +11,14 @@
 //! - [`outputs`]: the files a run writes, checked before the first frame ([`outputs::Outputs`]), and the
 //!   frame loop over a source ([`outputs::track_source`]); [`plot`] and [`ply`] draw and write two of them.
 //! - [`batch`]: a collection of inputs tracked item by item, resumably, with a summary.
+//! - [`loop_store`]: where loop closure keeps remembered features (memory, or an unnamed file on disk).
 //! - [`frame_rgb`]: a decoded [`dvo360_io::Frame`] as the tracker's input.
 
 pub mod backend;
 pub mod batch;
 pub mod config;
 pub mod health;
+pub mod loop_store;
 pub mod models;
 pub mod outputs;
 pub mod plot;

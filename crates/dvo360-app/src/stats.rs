@@ -22,6 +22,9 @@ pub struct Run<'a> {
     pub wall: Duration,
     /// Time spent reading and decoding frames, when the front end read them.
     pub read: Option<Duration>,
+    /// Where loop closure kept remembered features ([`crate::AnyTracker::loop_feature_store`]; `None`:
+    /// memory).
+    pub loop_store: Option<&'a str>,
 }
 
 /// The graphs a run's networks ran, `"f32"` or `"int8"` each (`encoder_precision` and `update_precision`
@@ -121,8 +124,15 @@ pub struct LoopStats {
     pub closed: usize,
     /// Keyframes remembered at the end.
     pub remembered_keyframes: usize,
-    /// Bytes they hold.
+    /// Bytes they hold, wherever their features are.
     pub memory_bytes: usize,
+    /// Of those, bytes of features kept in the store (`--loop-store`) rather than in memory.
+    pub stored_bytes: usize,
+    /// Where the features are kept: `memory`, or a file in a folder.
+    pub store: String,
+    /// Features the store could not take (kept in memory instead) or give back (their place left
+    /// unverified).
+    pub store_failures: usize,
     /// Keyframes not remembered because a remembered keyframe of an earlier pass held their place.
     pub known_places: usize,
     /// Every candidate verified, in order: the probe's and the candidate's frames, their signature
@@ -291,6 +301,9 @@ impl RunStats {
                 closed: stats.loops_closed,
                 remembered_keyframes: stats.loop_keyframes,
                 memory_bytes: stats.loop_bytes,
+                stored_bytes: stats.loop_stored_bytes,
+                store: run.loop_store.unwrap_or("memory").to_owned(),
+                store_failures: stats.loop_store_failures,
                 known_places: stats.loop_known_places,
                 candidates: result.loops.clone(),
             },
@@ -341,6 +354,7 @@ mod tests {
             },
             wall: Duration::from_secs(2),
             read: Some(Duration::from_millis(40)),
+            loop_store: Some("a file in /tmp"),
         };
         let mut monitor_input = HealthReport::default();
         for (state, cause) in [

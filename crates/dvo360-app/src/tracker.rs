@@ -3,7 +3,8 @@
 use dvo360_core::ba::CpuAssembly;
 use dvo360_core::net::FrameRgb;
 use dvo360_core::track::{
-    FrameOutcome, GraphPrecision, HealthReport, TrackConfig, TrackResult, TrackStats, Tracker, Transition,
+    FeatureStore, FrameOutcome, GraphPrecision, HealthReport, TrackConfig, TrackResult, TrackStats, Tracker,
+    Transition,
 };
 use dvo360_core::trajectory::Trajectory;
 use dvo360_gpu::GpuAssembly;
@@ -67,6 +68,17 @@ impl AnyTracker {
             encoder: name(networks.encoder_precision()),
             update: name(networks.update_precision()),
         }
+    }
+
+    /// [`Tracker::store_loop_features`].
+    pub fn store_loop_features(&mut self, store: Box<dyn FeatureStore>) {
+        each!(self, t => t.store_loop_features(store));
+    }
+
+    /// [`Tracker::loop_feature_store`].
+    #[must_use]
+    pub fn loop_feature_store(&self) -> Option<String> {
+        each!(self, t => t.loop_feature_store())
     }
 
     /// [`Tracker::push`].

@@ -79,7 +79,10 @@ fn laps_that_pass_their_start_again_close_loops_and_halve_the_error() {
     let odometry = track(&dir, "odometry", &["--no-loops"]);
     assert_eq!(odometry["loops"]["attempts"], 0);
     assert_eq!(odometry["config"]["loops"], "off");
-    let closed = track(&dir, "closed", &[]);
+    // The remembered features in a file in a folder of the test's own (the default is the temporary folder).
+    let store = dir.join("store");
+    std::fs::create_dir_all(&store).unwrap();
+    let closed = track(&dir, "closed", &["--loop-store", store.to_str().unwrap()]);
     assert_eq!(closed["config"]["loops"], "on");
     let loops = &closed["loops"];
     let count = loops["closed"].as_u64().unwrap();
@@ -99,10 +102,72 @@ fn laps_that_pass_their_start_again_close_loops_and_halve_the_error() {
     assert!(loops["known_places"].is_u64(), "{loops}");
     assert!(closed["timing_ms"]["loops"].as_f64().unwrap() > 0.0);
     assert_eq!(closed["frames"], 300);
+    // Every remembered keyframe's features were in the file, which left no name in the folder.
+    assert_eq!(loops["store"], format!("a file in {}", store.display()));
+    let stored = loops["stored_bytes"].as_u64().unwrap();
+    assert!(
+        stored > 0 && stored < loops["memory_bytes"].as_u64().unwrap(),
+        "{loops}"
+    );
+    assert_eq!(loops["store_failures"], 0);
+    assert_eq!(std::fs::read_dir(&store).unwrap().count(), 0);
+    // With the features in memory the run is the same, bit for bit.
+    let here = track(&dir, "memory", &["--loop-store", "memory"]);
+    assert_eq!(
+        (&here["loops"]["store"], &here["loops"]["stored_bytes"]),
+        (&"memory".into(), &0.into())
+    );
+    assert_eq!(here["loops"]["candidates"], loops["candidates"]);
+    assert_eq!(
+        std::fs::read(dir.join("memory.tum")).unwrap(),
+        std::fs::read(dir.join("closed.tum")).unwrap()
+    );
     let (before, after) = (ate(&odometry), ate(&closed));
     assert!(
         after < 0.5 * before,
         "ATE {after} m with loops, {before} m without"
+    );
+}
+
+#[test]
+fn a_loop_store_folder_that_cannot_hold_the_file_is_named() {
+    let dir = scratch("store");
+    synth(&dir, "room", "easy", 4, 3);
+    let missing = dir.join("no-such-folder");
+    let output = run(dvo360()
+        .arg("track")
+        .arg(dir.join("frames"))
+        .args(["--model", "classic", "--ba", "cpu", "--quiet", "--loop-store"])
+        .arg(&missing)
+        .arg("--out")
+        .arg(dir.join("t.tum")));
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("--loop-store") && stderr.contains(&missing.display().to_string()),
+        "{stderr}"
+    );
+    assert!(stderr.contains("writable folder"), "{stderr}");
+    // Odometry alone needs no store.
+    let output = run(dvo360()
+        .arg("track")
+        .arg(dir.join("frames"))
+        .args([
+            "--model",
+            "classic",
+            "--ba",
+            "cpu",
+            "--quiet",
+            "--no-loops",
+            "--loop-store",
+        ])
+        .arg(&missing)
+        .arg("--out")
+        .arg(dir.join("t.tum")));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
     );
 }
 

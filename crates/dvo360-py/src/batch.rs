@@ -86,6 +86,7 @@ fn options(py: Python<'_>, options: &str, threads: usize) -> PyResult<BatchOptio
         threads,
         fps: o.fps,
         read_ahead: dvo360_app::outputs::DEFAULT_READ_AHEAD,
+        loop_store: None,
     })
 }
 

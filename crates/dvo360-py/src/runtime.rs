@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use dvo360_app::loop_store::LoopStore;
 use dvo360_app::{AnyTracker, BaChoice, Backend, ConfigError};
 use dvo360_core::track::TrackConfig;
 use dvo360_onnx::{ExecutionProvider, OnnxNetworks, locate};
@@ -109,7 +110,11 @@ fn build_tracker(
     let mut fallback = None;
     let backend =
         Backend::select(ba, |message| fallback = Some(message.to_owned())).map_err(|e| error::gpu(&e))?;
-    let tracker = AnyTracker::new(config, networks, &backend).map_err(error::core)?;
+    let mut tracker = AnyTracker::new(config, networks, &backend).map_err(error::core)?;
+    // As the command line does by default: remembered features in an unnamed file in the temporary folder,
+    // or in memory where none can be made there.
+    LoopStore::apply_chosen(None, &mut tracker, "the loop store", |_| {})
+        .map_err(|e| error::value(format!("{e:#}")))?;
     Ok((tracker, fallback))
 }
 

@@ -73,6 +73,8 @@ struct Outcome {
     wall: Duration,
     /// Reading and decoding, when `track()` read the frames.
     read: Option<Duration>,
+    /// Where loop closure kept remembered features.
+    loop_store: Option<String>,
 }
 
 impl Outcome {
@@ -81,6 +83,7 @@ impl Outcome {
         let config = tracker.config().clone();
         let backend = tracker.backend();
         let graphs = tracker.graphs();
+        let loop_store = tracker.loop_feature_store();
         let result = tracker.finish().map_err(error::core)?;
         Ok(Self {
             result,
@@ -90,6 +93,7 @@ impl Outcome {
             model,
             wall,
             read,
+            loop_store,
         })
     }
 
@@ -103,6 +107,7 @@ impl Outcome {
             graphs: self.graphs,
             wall: self.wall,
             read: self.read,
+            loop_store: self.loop_store.as_deref(),
         };
         let json = RunStats::new(&run, &self.config, &self.result)
             .to_json()

@@ -58,6 +58,9 @@ pub struct BatchOptions {
     pub fps: f64,
     /// Frames decoded ahead of the tracker ([`track_source`]).
     pub read_ahead: usize,
+    /// Where loop closure keeps remembered features (`None`: a file in the temporary folder if one can be
+    /// made there, else memory; [`crate::loop_store::LoopStore::apply_chosen`]).
+    pub loop_store: Option<crate::loop_store::LoopStore>,
 }
 
 /// The threads each of `jobs` parallel items gets on a machine with `cores` cores: the cores shared evenly,
@@ -169,7 +172,11 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         &options.roots,
     )
     .with_context(|| format!("loading the model in {}", options.model.display()))?;
-    let tracker = AnyTracker::new(config, networks, &options.backend)?;
+    let mut tracker = AnyTracker::new(config, networks, &options.backend)?;
+    let chosen = options.loop_store.as_ref();
+    crate::loop_store::LoopStore::apply_chosen(chosen, &mut tracker, "--loop-store", |m| {
+        eprintln!("dvo360: {}: {m}", item.name);
+    })?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let outputs = item_outputs(dir);
     outputs.check()?;
@@ -190,6 +197,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
     let config = tracker.config().clone();
     let backend = tracker.backend();
     let graphs = tracker.graphs();
+    let store = tracker.loop_feature_store();
     let result = match ending {
         Ending::Complete => tracker.finish()?,
         _ => tracker.partial_result()?,
@@ -201,6 +209,7 @@ fn track_item(item: &Item, dir: &Path, options: &BatchOptions, stop: &AtomicBool
         graphs,
         wall: started.elapsed(),
         read: Some(read),
+        loop_store: store.as_deref(),
     };
     let stats = RunStats::new(&run, &config, &result);
     let Evaluated {

@@ -74,6 +74,7 @@ pub fn run(args: &BatchArgs) -> Result<ExitCode> {
         threads,
         fps: args.fps,
         read_ahead: dvo360_app::outputs::DEFAULT_READ_AHEAD,
+        loop_store: args.setup.loop_store.clone(),
     };
     let pending = items
         .iter()

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
+use dvo360_app::loop_store::LoopStore;
 use dvo360_app::outputs::{Ending, Outputs, Tracked, ate_percent, open_source, path_length, track_source};
 use dvo360_app::{AnyTracker, BaChoice, Backend, Run as RunInfo, RunStats};
 use dvo360_core::eval::Evaluation;
@@ -110,6 +111,12 @@ pub struct TrackerArgs {
     /// Odometry only, as the reference: no loop closure (the same as `--set loops=off`).
     #[arg(long, overrides_with = "loops")]
     pub no_loops: bool,
+    /// Where loop closure keeps the features of the keyframes it remembers: a folder, for a file that has no
+    /// name there and is gone when the run ends (the resident memory of a long run stays flat), or `memory`.
+    /// Its size is bounded by `loop_memory_mb` either way; the trajectory is the same. [default: the
+    /// system's temporary folder]
+    #[arg(long, value_name = "DIR|memory")]
+    pub loop_store: Option<LoopStore>,
     /// Bundle-adjustment assembly: the CPU, the GPU (any adapter, CPU adapters included), or the GPU when a
     /// hardware adapter exists.
     #[arg(long, value_enum, default_value_t = BaBackend::Auto)]
@@ -236,7 +243,16 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         reference: reference.as_ref(),
     };
     let backend = args.setup.backend()?;
-    run.track(AnyTracker::new(config, networks, &backend)?, source, encoder)
+    let mut tracker = AnyTracker::new(config, networks, &backend)?;
+    LoopStore::apply_chosen(
+        args.setup.loop_store.as_ref(),
+        &mut tracker,
+        "--loop-store",
+        |m| {
+            eprintln!("dvo360: {m}");
+        },
+    )?;
+    run.track(tracker, source, encoder)
 }
 
 /// Reads `--config` (a preset name or a TOML file) and applies the `--set` overrides.
@@ -335,6 +351,7 @@ impl Run<'_> {
         let config = tracker.config().clone();
         let backend = tracker.backend();
         let graphs = tracker.graphs();
+        let store = tracker.loop_feature_store();
         let result: TrackResult = match &ending {
             Ending::Complete => tracker.finish()?,
             // Partial: the poses so far without the final iterations.
@@ -354,6 +371,7 @@ impl Run<'_> {
             graphs,
             wall,
             read: Some(read_time),
+            loop_store: store.as_deref(),
         };
         let evaluation = self.write_outputs(&RunStats::new(&info, &config, &result), &result)?;
         self.report(&result, wall, evaluation.as_ref());

@@ -57,6 +57,7 @@ pub(super) struct FeatureRing {
     pooled: FeatureMap,
     dims: ModelDims,
     patches_per_frame: usize,
+    precision: FeaturePrecision,
 }
 
 impl FeatureRing {
@@ -79,6 +80,7 @@ impl FeatureRing {
             pooled: FeatureMap::default(),
             dims,
             patches_per_frame,
+            precision,
         }
     }
 
@@ -192,6 +194,7 @@ impl FeatureRing {
             pooled: FeatureMap::default(),
             dims: self.dims,
             patches_per_frame: self.patches_per_frame,
+            precision: self.precision,
         }
     }
 
@@ -212,6 +215,167 @@ impl FeatureRing {
             .map(|s| s.pyramid.bytes() + 4 * (s.gmap.capacity() + s.imap.capacity()))
             .sum();
         slots + 4 * self.pooled.data.capacity()
+    }
+}
+
+impl FeatureRing {
+    /// Keyframe `kf`'s slot as bytes (little-endian), for a [`super::FeatureStore`]: its precision, both
+    /// levels of its pyramid, its patch features and context vectors. [`FeatureRing::decode_slot`] restores it
+    /// bit for bit.
+    pub(super) fn encode_slot(&self, kf: usize, out: &mut Vec<u8>) {
+        let slot = self.slot(kf);
+        out.clear();
+        match &slot.pyramid {
+            StoredPyramid::F32(p) => {
+                out.push(SLOT_F32);
+                for level in [&p.level0, &p.level1] {
+                    put_map(level, out, |v, o| o.extend_from_slice(&v.to_le_bytes()));
+                }
+            }
+            StoredPyramid::Bf16(p) => {
+                out.push(SLOT_BF16);
+                for level in [&p.level0, &p.level1] {
+                    put_map(level, out, |v, o| o.extend_from_slice(&v.0.to_le_bytes()));
+                }
+            }
+        }
+        for values in [&slot.gmap, &slot.imap] {
+            put_len(values.len(), out);
+            for v in values.iter() {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+
+    /// Replaces keyframe `into`'s slot with the one [`FeatureRing::encode_slot`] wrote into `bytes`; bytes of
+    /// another precision or widths, or cut short, are refused and leave the slot as it was.
+    pub(super) fn decode_slot(&mut self, into: usize, bytes: &[u8]) -> std::io::Result<()> {
+        let mut reader = Reader { bytes };
+        let tag = reader.take(1)?[0];
+        let pyramid = match (tag, &self.slot(into).pyramid) {
+            (SLOT_F32, StoredPyramid::F32(_)) => StoredPyramid::F32(FramePyramid {
+                level0: reader.map(self.dims.fmap, 4, |b| {
+                    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                })?,
+                level1: reader.map(self.dims.fmap, 4, |b| {
+                    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                })?,
+            }),
+            (SLOT_BF16, StoredPyramid::Bf16(_)) => StoredPyramid::Bf16(FramePyramid {
+                level0: reader.map(self.dims.fmap, 2, |b| Bf16(u16::from_le_bytes([b[0], b[1]])))?,
+                level1: reader.map(self.dims.fmap, 2, |b| Bf16(u16::from_le_bytes([b[0], b[1]])))?,
+            }),
+            _ => return Err(invalid("a feature slot of another precision")),
+        };
+        let stride = PATCH_PIXELS * self.dims.fmap;
+        let gmap = reader.f32s()?;
+        let imap = reader.f32s()?;
+        if !gmap.len().is_multiple_of(stride)
+            || gmap.len() / stride != imap.len() / self.dims.imap.max(1)
+            || !imap.len().is_multiple_of(self.dims.imap.max(1))
+            || !reader.bytes.is_empty()
+        {
+            return Err(invalid("patch features of other widths"));
+        }
+        let slots = self.slots.len();
+        self.slots[into % slots] = Slot { pyramid, gmap, imap };
+        if self.staged == Some(into) {
+            self.staged = None;
+        }
+        Ok(())
+    }
+
+    /// Slots in the ring.
+    #[cfg(test)]
+    pub(super) fn slot_count(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// A ring of `slots` empty slots of this ring's widths and precision.
+    pub(super) fn like(&self, slots: usize) -> Self {
+        Self::new(slots, self.dims, self.patches_per_frame, self.precision)
+    }
+}
+
+/// The first byte of an encoded slot: its pyramid's precision.
+const SLOT_F32: u8 = 0;
+const SLOT_BF16: u8 = 1;
+
+fn put_len(len: usize, out: &mut Vec<u8>) {
+    out.extend_from_slice(&(len as u64).to_le_bytes());
+}
+
+fn put_map<T: Copy>(map: &FeatureMap<T>, out: &mut Vec<u8>, put: impl Fn(T, &mut Vec<u8>)) {
+    for n in [map.height, map.width, map.channels] {
+        put_len(n, out);
+    }
+    for &v in &map.data {
+        put(v, out);
+    }
+}
+
+fn invalid(what: &str) -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::InvalidData,
+        format!("stored features: {what}"),
+    )
+}
+
+/// Reads an encoded slot from the front.
+struct Reader<'a> {
+    bytes: &'a [u8],
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> std::io::Result<&'a [u8]> {
+        if self.bytes.len() < n {
+            return Err(invalid("cut short"));
+        }
+        let (head, rest) = self.bytes.split_at(n);
+        self.bytes = rest;
+        Ok(head)
+    }
+
+    fn len(&mut self) -> std::io::Result<usize> {
+        let b = self.take(8)?;
+        let n = u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]);
+        usize::try_from(n).map_err(|_| invalid("a length beyond this machine"))
+    }
+
+    /// `len` values of `size` bytes each, read by `read`.
+    fn values<T>(&mut self, len: usize, size: usize, read: impl Fn(&[u8]) -> T) -> std::io::Result<Vec<T>> {
+        let bytes = self.take(
+            len.checked_mul(size)
+                .ok_or_else(|| invalid("a length beyond this machine"))?,
+        )?;
+        Ok(bytes.chunks_exact(size).map(read).collect())
+    }
+
+    fn map<T>(
+        &mut self,
+        channels: usize,
+        size: usize,
+        read: impl Fn(&[u8]) -> T,
+    ) -> std::io::Result<FeatureMap<T>> {
+        let (height, width, found) = (self.len()?, self.len()?, self.len()?);
+        if found != channels {
+            return Err(invalid("a pyramid of another width"));
+        }
+        let len = height
+            .checked_mul(width)
+            .and_then(|n| n.checked_mul(channels))
+            .ok_or_else(|| invalid("a length beyond this machine"))?;
+        Ok(FeatureMap {
+            height,
+            width,
+            channels,
+            data: self.values(len, size, read)?,
+        })
+    }
+
+    fn f32s(&mut self) -> std::io::Result<Vec<f32>> {
+        let len = self.len()?;
+        self.values(len, 4, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
 }
 
@@ -285,5 +449,59 @@ mod tests {
         let expect: Vec<f32> = b.level0.at(5, 5).iter().map(|v| v.to_f32()).collect();
         assert_eq!(&half.patch(1, 1)[4 * 16..5 * 16], &expect[..]);
         assert_ne!(half.patch(1, 1), exact.patch(1, 1));
+    }
+
+    #[test]
+    fn an_encoded_slot_comes_back_bit_for_bit_and_damaged_bytes_are_refused() {
+        let dims = ModelDims {
+            fmap: 16,
+            imap: 4,
+            hidden: 8,
+        };
+        let centres = [(3, 2), (5, 5)];
+        for precision in [FeaturePrecision::F32, FeaturePrecision::Bf16] {
+            let mut ring = FeatureRing::new(2, dims, 2, precision);
+            for kf in 0..2 {
+                let encoded = maps(dims, 8, 12, kf as f32);
+                ring.fill_pyramid(kf, &encoded).unwrap();
+                ring.gather(kf, &encoded, &centres);
+            }
+            let mut bytes = Vec::new();
+            ring.encode_slot(1, &mut bytes);
+            let mut restored = ring.like(3);
+            restored.decode_slot(2, &bytes).unwrap();
+            let same = match (restored.pyramid(2), ring.pyramid(1)) {
+                (PyramidRef::F32(a), PyramidRef::F32(b)) => a == b,
+                (PyramidRef::Bf16(a), PyramidRef::Bf16(b)) => a == b,
+                _ => false,
+            };
+            assert!(same, "{precision:?}");
+            for k in 0..2 {
+                assert_eq!(restored.patch(2, k), ring.patch(1, k));
+                assert_eq!(restored.context(2, k), ring.context(1, k));
+            }
+            // Cut short anywhere, or with a byte too many, the bytes are refused and the slot stays empty.
+            for cut in [0, 1, 9, bytes.len() / 2, bytes.len() - 1] {
+                let e = restored.decode_slot(0, &bytes[..cut]).unwrap_err();
+                assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
+                assert!(e.to_string().contains("stored features"), "{e}");
+            }
+            let mut longer = bytes.clone();
+            longer.push(0);
+            assert!(restored.decode_slot(0, &longer).is_err());
+            assert_eq!(restored.slot(0).gmap.len(), 0);
+            // A slot of the other precision is refused.
+            let other = match precision {
+                FeaturePrecision::F32 => FeaturePrecision::Bf16,
+                _ => FeaturePrecision::F32,
+            };
+            let mut wrong = FeatureRing::new(1, dims, 2, other);
+            let e = wrong.decode_slot(0, &bytes).unwrap_err();
+            assert!(e.to_string().contains("precision"), "{e}");
+            // ... and so is one of other widths.
+            let narrow = ModelDims { fmap: 8, ..dims };
+            let mut narrow = FeatureRing::new(1, narrow, 2, precision);
+            assert!(narrow.decode_slot(0, &bytes).is_err());
+        }
     }
 }

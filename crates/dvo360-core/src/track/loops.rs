@@ -39,6 +39,7 @@ use super::feature_buffer::FeatureRing;
 use super::keyframes::Keyframes;
 use super::recovery::Signature;
 use super::segments::{Anchors, Starts};
+use super::store::FeatureStore;
 use crate::ba::Patch;
 use crate::lie::{Se3, Sim3};
 use crate::pose_graph::{GraphEdge, Information, Kernel, PoseGraph, PoseGraphParams};
@@ -154,9 +155,17 @@ struct Entry {
     time: f64,
     patches: Vec<Patch>,
     colours: Vec<[u8; 3]>,
-    features: FeatureRing,
+    features: Held,
     signature: Signature,
     bytes: usize,
+}
+
+/// Where a remembered keyframe's features are.
+enum Held {
+    /// In memory: a ring of one slot.
+    Here(FeatureRing),
+    /// In the loop closer's [`FeatureStore`], under `key`, `bytes` long.
+    Stored { key: u64, bytes: usize },
 }
 
 /// An accepted loop edge, by frames (keyframe numbers of live keyframes move when one is culled).
@@ -181,6 +190,17 @@ pub(super) struct LoopCloser {
     last_probe: Option<usize>,
     /// Keyframes not remembered because the memory held their place.
     known_places: usize,
+    /// Where remembered features go, if not into memory.
+    store: Option<Box<dyn FeatureStore>>,
+    /// A ring of no slots with the widths and precision of the remembered features (set by the first
+    /// keyframe remembered), to read stored ones back into.
+    like: Option<FeatureRing>,
+    /// Bytes the store holds.
+    stored_bytes: usize,
+    /// Features the store could not take (kept in memory) or give back (their place left unverified).
+    store_failures: usize,
+    /// Scratch for encoded features.
+    scratch: Vec<u8>,
 }
 
 /// A candidate chosen for verification.
@@ -203,6 +223,40 @@ impl LoopCloser {
             records: Vec::new(),
             last_probe: None,
             known_places: 0,
+            store: None,
+            like: None,
+            stored_bytes: 0,
+            store_failures: 0,
+            scratch: Vec::new(),
+        }
+    }
+
+    /// Keeps remembered keyframes' features in `store` from now on (those already remembered stay where they
+    /// are).
+    pub(super) fn store_in(&mut self, store: Box<dyn FeatureStore>) {
+        self.store = Some(store);
+    }
+
+    /// What the store is ([`FeatureStore::describe`]), if there is one.
+    pub(super) fn store_description(&self) -> Option<String> {
+        self.store.as_ref().map(|s| s.describe())
+    }
+
+    /// Bytes of remembered features in the store.
+    pub(super) fn stored_bytes(&self) -> usize {
+        self.stored_bytes
+    }
+
+    /// Features the store could not take or give back.
+    pub(super) fn store_failures(&self) -> usize {
+        self.store_failures
+    }
+
+    /// Forgets features `held` from the store, if they are there.
+    fn release(&mut self, held: &Held) {
+        if let (Held::Stored { key, bytes }, Some(store)) = (held, self.store.as_mut()) {
+            store.remove(*key);
+            self.stored_bytes -= bytes;
         }
     }
 
@@ -218,10 +272,17 @@ impl LoopCloser {
 
     /// Forgets everything of the map (a new segment, a map begun again); the records and counts stay.
     pub(super) fn clear(&mut self) {
+        for entry in std::mem::take(&mut self.entries) {
+            self.release(&entry.features);
+        }
         let records = std::mem::take(&mut self.records);
         *self = Self {
             records,
             known_places: self.known_places,
+            store: self.store.take(),
+            like: self.like.take(),
+            stored_bytes: self.stored_bytes,
+            store_failures: self.store_failures,
             ..Self::with_budget(self.budget)
         };
     }
@@ -273,8 +334,11 @@ impl LoopCloser {
                 continue;
             }
             let (patches, colours) = keyframes.keyframe_patches(kf);
-            let features = features.tail(kf, 1, 0);
-            let bytes = features.bytes()
+            if self.like.is_none() {
+                self.like = Some(features.like(0));
+            }
+            let (features, held_bytes) = self.hold(features, kf);
+            let bytes = held_bytes
                 + std::mem::size_of_val(patches)
                 + std::mem::size_of_val(colours)
                 + signature.bytes();
@@ -291,13 +355,35 @@ impl LoopCloser {
             });
         }
         while self.bytes > self.budget && self.entries.len() > 1 {
-            let mut k = 0;
-            self.entries.retain(|_| {
-                k += 1;
-                k % 2 == 1
-            });
+            let entries = std::mem::take(&mut self.entries);
+            for (k, entry) in entries.into_iter().enumerate() {
+                if k % 2 == 0 {
+                    self.entries.push(entry);
+                } else {
+                    self.release(&entry.features);
+                }
+            }
             self.bytes = self.entries.iter().map(|e| e.bytes).sum();
         }
+    }
+
+    /// Keyframe `kf`'s features of `features`, in the store if there is one and it takes them (otherwise in
+    /// memory), and their size in bytes.
+    fn hold(&mut self, features: &FeatureRing, kf: usize) -> (Held, usize) {
+        if let Some(store) = self.store.as_mut() {
+            features.encode_slot(kf, &mut self.scratch);
+            match store.put(&self.scratch) {
+                Ok(key) => {
+                    let bytes = self.scratch.len();
+                    self.stored_bytes += bytes;
+                    return (Held::Stored { key, bytes }, bytes);
+                }
+                Err(_) => self.store_failures += 1,
+            }
+        }
+        let ring = features.tail(kf, 1, 0);
+        let bytes = ring.bytes();
+        (Held::Here(ring), bytes)
     }
 
     /// Whether the memory holds the place of keyframe `kf` (of `path`, whose signature is `signature`) from an
@@ -398,8 +484,10 @@ impl LoopCloser {
 
     /// Anchors of `candidate` for a registration, at the keyframes' current poses in `keyframes`; `confidence`
     /// is the map's median registration confidence.
+    /// `None` when the candidate's features cannot be read back from the store (counted in
+    /// [`Self::store_failures`]).
     pub(super) fn anchors(
-        &self,
+        &mut self,
         candidate: &Candidate,
         keyframes: &Keyframes,
         confidence: f64,
@@ -411,7 +499,9 @@ impl LoopCloser {
             .collect();
         let first = chosen.first()?;
         let mut store = Keyframes::new(first.patches.len());
-        let mut features = first.features.tail(0, 1, chosen.len());
+        // Slots `0..a` for the anchors, slot `a` for the probe.
+        let mut features = self.like.as_ref()?.like(chosen.len() + 1);
+        let mut failed = false;
         for (slot, entry) in chosen.iter().enumerate() {
             store.push_keyframe(
                 entry.frame,
@@ -419,9 +509,22 @@ impl LoopCloser {
                 &entry.patches,
                 &entry.colours,
             );
-            if slot > 0 {
-                features.copy_from(slot, &entry.features, 0);
+            match &entry.features {
+                Held::Here(ring) => features.copy_from(slot, ring, 0),
+                Held::Stored { key, .. } => {
+                    let read = self.store.as_ref().map(|s| s.get(*key, &mut self.scratch));
+                    let decoded = match read {
+                        Some(Ok(())) => features.decode_slot(slot, &self.scratch),
+                        Some(Err(e)) => Err(e),
+                        None => Err(std::io::Error::other("no store")),
+                    };
+                    failed |= decoded.is_err();
+                }
             }
+        }
+        if failed {
+            self.store_failures += 1;
+            return None;
         }
         let times = chosen.iter().map(|e| e.time).collect();
         let signature = chosen
@@ -919,5 +1022,145 @@ mod tests {
         assert!(closed.accepted);
         // The probe registered 0.11 m from the candidate's place, a twentieth of its patches' 2 m.
         assert!(closed.baseline.is_some_and(|b| b < 0.1), "{closed:?}");
+    }
+
+    /// A [`FeatureStore`] the test can look into and make fail.
+    #[derive(Clone, Default)]
+    struct Shared {
+        inner: std::sync::Arc<std::sync::Mutex<crate::track::MemoryFeatureStore>>,
+        fail_puts: std::sync::Arc<std::sync::atomic::AtomicBool>,
+        fail_gets: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    }
+
+    impl Shared {
+        fn blocks(&self) -> (usize, usize) {
+            let inner = self.inner.lock().unwrap();
+            (inner.len(), inner.bytes())
+        }
+    }
+
+    impl FeatureStore for Shared {
+        fn put(&mut self, bytes: &[u8]) -> std::io::Result<u64> {
+            if self.fail_puts.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(std::io::Error::other("disk full"));
+            }
+            self.inner.lock().unwrap().put(bytes)
+        }
+        fn get(&self, key: u64, out: &mut Vec<u8>) -> std::io::Result<()> {
+            if self.fail_gets.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(std::io::Error::other("read error"));
+            }
+            self.inner.lock().unwrap().get(key, out)
+        }
+        fn remove(&mut self, key: u64) {
+            self.inner.lock().unwrap().remove(key);
+        }
+        fn describe(&self) -> String {
+            "shared".into()
+        }
+    }
+
+    /// 50 keyframes of a circle with seeded features, keyframe 41 back at keyframe 1's place, the oldest 40
+    /// remembered by a loop closer of `budget` bytes with `store`.
+    fn remembered_walk(store: Option<Shared>, budget: usize) -> (Keyframes, LoopCloser) {
+        let (n, dims) = (50, ModelDims::REFERENCE);
+        let mut keyframes = Keyframes::new(M);
+        let mut loops = LoopCloser::with_budget(budget);
+        if let Some(store) = store {
+            loops.store_in(Box::new(store));
+        }
+        let mut features = FeatureRing::new(n, dims, M, FeaturePrecision::Bf16);
+        let mut rng = StdRng::seed_from_u64(5);
+        let (h, w) = (6, 12);
+        for k in 0..n {
+            let pose = Se3::new(UnitQuaternion::identity(), -circle(k));
+            let patch = Patch {
+                x: 2.0 + k as f64 % 5.0,
+                y: 2.0,
+                inverse_range: 0.5,
+            };
+            keyframes.push_keyframe(3 * k, pose, &[patch; M], &[[0; 3]; M]);
+            loops.keep(
+                3 * k,
+                if k == 41 {
+                    signature(1, 11)
+                } else {
+                    signature(k as u64, 0)
+                },
+            );
+            let mut wave = |n: usize| (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let maps = FeatureMaps {
+                height: h,
+                width: w,
+                fmap: wave(dims.fmap * h * w),
+                imap: wave(dims.imap * h * w),
+            };
+            features.fill_pyramid(k, &maps).unwrap();
+            features.gather(k, &maps, &[(2, 2), (7, 3)]);
+        }
+        loops.remember(&keyframes, &features, (0, 40), |f| f as f64 / 30.0);
+        (keyframes, loops)
+    }
+
+    /// The encoded slots of a registration's anchors.
+    fn anchor_bytes(loops: &mut LoopCloser, keyframes: &Keyframes) -> Option<Vec<Vec<u8>>> {
+        let candidate = loops.candidate(keyframes, 41, 10).expect("a candidate");
+        let anchors = loops.anchors(&candidate, keyframes, 0.5)?;
+        // A slot for each anchor and one for the probe.
+        assert_eq!(anchors.features().slot_count(), 4);
+        let slots = (0..3).map(|slot| {
+            let mut bytes = Vec::new();
+            anchors.features().encode_slot(slot, &mut bytes);
+            bytes
+        });
+        Some(slots.collect())
+    }
+
+    #[test]
+    fn remembered_features_in_a_store_come_back_as_they_were_kept() {
+        let (keyframes, mut here) = remembered_walk(None, usize::MAX);
+        let expected = anchor_bytes(&mut here, &keyframes).unwrap();
+        assert_eq!((here.stored_bytes(), here.store_failures()), (0, 0));
+
+        let store = Shared::default();
+        let (keyframes, mut stored) = remembered_walk(Some(store.clone()), usize::MAX);
+        assert_eq!(stored.remembered(), 40);
+        let (blocks, bytes) = store.blocks();
+        assert_eq!((blocks, bytes), (40, stored.stored_bytes()));
+        // Only the features moved: what the memory holds in all differs by their encoding's tag and lengths
+        // (65 bytes a keyframe).
+        assert!(
+            stored.bytes().abs_diff(here.bytes()) <= 40 * 80,
+            "{} {}",
+            stored.bytes(),
+            here.bytes()
+        );
+        assert_eq!(anchor_bytes(&mut stored, &keyframes).unwrap(), expected);
+        assert_eq!(stored.store_description().as_deref(), Some("shared"));
+
+        // A store that cannot give them back leaves the place unverified, counted.
+        store.fail_gets.store(true, std::sync::atomic::Ordering::Relaxed);
+        assert!(anchor_bytes(&mut stored, &keyframes).is_none());
+        assert_eq!(stored.store_failures(), 1);
+        // A new map forgets the remembered keyframes, in the store too, and keeps the store.
+        stored.clear();
+        assert_eq!((store.blocks(), stored.stored_bytes()), ((0, 0), 0));
+        assert_eq!(stored.store_description().as_deref(), Some("shared"));
+
+        // A store that cannot take them: they stay in memory and every registration still works.
+        let full = Shared::default();
+        full.fail_puts.store(true, std::sync::atomic::Ordering::Relaxed);
+        let (keyframes, mut kept) = remembered_walk(Some(full.clone()), usize::MAX);
+        assert_eq!(
+            (kept.store_failures(), kept.stored_bytes(), full.blocks().0),
+            (40, 0, 0)
+        );
+        assert_eq!(anchor_bytes(&mut kept, &keyframes).unwrap(), expected);
+
+        // A full memory forgets every second keyframe from the store as well.
+        let small = Shared::default();
+        let (_, bounded) = remembered_walk(Some(small.clone()), 12 * (here.bytes() / 40));
+        assert!(bounded.remembered() < 40);
+        assert_eq!(small.blocks(), (bounded.remembered(), bounded.stored_bytes()));
     }
 }

@@ -41,6 +41,7 @@ mod poses;
 mod recovery;
 mod segments;
 mod stats;
+mod store;
 mod tracker;
 mod update;
 
@@ -67,4 +68,5 @@ pub use segments::{
     JOIN_ANCHORS, JOIN_ATTEMPTS, JOIN_CONFIDENCE_RATIO, JOIN_FRAMES, JOIN_SIMILARITY, SegmentInfo, pieces,
 };
 pub use stats::{LOW_CONFIDENCE, Timings, TrackStats};
+pub use store::{FeatureStore, MemoryFeatureStore};
 pub use tracker::{FrameOutcome, SegmentEvent, TrackResult, Tracker};

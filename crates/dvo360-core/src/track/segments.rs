@@ -177,6 +177,12 @@ struct Attempt {
 }
 
 impl Anchors {
+    /// Their features (slots `0..a`), for tests.
+    #[cfg(test)]
+    pub(super) fn features(&self) -> &FeatureRing {
+        &self.features
+    }
+
     /// The newest [`JOIN_ANCHORS`] keyframes of `keyframes` (segment `segment`, ended before frame `end_frame`)
     /// with their features; `confidence` is the segment's median registration confidence. `None` when fewer
     /// keyframes have their patches kept.

@@ -73,8 +73,12 @@ pub struct TrackStats {
     pub loops_closed: usize,
     /// Keyframes the loop closer remembers now.
     pub loop_keyframes: usize,
-    /// Bytes they hold.
+    /// Bytes they hold (wherever their features are).
     pub loop_bytes: usize,
+    /// Of those, bytes of features in the store of [`super::Tracker::store_loop_features`].
+    pub loop_stored_bytes: usize,
+    /// Features that store could not take (kept in memory) or give back (their place left unverified).
+    pub loop_store_failures: usize,
     /// Keyframes the loop closer did not remember because it held their place from an earlier pass.
     pub loop_known_places: usize,
     /// Edges alive now.

@@ -43,6 +43,7 @@ use super::poses::FramePoses;
 use super::recovery::{Headings, Signature, UNLIKE_SIMILARITY, Verdict, Withdrawals};
 use super::segments::{Anchors, SegmentInfo};
 use super::stats::{TrackStats, low_confidence};
+use super::store::FeatureStore;
 use super::update::UpdateStage;
 use crate::Result;
 use crate::ba::{CpuAssembly, HessianAssembly};
@@ -279,7 +280,22 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
         stats.loop_keyframes = self.loops.remembered();
         stats.loop_bytes = self.loops.bytes();
         stats.loop_known_places = self.loops.known_places();
+        stats.loop_stored_bytes = self.loops.stored_bytes();
+        stats.loop_store_failures = self.loops.store_failures();
         stats
+    }
+
+    /// Keeps the features of the keyframes loop closure remembers in `store` instead of in memory, from the
+    /// next one remembered on ([`FeatureStore`]): the resident memory of a long run then stays flat, and the
+    /// trajectory is the same bit for bit.
+    pub fn store_loop_features(&mut self, store: Box<dyn FeatureStore>) {
+        self.loops.store_in(store);
+    }
+
+    /// What [`Tracker::store_loop_features`] was given, described ([`FeatureStore::describe`]).
+    #[must_use]
+    pub fn loop_feature_store(&self) -> Option<String> {
+        self.loops.store_description()
     }
 
     /// Frames pushed so far.
