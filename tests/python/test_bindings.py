@@ -381,3 +381,23 @@ def test_track_caps_the_working_size_like_the_cli(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="16"):
         dvo360_rs.track(tmp_path, model=classic, config="fast", ba="cpu", max_size=(8, 4))
     assert len(dvo360_rs.track(tmp_path, model=classic, config="fast", ba="cpu", size=(64, 32))) == 3
+
+
+def test_the_loop_store_is_chosen_as_on_the_command_line(sequence: Path, tmp_path: Path) -> None:
+    classic = Path(__file__).resolve().parents[2] / "models" / "classic"
+    frames = sequence / "frames"
+    # A short window, so that keyframes leave it (and are remembered) within the 64 frames.
+    options = {"model": classic, "config": "fast", "ba": "cpu", "overrides": {"removal_window": 10}}
+    here = dvo360_rs.track(frames, **options, loop_store="memory")
+    loops = here.stats["loops"]
+    assert loops["store"] == "memory" and loops["stored_bytes"] == 0 and loops["remembered_keyframes"] > 0
+    folder = tmp_path / "store"
+    folder.mkdir()
+    filed = dvo360_rs.track(frames, **options, loop_store=folder)
+    loops = filed.stats["loops"]
+    assert loops["store"] == f"a file in {folder}" and loops["stored_bytes"] > 0 and loops["store_failures"] == 0
+    # The file has no name in the folder, and the run is the same as with the features in memory.
+    assert list(folder.iterdir()) == []
+    np.testing.assert_array_equal(filed.poses, here.poses)
+    with pytest.raises(OSError, match="loop_store .*missing"):
+        dvo360_rs.Odometry(model=classic, ba="cpu", loop_store=tmp_path / "missing")

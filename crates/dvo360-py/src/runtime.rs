@@ -100,38 +100,49 @@ impl ModelChoice {
     }
 }
 
-/// A tracker on the backend `ba` asks for (call without the GIL). The message of a fall-back to the CPU is
-/// returned for [`warn_fallback`], which needs the GIL.
+/// A tracker on the backend `ba` asks for, keeping remembered features in `loop_store` (`None`: as the
+/// command line does by default, an unnamed file in the temporary folder, or memory where none can be made
+/// there). Call without the GIL; the messages of a fall-back to the CPU or to memory are returned for
+/// [`warn_fallback`], which needs the GIL.
 fn build_tracker(
     config: TrackConfig,
     networks: OnnxNetworks,
     ba: BaChoice,
-) -> PyResult<(AnyTracker, Option<String>)> {
-    let mut fallback = None;
+    loop_store: Option<&LoopStore>,
+) -> PyResult<(AnyTracker, Vec<String>)> {
+    let mut warnings = Vec::new();
     let backend =
-        Backend::select(ba, |message| fallback = Some(message.to_owned())).map_err(|e| error::gpu(&e))?;
+        Backend::select(ba, |message| warnings.push(message.to_owned())).map_err(|e| error::gpu(&e))?;
     let mut tracker = AnyTracker::new(config, networks, &backend).map_err(error::core)?;
-    // As the command line does by default: remembered features in an unnamed file in the temporary folder,
-    // or in memory where none can be made there.
-    LoopStore::apply_chosen(None, &mut tracker, "the loop store", |_| {})
-        .map_err(|e| error::value(format!("{e:#}")))?;
-    Ok((tracker, fallback))
+    LoopStore::apply_chosen(loop_store, &mut tracker, "loop_store", |m| {
+        warnings.push(m.to_owned())
+    })
+    .map_err(|e| PyOSError::new_err(format!("{e:#}")))?;
+    Ok((tracker, warnings))
 }
 
-/// Loads the networks of `choice` and builds the tracker on the `ba` backend with the GIL released, then warns
-/// if the bundle adjustment fell back to the CPU. Returns the tracker and the model folder it loaded.
+/// Loads the networks of `choice` and builds the tracker on the `ba` backend with the GIL released
+/// ([`build_tracker`]), then warns if the bundle adjustment fell back to the CPU or the remembered features to
+/// memory. Returns the tracker and the model folder it loaded.
 pub fn start_tracker(
     py: Python<'_>,
     choice: &ModelChoice,
     config: TrackConfig,
     ba: BaChoice,
+    loop_store: Option<PathBuf>,
 ) -> PyResult<(AnyTracker, PathBuf)> {
-    let (tracker, model, fallback) = py.detach(|| -> PyResult<_> {
+    let loop_store = loop_store.map(|path| match path.to_str() {
+        Some("memory") => LoopStore::Memory,
+        _ => LoopStore::Folder(path),
+    });
+    let (tracker, model, warnings) = py.detach(|| -> PyResult<_> {
         let (networks, model) = choice.load(&config)?;
-        let (tracker, fallback) = build_tracker(config, networks, ba)?;
-        Ok((tracker, model, fallback))
+        let (tracker, warnings) = build_tracker(config, networks, ba, loop_store.as_ref())?;
+        Ok((tracker, model, warnings))
     })?;
-    warn_fallback(py, fallback)?;
+    for warning in warnings {
+        warn_fallback(py, Some(warning))?;
+    }
     Ok((tracker, model))
 }
 

@@ -143,16 +143,18 @@ fn parse_size(size: &Bound<'_, PyAny>) -> PyResult<Size> {
 /// `config` is a preset name (`"default"`, `"fast"`) or a TOML file; the default is the preset `"default"`,
 /// as for `dvo360 track`. `overrides` then sets single fields. Frames are resized to `size` if given, else to
 /// the reference's size (videos halved) shrunk to fit `max_size` (`None`: no limit), as `dvo360 track` does. With `ba="auto"` and no hardware GPU the
-/// bundle adjustment runs on the CPU and a `RuntimeWarning` says so.
+/// bundle adjustment runs on the CPU and a `RuntimeWarning` says so. `loop_store` is where loop closure keeps
+/// the features of the keyframes it remembers, as `dvo360 track --loop-store`: a folder (for a file without a
+/// name there), `"memory"`, or `None` for the temporary folder.
 #[pyfunction]
 #[pyo3(signature = (
     path, *, model=None, config=PathBuf::from(DEFAULT_CONFIG), overrides=None, size=None,
     max_size=Some((DEFAULT_MAX_SIZE.width, DEFAULT_MAX_SIZE.height)), ba="auto", provider="auto", threads=0,
-    fps=30.0, allow_aspect=false
+    fps=30.0, allow_aspect=false, loop_store=None
 ))]
 #[pyo3(
     text_signature = "(path, *, model=None, config='default', overrides=None, size=None, max_size=(1024, 512), \
-                         ba='auto', provider='auto', threads=0, fps=30.0, allow_aspect=False)"
+                         ba='auto', provider='auto', threads=0, fps=30.0, allow_aspect=False, loop_store=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn track(
@@ -168,6 +170,7 @@ pub fn track(
     threads: usize,
     fps: f64,
     allow_aspect: bool,
+    loop_store: Option<PathBuf>,
 ) -> PyResult<TrackResult> {
     let config = load_config(&config, overrides)?;
     let ba = parse_ba(ba)?;
@@ -182,7 +185,7 @@ pub fn track(
         ..SourceOptions::default()
     };
     let input = path.display().to_string();
-    let (tracker, model) = start_tracker(py, &choice, config, ba)?;
+    let (tracker, model) = start_tracker(py, &choice, config, ba, loop_store)?;
     let outcome = py.detach(|| -> PyResult<Outcome> {
         let started = Instant::now();
         let mut tracker = tracker;
@@ -242,11 +245,14 @@ impl Odometry {
     /// preset `"default"`).
     #[new]
     #[pyo3(signature = (
-        *, model=None, config=PathBuf::from(DEFAULT_CONFIG), overrides=None, ba="auto", provider="auto", threads=0
+        *, model=None, config=PathBuf::from(DEFAULT_CONFIG), overrides=None, ba="auto", provider="auto", threads=0,
+        loop_store=None
     ))]
     #[pyo3(
-        text_signature = "(*, model=None, config='default', overrides=None, ba='auto', provider='auto', threads=0)"
+        text_signature = "(*, model=None, config='default', overrides=None, ba='auto', provider='auto', threads=0, \
+                          loop_store=None)"
     )]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         model: Option<PathBuf>,
@@ -255,11 +261,12 @@ impl Odometry {
         ba: &str,
         provider: &str,
         threads: usize,
+        loop_store: Option<PathBuf>,
     ) -> PyResult<Self> {
         let config = load_config(&config, overrides)?;
         let ba = parse_ba(ba)?;
         let choice = ModelChoice::new(py, model, provider, threads)?;
-        let (tracker, model) = start_tracker(py, &choice, config, ba)?;
+        let (tracker, model) = start_tracker(py, &choice, config, ba, loop_store)?;
         Ok(Self {
             tracker: Mutex::new(Some(tracker)),
             model,

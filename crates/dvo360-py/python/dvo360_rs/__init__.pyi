@@ -45,6 +45,7 @@ def track(
     threads: int = 0,
     fps: float = 30.0,
     allow_aspect: bool = False,
+    loop_store: _Path | None = None,
 ) -> TrackResult: ...
 
 @final
@@ -58,6 +59,7 @@ class Odometry:
         ba: Literal["auto", "cpu", "gpu"] = "auto",
         provider: Literal["auto", "cpu", "cuda"] = "auto",
         threads: int = 0,
+        loop_store: _Path | None = None,
     ) -> Odometry: ...
     def push(self, image: npt.NDArray[np.uint8], timestamp: float) -> bool: ...
     def trajectory(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
