@@ -409,14 +409,17 @@ mod tests {
         }
     }
 
+    /// Small widths, and two patch centres, for the rings of these tests.
+    const DIMS: ModelDims = ModelDims {
+        fmap: 16,
+        imap: 4,
+        hidden: 8,
+    };
+    const CENTRES: [(usize, usize); 2] = [(3, 2), (5, 5)];
+
     #[test]
     fn bfloat16_slots_keep_f32_patches_and_rounded_pyramids() {
-        let dims = ModelDims {
-            fmap: 16,
-            imap: 4,
-            hidden: 8,
-        };
-        let centres = [(3, 2), (5, 5)];
+        let (dims, centres) = (DIMS, CENTRES);
         let mut exact = FeatureRing::new(3, dims, 2, FeaturePrecision::F32);
         let mut half = FeatureRing::new(3, dims, 2, FeaturePrecision::Bf16);
         for kf in 0..3 {
@@ -453,12 +456,7 @@ mod tests {
 
     #[test]
     fn an_encoded_slot_comes_back_bit_for_bit_and_damaged_bytes_are_refused() {
-        let dims = ModelDims {
-            fmap: 16,
-            imap: 4,
-            hidden: 8,
-        };
-        let centres = [(3, 2), (5, 5)];
+        let (dims, centres) = (DIMS, CENTRES);
         for precision in [FeaturePrecision::F32, FeaturePrecision::Bf16] {
             let mut ring = FeatureRing::new(2, dims, 2, precision);
             for kf in 0..2 {
