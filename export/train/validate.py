@@ -12,7 +12,9 @@ per sequence, a table per motion regime and a summary. Two sets, below the train
   with the consumer-camera effects (noise, vignetting, seam, nadir holder, auto-exposure, JPEG), seeds 201
   onwards, 120 frames.
 
-Success: every frame gets a pose and the ATE is at most ``--success-ate`` percent of the path length.
+Each sequence is tracked at the frame rate it was rendered at (``--fps``: an image folder's frames are timed by
+it, and the ground truth is matched by time). Success: every frame gets a pose that matches a ground-truth pose and
+the ATE is at most ``--success-ate`` percent of the path length.
 ``--card FILE`` replaces the validation section of a model card with the tables.
 
 Every successful track leaves a record beside its trajectory (``run-MODEL-CONFIG.json``: the hashes of the
@@ -34,6 +36,8 @@ from .data import MOTIONS, SCENES
 from .export import VALIDATION_MARK, sha256
 
 ROOT = Path(__file__).resolve().parents[2]
+# The frame rate `dvo360 track` gives an image folder without `--fps`.
+DEFAULT_FPS = 30.0
 
 # The broad set: (scene, motion, frames per second, extra `dvo360 synth` options). Regimes group motions.
 BROAD = [
@@ -143,15 +147,25 @@ def fingerprint(binary: Path, model: Path, config: str) -> dict:
     return out
 
 
+def sequence_fps(seq: Path) -> float:
+    """The frame rate a rendered sequence was made at (its ``settings.json``), 30 where it does not say."""
+    try:
+        return float(json.loads((seq / "settings.json").read_text())["fps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return DEFAULT_FPS
+
+
 def read_result(seq: Path, est: Path, stats: Path) -> dict:
     gt = np.loadtxt(seq / "groundtruth.tum")
     s = json.loads(stats.read_text())
     e = s["evaluation"]
+    posed = len(np.loadtxt(est, ndmin=2))
     return {
         "frames": len(gt),
         "path": path_length(gt),
         "ok": True,
-        "posed": len(np.loadtxt(est, ndmin=2)),
+        # Poses compared with the ground truth: a pose whose time matches no ground-truth pose is not one.
+        "posed": min(posed, e.get("matched", posed)),
         "ate": e["ate"]["rmse"],
         "rpe_t": e["rpe"]["translation"]["rmse"],
         "rpe_r": e["rpe"]["rotation_deg"]["rmse"],
@@ -160,16 +174,29 @@ def read_result(seq: Path, est: Path, stats: Path) -> dict:
 
 
 def run_sequence(
-    binary: Path, seq: Path, model: Path, config: str, tag: str, *, reuse: bool = False, key: dict | None = None
+    binary: Path,
+    seq: Path,
+    model: Path,
+    config: str,
+    tag: str,
+    *,
+    reuse: bool = False,
+    key: dict | None = None,
+    fps: float | None = None,
 ) -> dict:
-    """Tracks ``seq`` with ``model`` and ``config`` (or, with ``reuse``, reads back an earlier track whose record
-    equals ``key``, the :func:`fingerprint` of this one)."""
+    """Tracks ``seq`` with ``model`` and ``config`` at the sequence's frame rate (``fps``, by default the one of
+    its ``settings.json``), or, with ``reuse``, reads back an earlier track whose record equals ``key``, the
+    :func:`fingerprint` of this one, and that frame rate."""
     label = f"{tag}-{Path(config).stem if Path(config).is_file() else config}"
     est, stats, record = seq / f"est-{label}.tum", seq / f"stats-{label}.json", seq / f"run-{label}.json"
+    fps = sequence_fps(seq) if fps is None else float(fps)
     key = key if key is not None else fingerprint(binary, model, config)
+    timed = key | {"fps": fps}
     if reuse and record.is_file() and est.is_file() and stats.is_file():
         try:
-            if json.loads(record.read_text()) == key:
+            held = json.loads(record.read_text())
+            # A record without a frame rate is of a track timed at the binary's default.
+            if held == timed or (fps == DEFAULT_FPS and held == key):
                 return read_result(seq, est, stats) | {"reused": True}
         except (ValueError, KeyError, TypeError):
             pass  # an unreadable record or stats file: track again
@@ -185,6 +212,8 @@ def run_sequence(
         "--ba",
         "cpu",
         "--quiet",
+        "--fps",
+        f"{fps:g}",
         "--gt",
         str(seq / "groundtruth.tum"),
         "--out",
@@ -195,7 +224,7 @@ def run_sequence(
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode == 0 and stats.is_file():
         out = read_result(seq, est, stats)
-        record.write_text(json.dumps(key, indent=1) + "\n")
+        record.write_text(json.dumps(timed, indent=1) + "\n")
         return out
     gt = np.loadtxt(seq / "groundtruth.tum")
     return {
@@ -322,6 +351,7 @@ def main(argv: list[str] | None = None) -> int:
                     model.resolve().name,
                     reuse=args.reuse,
                     key=keys[(model, config)],
+                    fps=spec["fps"],
                 )
                 results.setdefault((model.resolve().name, config), []).append(r)
                 label = f"{motion}@{spec['fps']}" + ("+camera" if "--camera-effects" in spec["extra"] else "")

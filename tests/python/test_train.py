@@ -475,6 +475,57 @@ def test_validation_reuses_a_track_only_while_binary_model_and_config_are_unchan
     assert not (seq / "run-m-fast.json").exists()
 
 
+def test_validation_tracks_each_sequence_at_the_frame_rate_it_was_rendered_at(tmp_path) -> None:
+    from export.train.validate import fingerprint, run_sequence
+
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    # Ground truth at 5 frames/s; the stand-in binary times its poses by --fps (as an image folder is) and
+    # reports how many of them match the ground truth by time, as `dvo360 track --gt` does.
+    gt = np.array([[i / 5, 0.5 * i, 0, 0, 0, 0, 0, 1] for i in range(12)], dtype=float)
+    np.savetxt(seq / "groundtruth.tum", gt)
+    (seq / "settings.json").write_text(json.dumps({"fps": 5.0}))
+    binary = tmp_path / "dvo360"
+    binary.write_text(
+        "#!/usr/bin/env python3\n"
+        "import json, sys\n"
+        "a = sys.argv\n"
+        "fps = float(a[a.index('--fps') + 1]) if '--fps' in a else 30.0\n"
+        "rows = [l.split() for l in open(a[a.index('--gt') + 1]) if l.strip()]\n"
+        "times = [float(r[0]) for r in rows]\n"
+        "est = [[k / fps] + r[1:] for k, r in enumerate(rows)]\n"
+        "open(a[a.index('--out') + 1], 'w').write(''.join(' '.join(map(str, r)) + '\\n' for r in est))\n"
+        "matched = sum(any(abs(r[0] - t) <= 0.01 for t in times) for r in est)\n"
+        "ev = {'matched': matched, 'ate': {'rmse': 0.02}, 'rpe': {'translation': {'rmse': 0.01},"
+        " 'rotation_deg': {'rmse': 0.1}}}\n"
+        "json.dump({'evaluation': ev, 'wall_s': 1.0}, open(a[a.index('--stats') + 1], 'w'))\n"
+        f"open({str(tmp_path / 'rates')!r}, 'a').write(a[a.index('--fps') + 1] + ' ')\n"
+    )
+    binary.chmod(0o755)
+    model = tmp_path / "m"
+    model.mkdir()
+    (model / "model.json").write_text(json.dumps({"name": "m", "dims": {"fmap": 128}}))
+    (model / "encoder.onnx").write_bytes(b"enc")
+    (model / "update.onnx").write_bytes(b"upd")
+    key = fingerprint(binary, model, "fast")
+
+    def rates() -> list[str]:
+        return (tmp_path / "rates").read_text().split()
+
+    # At the rendered rate every pose matches; timed at 30 frames/s only every sixth one would.
+    done = run_sequence(binary, seq, model, "fast", "m", reuse=True, key=key)
+    assert rates() == ["5"] and done["posed"] == 12 == done["frames"]
+    assert json.loads((seq / "run-m-fast.json").read_text()) == key | {"fps": 5.0}
+    assert run_sequence(binary, seq, model, "fast", "m", reuse=True, key=key)["reused"]
+    wrong = run_sequence(binary, seq, model, "fast", "m", reuse=True, key=key, fps=30)
+    assert rates() == ["5", "30"] and not wrong.get("reused") and wrong["posed"] == 2
+    # A record of an earlier track at the default rate (no frame rate in it) is not one at 5 frames/s.
+    (seq / "run-m-fast.json").write_text(json.dumps(key))
+    assert run_sequence(binary, seq, model, "fast", "m", reuse=True, key=key, fps=30)["reused"]
+    assert not run_sequence(binary, seq, model, "fast", "m", reuse=True, key=key).get("reused")
+    assert rates() == ["5", "30", "5"]
+
+
 def test_a_chain_of_runs_is_trained_again_from_one_command(tmp_path, monkeypatch, capsys):
     from export.train import reproduce
 
