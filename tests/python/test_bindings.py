@@ -193,6 +193,10 @@ def test_evaluate_agrees_with_dvo360_eval(
     from_files = evaluate(str(gt), cli_trajectory)
     assert from_arrays["matched"] == FRAMES
     assert from_arrays["ate"]["rmse"] == pytest.approx(from_files["ate"]["rmse"], abs=1e-9)
+    # The same poses timed at another rate pair only in part, with the warning `dvo360 eval` prints.
+    with pytest.warns(RuntimeWarning, match=r"only \d+ of the \d+ estimated poses .* --fps"):
+        part = evaluate((rendered.timestamps, rendered.poses), (rendered.timestamps / 4, result.poses))
+    assert part["matched"] < FRAMES / 2
 
 
 def test_two_odometries_in_two_threads(rendered: synth.SynthSequence) -> None:

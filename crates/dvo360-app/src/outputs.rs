@@ -206,6 +206,50 @@ pub fn ate_percent(evaluation: &Evaluation, length: f64) -> f64 {
     100.0 * evaluation.ate.rmse / length.max(f64::MIN_POSITIVE)
 }
 
+/// Below this share of the poses that could pair (the fewer of the estimate's and the ground truth's) paired by
+/// time, an evaluation is said to cover only part of the run.
+const PAIRED_SHARE: f64 = 0.9;
+
+/// A warning for an evaluation that compared only part of the poses: fewer than nine in ten of those that
+/// could pair found a ground-truth pose within `max_dt` of their time. It says how far apart both
+/// trajectories' poses are, which names the usual cause (frames timed at another rate than the ground truth:
+/// an image folder is timed by `--fps`, 30 frames/s unless it says otherwise). `None` when most poses paired.
+#[must_use]
+pub fn partial_pairing_warning(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    evaluation: &Evaluation,
+) -> Option<String> {
+    let could = reference.len().min(estimate.len());
+    if could == 0 || evaluation.matched as f64 >= PAIRED_SHARE * could as f64 {
+        return None;
+    }
+    let spacing = |t: &Trajectory| match median_step(&t.timestamps) {
+        Some(step) if step > 0.0 => format!("{step:.4} s apart ({:.3} per second)", 1.0 / step),
+        _ => "at one time".to_owned(),
+    };
+    Some(format!(
+        "only {} of the {} estimated poses are within {} s of a ground-truth pose, and ATE and RPE are \
+         measured on those alone: the estimate's poses are {}, the ground truth's {} (an image folder's \
+         frames are timed by --fps, 30 per second by default)",
+        evaluation.matched,
+        estimate.len(),
+        evaluation.options.max_dt,
+        spacing(estimate),
+        spacing(reference),
+    ))
+}
+
+/// The median step between consecutive timestamps (`None` for fewer than two).
+fn median_step(timestamps: &[f64]) -> Option<f64> {
+    let mut steps: Vec<f64> = timestamps.windows(2).map(|t| t[1] - t[0]).collect();
+    if steps.is_empty() {
+        return None;
+    }
+    steps.sort_by(f64::total_cmp);
+    Some(steps[steps.len() / 2])
+}
+
 /// Writes `text` to `path`.
 ///
 /// # Errors
@@ -506,6 +550,66 @@ pub fn segment_path(trajectory: &Path, k: usize) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dvo360_core::lie::Se3;
+
+    /// `n` poses along a line, `rate` per second.
+    fn line(n: usize, rate: f64) -> Trajectory {
+        Trajectory {
+            timestamps: (0..n).map(|i| i as f64 / rate).collect(),
+            poses: (0..n)
+                .map(|i| {
+                    let (x, half_turn) = (i as f64, 0.005 * i as f64);
+                    Se3::from_array([
+                        0.3 * x,
+                        0.01 * x * x,
+                        0.0,
+                        0.0,
+                        half_turn.sin(),
+                        0.0,
+                        half_turn.cos(),
+                    ])
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn an_evaluation_of_poses_timed_at_another_rate_is_said_to_cover_part_of_the_run() {
+        let truth = line(60, 5.0);
+        // The frames of a 5 frames/s video timed at 30 per second: one pose in six has a partner.
+        let wrong = line(60, 30.0);
+        let e = evaluate(&truth, &wrong, &EvalOptions::default()).unwrap();
+        assert_eq!(e.matched, 10);
+        let warning = partial_pairing_warning(&truth, &wrong, &e).unwrap();
+        for part in [
+            "only 10 of the 60 estimated poses",
+            "within 0.01 s",
+            "0.0333 s apart (30.000 per second)",
+            "0.2000 s apart (5.000 per second)",
+            "--fps",
+        ] {
+            assert!(warning.contains(part), "{warning:?} lacks {part:?}");
+        }
+        let right = line(60, 5.0);
+        let e = evaluate(&truth, &right, &EvalOptions::default()).unwrap();
+        assert_eq!(partial_pairing_warning(&truth, &right, &e), None);
+        // A shorter estimate (a run stopped early) pairs all it has: no warning.
+        let early = line(40, 5.0);
+        let e = evaluate(&truth, &early, &EvalOptions::default()).unwrap();
+        assert_eq!(partial_pairing_warning(&truth, &early, &e), None);
+        // Nine in ten is enough, fewer is not.
+        let mut gaps = line(60, 5.0);
+        gaps.timestamps[..5].iter_mut().for_each(|t| *t += 0.05);
+        let e = evaluate(&truth, &gaps, &EvalOptions::default()).unwrap();
+        assert_eq!(
+            (e.matched, partial_pairing_warning(&truth, &gaps, &e)),
+            (55, None)
+        );
+        gaps.timestamps[5..7].iter_mut().for_each(|t| *t += 0.05);
+        let e = evaluate(&truth, &gaps, &EvalOptions::default()).unwrap();
+        assert_eq!(e.matched, 53);
+        assert!(partial_pairing_warning(&truth, &gaps, &e).is_some());
+    }
 
     #[test]
     fn segment_trajectories_are_named_after_the_trajectory() {

@@ -106,6 +106,7 @@ fn a_scaled_copy_has_zero_error_after_sim3_and_the_table_shows_it() {
     ] {
         assert!(text.contains(expected), "{expected} missing from\n{text}");
     }
+    assert!(!stderr(&out).contains("warning"), "{}", stderr(&out));
 }
 
 #[test]
@@ -179,6 +180,38 @@ fn dropped_frames_lower_the_coverage() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(json_number(&json, "matched", "matched"), 75.0);
     assert_eq!(json_number(&json, "coverage", "coverage"), 0.75);
+    // Every pose the estimate has found its partner: nothing to warn of.
+    assert!(!stderr(&out).contains("warning"), "{}", stderr(&out));
+}
+
+#[test]
+fn an_estimate_timed_at_another_rate_is_evaluated_with_a_warning_that_says_so() {
+    let dir = scratch("rate");
+    let gt = write(&dir, "gt.txt", &helix_tum(120, 1.0, 0.0));
+    // The same poses timed six times too fast, as the frames of a 20 frames/s video read at 120 per second: the
+    // ground truth's first 20 poses find the estimate's every sixth, its 21st the estimate's last (within 0.01 s).
+    let est_text: String = helix_tum(120, 1.0, 0.0)
+        .lines()
+        .map(|line| match line.split_once(' ') {
+            Some((t, rest)) if !line.starts_with('#') => {
+                let t: f64 = t.parse().unwrap();
+                format!("{} {rest}\n", 100.0 + (t - 100.0) / 6.0)
+            }
+            _ => format!("{line}\n"),
+        })
+        .collect();
+    let est = write(&dir, "est.txt", &est_text);
+    let out = run(&[&gt, &est], &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let warning = stderr(&out);
+    for part in [
+        "dvo360: warning: only 21 of the 120 estimated poses",
+        "0.0083 s apart (120.000 per second), the ground truth's 0.0500 s apart (20.000 per second)",
+        "--fps",
+    ] {
+        assert!(warning.contains(part), "{part:?} missing from\n{warning}");
+    }
+    assert!(stdout(&out).contains("21 pairs"), "{}", stdout(&out));
 }
 
 #[test]

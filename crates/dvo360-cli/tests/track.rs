@@ -72,6 +72,8 @@ fn tracks_an_image_folder_and_writes_every_output() {
     let stdout = String::from_utf8_lossy(&output.stdout);
     let ate = ate_percent(&stdout);
     assert!(ate < 1.0, "ATE {ate} % of the path");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!stderr.contains("warning"), "{stderr}");
 
     let estimate = read(&out.join("est.tum"));
     let truth = read(&seq.join("groundtruth.tum"));
@@ -136,6 +138,36 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert_eq!(read(&out.join("gpu.tum")).len(), 64);
     let gpu = ate_percent(&String::from_utf8_lossy(&output.stdout));
     assert!((gpu - ate).abs() <= 0.5, "ATE {gpu} % (gpu) vs {ate} % (cpu)");
+}
+
+#[test]
+fn an_image_folder_timed_at_another_rate_than_its_ground_truth_is_evaluated_with_a_warning() {
+    // The walk was rendered at 30 frames/s; read at 10 per second, its poses pair with every third
+    // ground-truth pose by time, each with the wrong one.
+    let seq = sequence();
+    let out = scratch("rate");
+    let output = run(dvo360()
+        .arg("track")
+        .arg(seq.join("frames"))
+        .args([
+            "--config", "fast", "--ba", "cpu", "--size", "256x128", "--fps", "10",
+        ])
+        .arg("--model")
+        .arg(classic())
+        .arg("--gt")
+        .arg(seq.join("groundtruth.tum"))
+        .arg("--out")
+        .arg(out.join("est.tum")));
+    assert!(output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    for part in [
+        "dvo360: warning: only 22 of the 64 estimated poses are within 0.01 s of a ground-truth pose",
+        "the estimate's poses are 0.1000 s apart (10.000 per second), the ground truth's 0.0333 s apart",
+        "--fps",
+    ] {
+        assert!(stderr.contains(part), "{part:?} missing from\n{stderr}");
+    }
+    assert!(String::from_utf8_lossy(&output.stdout).contains("coverage 34.4 %"));
 }
 
 /// Tracks the walk with `fast` and the CPU bundle adjustment from the working directory `cwd`, with `model`

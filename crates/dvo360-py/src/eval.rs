@@ -86,6 +86,10 @@ pub fn evaluate<'py>(
     let evaluation = py
         .detach(|| core_evaluate(&reference, &estimate, &options))
         .map_err(error::core)?;
+    crate::runtime::warn_runtime(
+        py,
+        dvo360_app::outputs::partial_pairing_warning(&reference, &estimate, &evaluation),
+    )?;
     let report = serde_json::to_string(&evaluation)
         .map_err(|e| PyRuntimeError::new_err(format!("formatting the evaluation: {e}")))?;
     py.import("json")?.call_method1("loads", (report,))

@@ -103,7 +103,7 @@ impl ModelChoice {
 /// A tracker on the backend `ba` asks for, keeping remembered features in `loop_store` (`None`: as the
 /// command line does by default, an unnamed file in the temporary folder, or memory where none can be made
 /// there). Call without the GIL; the messages of a fall-back to the CPU or to memory are returned for
-/// [`warn_fallback`], which needs the GIL.
+/// [`warn_runtime`], which needs the GIL.
 fn build_tracker(
     config: TrackConfig,
     networks: OnnxNetworks,
@@ -141,13 +141,14 @@ pub fn start_tracker(
         Ok((tracker, model, warnings))
     })?;
     for warning in warnings {
-        warn_fallback(py, Some(warning))?;
+        warn_runtime(py, Some(warning))?;
     }
     Ok((tracker, model))
 }
 
-/// Reports a fall-back to the CPU as a `RuntimeWarning` (the message `dvo360 track` prints).
-fn warn_fallback(py: Python<'_>, fallback: Option<String>) -> PyResult<()> {
+/// Reports `message` (a fall-back to the CPU, an evaluation of part of a run: what `dvo360` prints) as a
+/// `RuntimeWarning`.
+pub(crate) fn warn_runtime(py: Python<'_>, fallback: Option<String>) -> PyResult<()> {
     match fallback {
         Some(message) => {
             let message = std::ffi::CString::new(message).map_err(|e| error::value(e.to_string()))?;

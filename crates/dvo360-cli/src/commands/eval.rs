@@ -68,6 +68,9 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
             args.gt.display()
         )
     })?;
+    if let Some(warning) = dvo360_app::outputs::partial_pairing_warning(&gt, &est, &evaluation) {
+        eprintln!("dvo360: warning: {warning}");
+    }
     let json = || serde_json::to_string_pretty(&evaluation).map(|text| text + "\n");
     match &args.json {
         Some(out) if out.as_os_str() == "-" => print!("{}", json().context("formatting the evaluation")?),

@@ -374,6 +374,12 @@ impl Run<'_> {
             loop_store: store.as_deref(),
         };
         let evaluation = self.write_outputs(&RunStats::new(&info, &config, &result), &result)?;
+        if let (Some(e), Some(reference)) = (evaluation.as_ref(), self.reference)
+            && let Some(warning) =
+                dvo360_app::outputs::partial_pairing_warning(reference, &result.trajectory, e)
+        {
+            eprintln!("dvo360: warning: {warning}");
+        }
         self.report(&result, wall, evaluation.as_ref());
         let pieces = result.pieces().len();
         Ok(match ending {
