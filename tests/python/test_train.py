@@ -10,6 +10,7 @@ different summation order): 1e-4 absolute on values of order 10.
 import contextlib
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -421,6 +422,15 @@ def test_a_graph_run_starts_from_a_matching_run_and_old_runs_resume(tmp_path, mo
         loop.train(loop.build_parser().parse_args(argv + ["--stage", "matching"]))
 
 
+def stand_in_model(folder: Path) -> Path:
+    """A model folder as validation reads it (settings and two networks' files), for a stand-in binary."""
+    folder.mkdir()
+    (folder / "model.json").write_text(json.dumps({"name": "m", "dims": {"fmap": 128}}))
+    (folder / "encoder.onnx").write_bytes(b"enc")
+    (folder / "update.onnx").write_bytes(b"upd")
+    return folder
+
+
 def test_validation_reuses_a_track_only_while_binary_model_and_config_are_unchanged(tmp_path) -> None:
     from export.train.validate import fingerprint, run_sequence
 
@@ -440,11 +450,7 @@ def test_validation_reuses_a_track_only_while_binary_model_and_config_are_unchan
         f"open({str(tmp_path / 'count')!r}, 'a').write('x')\n"
     )
     binary.chmod(0o755)
-    model = tmp_path / "m"
-    model.mkdir()
-    (model / "model.json").write_text(json.dumps({"name": "m", "dims": {"fmap": 128}}))
-    (model / "encoder.onnx").write_bytes(b"enc")
-    (model / "update.onnx").write_bytes(b"upd")
+    model = stand_in_model(tmp_path / "m")
 
     def runs() -> int:
         return len((tmp_path / "count").read_text())
@@ -502,11 +508,7 @@ def test_validation_tracks_each_sequence_at_the_frame_rate_it_was_rendered_at(tm
         f"open({str(tmp_path / 'rates')!r}, 'a').write(a[a.index('--fps') + 1] + ' ')\n"
     )
     binary.chmod(0o755)
-    model = tmp_path / "m"
-    model.mkdir()
-    (model / "model.json").write_text(json.dumps({"name": "m", "dims": {"fmap": 128}}))
-    (model / "encoder.onnx").write_bytes(b"enc")
-    (model / "update.onnx").write_bytes(b"upd")
+    model = stand_in_model(tmp_path / "m")
     key = fingerprint(binary, model, "fast")
 
     def rates() -> list[str]:

@@ -60,6 +60,8 @@ pub struct RunStats {
     pub keyframes_accepted: usize,
     /// Keyframes removed by culling.
     pub keyframes_culled: usize,
+    /// Keyframes small flow would have culled, kept because the update matched the gap poorly.
+    pub keyframes_kept_unmatched: usize,
     /// Frames rejected by the motion probe before initialisation.
     pub frames_rejected_by_probe: usize,
     /// Frames skipped as unusable from their pixels (black, saturated, without texture).
@@ -286,6 +288,7 @@ impl RunStats {
             keyframes: stats.keyframes,
             keyframes_accepted: stats.keyframes_accepted,
             keyframes_culled: stats.keyframes_culled,
+            keyframes_kept_unmatched: stats.keyframes_kept_unmatched,
             frames_rejected_by_probe: stats.frames_rejected,
             frames_skipped_unusable: stats.frames_skipped,
             low_confidence_frames: stats.low_confidence_frames,
@@ -419,6 +422,7 @@ mod tests {
             "keyframes",
             "keyframes_accepted",
             "keyframes_culled",
+            "keyframes_kept_unmatched",
             "frames_rejected_by_probe",
             "frames_skipped_unusable",
             "low_confidence_frames",

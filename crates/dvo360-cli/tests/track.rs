@@ -140,6 +140,59 @@ fn tracks_an_image_folder_and_writes_every_output() {
     assert!((gpu - ate).abs() <= 0.5, "ATE {gpu} % (gpu) vs {ate} % (cpu)");
 }
 
+/// A car at 5 frames/s (1.5 m a frame) down a street: the flow the estimate computes between a keyframe's
+/// neighbours stays under the culling threshold while the update cannot match across the gaps culling leaves.
+/// With `keyframe_match_ratio` (the default) a gap matched poorly is not culled; with 0, as the reference, one
+/// keyframe in three or four is kept and the scale runs away.
+#[test]
+fn fast_driving_keeps_the_keyframes_whose_gap_the_update_cannot_match() {
+    let seq = scratch("car");
+    let out = run(dvo360().arg("synth").arg(&seq).args([
+        "--scene", "driving", "--motion", "car", "--fps", "5", "--frames", "60", "--seed", "32", "--size",
+        "512x256",
+    ]));
+    assert!(out.status.success());
+    let track = |ratio: &str| {
+        let stats = seq.join(format!("stats-{ratio}.json"));
+        let output = run(dvo360()
+            .arg("track")
+            .arg(seq.join("frames"))
+            .args([
+                "--config", "fast", "--ba", "cpu", "--fps", "5", "--quiet", "--set",
+            ])
+            .arg(format!("keyframe_match_ratio={ratio}"))
+            .arg("--model")
+            .arg(common::das128())
+            .arg("--gt")
+            .arg(seq.join("groundtruth.tum"))
+            .arg("--out")
+            .arg(seq.join(format!("est-{ratio}.tum")))
+            .arg("--stats")
+            .arg(&stats));
+        assert!(output.status.success());
+        let stats: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(stats).unwrap()).unwrap();
+        let ate = ate_percent(&String::from_utf8_lossy(&output.stdout));
+        (
+            ate,
+            stats["keyframes"].as_u64().unwrap(),
+            stats["keyframes_kept_unmatched"].as_u64().unwrap(),
+        )
+    };
+    let (ate, keyframes, kept) = track("0.7");
+    let (reference_ate, reference_keyframes, reference_kept) = track("0");
+    // Measured: 1.48 % with 28 keyframes (16 kept), against 8.75 % with 17.
+    assert_eq!(reference_kept, 0);
+    assert!(
+        kept >= 8 && keyframes >= reference_keyframes + 8,
+        "{keyframes} ({kept} kept) against {reference_keyframes}"
+    );
+    assert!(
+        ate < 3.0 && reference_ate > 2.0 * ate,
+        "ATE {ate} % against {reference_ate} % culling on flow alone"
+    );
+}
+
 #[test]
 fn an_image_folder_timed_at_another_rate_than_its_ground_truth_is_evaluated_with_a_warning() {
     // The walk was rendered at 30 frames/s; read at 10 per second, its poses pair with every third

@@ -187,6 +187,12 @@ pub struct TrackConfig {
     /// A keyframe is culled when the mean flow around it is below this (feature pixels, in the units of
     /// `flow_thresholds`).
     pub keyframe_threshold: f64,
+    /// A keyframe whose flow is below `keyframe_threshold` is culled only while the last update matched the
+    /// edges between its two neighbours (both ways) with at least this fraction of the mean confidence of
+    /// those between it and its newer neighbour (docs/pipeline.md §7.6). The flow is computed from the
+    /// estimate, which under fast motion loses scale exactly where the update cannot match across the gap; a
+    /// gap it matches poorly is not widened. 0 culls on the flow alone, as the reference does.
+    pub keyframe_match_ratio: f64,
     /// Pose prediction.
     pub motion_model: MotionModel,
     /// Damping of [`MotionModel::DampedLinear`].
@@ -254,6 +260,7 @@ impl Default for TrackConfig {
             removal_window: 22,
             keyframe_index: 4,
             keyframe_threshold: 15.0,
+            keyframe_match_ratio: 0.7,
             motion_model: MotionModel::DampedLinear,
             motion_damping: 0.5,
             patch_selection: PatchSelection::FeatureGradient,
@@ -353,6 +360,13 @@ impl TrackConfig {
                 "keyframe_threshold",
                 self.keyframe_threshold.to_string(),
                 "a finite number ≥ 0",
+            );
+        }
+        if !(self.keyframe_match_ratio.is_finite() && (0.0..=1.0).contains(&self.keyframe_match_ratio)) {
+            return bad(
+                "keyframe_match_ratio",
+                self.keyframe_match_ratio.to_string(),
+                "a number in [0, 1]",
             );
         }
         if !(self.motion_damping.is_finite() && (0.0..=1.0).contains(&self.motion_damping)) {
@@ -467,13 +481,14 @@ mod tests {
         c.loops = Loops::Off;
         c.loop_memory_mb = 48;
         c.frame_iterations = 3;
+        c.keyframe_match_ratio = 0.0;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
         }
         assert_eq!(c, d);
         let names: Vec<_> = c.fields().into_iter().map(|(k, _)| k).collect();
-        assert_eq!(names.len(), 30);
+        assert_eq!(names.len(), 31);
         assert_eq!(
             names[..3],
             ["patches_per_frame", "patch_lifetime", "optimization_window"]
@@ -590,8 +605,8 @@ mod tests {
         assert_eq!(
             e,
             "unknown configuration field \"colour\": expected one of patches_per_frame, patch_lifetime, \
-             optimization_window, removal_window, keyframe_index, keyframe_threshold, motion_model, \
-             motion_damping, patch_selection, patch_density, motion_probe_threshold, init_keyframes, init_iterations, \
+             optimization_window, removal_window, keyframe_index, keyframe_threshold, keyframe_match_ratio, \
+             motion_model, motion_damping, patch_selection, patch_density, motion_probe_threshold, init_keyframes, init_iterations, \
              final_iterations, frame_iterations, ba_iterations, residual_mode, correlation_mode, feature_buffer, \
              rejected_frames, flow_thresholds, seed, feature_precision, encoder_precision, update_precision, \
              early_exit_delta, unusable_frames, recovery, loops, loop_memory_mb"
@@ -607,6 +622,10 @@ mod tests {
             e,
             "configuration field motion_damping = \"half\": expected a number"
         );
+        for bad in ["1.5", "-0.1", "NaN"] {
+            let e = c.set("keyframe_match_ratio", bad).unwrap_err().to_string();
+            assert!(e.contains("keyframe_match_ratio") && e.contains("[0, 1]"), "{e}");
+        }
         let e = c.set("motion_damping", "2").unwrap_err().to_string();
         assert_eq!(
             e,

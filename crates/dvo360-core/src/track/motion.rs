@@ -113,6 +113,48 @@ pub(super) fn flow_magnitude(
     (count > 0).then(|| sum / count as f64)
 }
 
+/// Mean confidence (over both axes) the last update gave the edges between keyframes `a` and `b`, both ways;
+/// `weights` holds one pair per edge of `graph`, in its order. `None` without such edges, or when `weights` is
+/// not of this graph (of another length).
+#[must_use]
+pub(super) fn pair_confidence(graph: &PatchGraph, weights: &[[f64; 2]], a: usize, b: usize) -> Option<f64> {
+    let edges = graph.edges();
+    if edges.len() != weights.len() {
+        return None;
+    }
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (e, w) in edges.iter().zip(weights) {
+        let (i, j) = (e.source as usize, e.target as usize);
+        if (i, j) == (a, b) || (i, j) == (b, a) {
+            sum += 0.5 * (w[0] + w[1]);
+            count += 1;
+        }
+    }
+    (count > 0).then(|| sum / count as f64)
+}
+
+/// Whether culling keyframe `k` (between `before` and `after`) keeps a gap the update can match: the edges
+/// between `before` and `after` were matched with at least `ratio` times the confidence of those between `k`
+/// and `after` (§7.6). True where either confidence is unknown, and always with `ratio` 0.
+#[must_use]
+pub(super) fn gap_matched(
+    graph: &PatchGraph,
+    weights: &[[f64; 2]],
+    (before, k, after): (usize, usize, usize),
+    ratio: f64,
+) -> bool {
+    if ratio <= 0.0 {
+        return true;
+    }
+    match (
+        pair_confidence(graph, weights, before, after),
+        pair_confidence(graph, weights, k, after),
+    ) {
+        (Some(gap), Some(step)) => gap >= ratio * step,
+        _ => true,
+    }
+}
+
 /// Linearly interpolated quantile of sorted values (`torch.quantile`).
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
@@ -132,6 +174,46 @@ mod tests {
         assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0], 0.5), 2.5);
         assert_eq!(quantile(&[1.0, 2.0, 3.0], 0.5), 2.0);
         assert_eq!(quantile(&[], 0.5), 0.0);
+    }
+
+    #[test]
+    fn culling_keeps_a_gap_the_update_matched_poorly() {
+        // Four keyframes of two patches each, every patch connected to every keyframe.
+        let mut graph = PatchGraph::new(1);
+        graph.add(0..8, 0..4, 2);
+        // Confidence of an edge: 0.8 between neighbours, 0.2 across one keyframe, 0.1 further, the two axes
+        // apart so that their mean is what counts.
+        let weights: Vec<[f64; 2]> = graph
+            .edges()
+            .iter()
+            .map(|e| {
+                let w = match e.source.abs_diff(e.target) {
+                    0 | 1 => 0.8,
+                    2 => 0.2,
+                    _ => 0.1,
+                };
+                [w - 0.05, w + 0.05]
+            })
+            .collect();
+        let close = |a, b| (pair_confidence(&graph, &weights, a, b).unwrap() - 0.8).abs() < 1e-12;
+        assert!(close(1, 2) && close(2, 1));
+        assert!((pair_confidence(&graph, &weights, 0, 2).unwrap() - 0.2).abs() < 1e-12);
+        // Culling 1 leaves 0 and 2 matched at a quarter of the confidence of 1 and 2.
+        assert!(!gap_matched(&graph, &weights, (0, 1, 2), 0.7));
+        assert!(!gap_matched(&graph, &weights, (0, 1, 2), 0.26));
+        assert!(gap_matched(&graph, &weights, (0, 1, 2), 0.24));
+        assert!(
+            gap_matched(&graph, &weights, (0, 1, 2), 0.0),
+            "the reference culls on flow alone"
+        );
+        // A gap matched as well as a step is culled at any ratio up to 1.
+        let even = vec![[0.5, 0.5]; weights.len()];
+        assert!(gap_matched(&graph, &even, (0, 1, 2), 1.0));
+        // Unknown confidences (no edges across the gap, or weights of another graph) leave it to the flow.
+        assert_eq!(pair_confidence(&graph, &weights, 0, 9), None);
+        assert!(gap_matched(&graph, &weights, (0, 1, 9), 0.7));
+        assert_eq!(pair_confidence(&graph, &weights[1..], 0, 2), None);
+        assert!(gap_matched(&graph, &weights[1..], (0, 1, 2), 0.7));
     }
 
     #[test]

@@ -51,6 +51,9 @@ pub struct TrackStats {
     pub keyframes_accepted: usize,
     /// Keyframes removed by culling.
     pub keyframes_culled: usize,
+    /// Keyframes whose flow was small enough to cull, kept because the update matched the gap culling would
+    /// leave poorly (`keyframe_match_ratio`).
+    pub keyframes_kept_unmatched: usize,
     /// Frames rejected by the motion probe before initialisation.
     pub frames_rejected: usize,
     /// Frames skipped as unusable from their pixels (black, saturated, without texture).

@@ -232,7 +232,14 @@ impl<N: Networks, A: HessianAssembly> Tracker<N, A> {
                 _ => None,
             };
             let threshold = self.flow_threshold(self.config.keyframe_threshold);
-            if flow.is_some_and(|f| f < threshold) && self.keyframes.can_remove(k) {
+            let small = flow.is_some_and(|f| f < threshold) && self.keyframes.can_remove(k);
+            let matched = || {
+                let ratio = self.config.keyframe_match_ratio;
+                motion::gap_matched(&self.graph, self.update.weights(), (i, k, j), ratio)
+            };
+            if small && !matched() {
+                self.stats.keyframes_kept_unmatched += 1;
+            } else if small {
                 let (frame, anchor, delta) = self.keyframes.remove(k);
                 self.poses.link(frame, anchor, delta);
                 self.graph.remove_keyframe(k, self.config.patches_per_frame);
