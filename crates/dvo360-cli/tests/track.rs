@@ -142,8 +142,8 @@ fn tracks_an_image_folder_and_writes_every_output() {
 
 /// A car at 5 frames/s (1.5 m a frame) down a street: the flow the estimate computes between a keyframe's
 /// neighbours stays under the culling threshold while the update cannot match across the gaps culling leaves.
-/// With `keyframe_match_ratio` (the default) a gap matched poorly is not culled; with 0, as the reference, one
-/// keyframe in three or four is kept and the scale runs away.
+/// With `keyframe_match_ratio = 0.7` a gap matched poorly is not culled; with 0 (the default, as the reference)
+/// one keyframe in three or four is kept and the scale runs away.
 #[test]
 fn fast_driving_keeps_the_keyframes_whose_gap_the_update_cannot_match() {
     let seq = scratch("car");

@@ -187,11 +187,13 @@ pub struct TrackConfig {
     /// A keyframe is culled when the mean flow around it is below this (feature pixels, in the units of
     /// `flow_thresholds`).
     pub keyframe_threshold: f64,
-    /// A keyframe whose flow is below `keyframe_threshold` is culled only while the last update matched the
-    /// edges between its two neighbours (both ways) with at least this fraction of the mean confidence of
-    /// those between it and its newer neighbour (docs/pipeline.md §7.6). The flow is computed from the
-    /// estimate, which under fast motion loses scale exactly where the update cannot match across the gap; a
-    /// gap it matches poorly is not widened. 0 culls on the flow alone, as the reference does.
+    /// When above 0, a keyframe whose flow is below `keyframe_threshold` is culled only while the last update
+    /// matched the edges between its two neighbours (both ways) with at least this fraction of the mean
+    /// confidence of those between it and its newer neighbour (docs/pipeline.md §7.6). The flow is computed
+    /// from the estimate, which under fast motion loses scale exactly where the update cannot match across the
+    /// gap; 0.7 keeps such gaps from widening (better on the broad validation set, not yet the default: it
+    /// changes how the frames right after a skipped fault register). 0 (the default) culls on the flow alone,
+    /// as the reference does.
     pub keyframe_match_ratio: f64,
     /// Pose prediction.
     pub motion_model: MotionModel,
@@ -260,7 +262,7 @@ impl Default for TrackConfig {
             removal_window: 22,
             keyframe_index: 4,
             keyframe_threshold: 15.0,
-            keyframe_match_ratio: 0.7,
+            keyframe_match_ratio: 0.0,
             motion_model: MotionModel::DampedLinear,
             motion_damping: 0.5,
             patch_selection: PatchSelection::FeatureGradient,
@@ -481,7 +483,7 @@ mod tests {
         c.loops = Loops::Off;
         c.loop_memory_mb = 48;
         c.frame_iterations = 3;
-        c.keyframe_match_ratio = 0.0;
+        c.keyframe_match_ratio = 0.7;
         let mut d = TrackConfig::default();
         for (k, v) in c.fields() {
             d.set(k, &v).unwrap();
