@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use dvo360_core::eval::{EvalOptions, Evaluation, evaluate};
+use dvo360_core::eval::{EvalOptions, Evaluation, Statistics, evaluate};
 use dvo360_core::net::{FeatureMaps, Networks};
 use dvo360_core::track::{TrackResult, Transition};
 use dvo360_core::trajectory::{Trajectory, euroc, kitti, tum};
@@ -242,12 +242,8 @@ pub fn partial_pairing_warning(
 
 /// The median step between consecutive timestamps (`None` for fewer than two).
 fn median_step(timestamps: &[f64]) -> Option<f64> {
-    let mut steps: Vec<f64> = timestamps.windows(2).map(|t| t[1] - t[0]).collect();
-    if steps.is_empty() {
-        return None;
-    }
-    steps.sort_by(f64::total_cmp);
-    Some(steps[steps.len() / 2])
+    let steps: Vec<f64> = timestamps.windows(2).map(|t| t[1] - t[0]).collect();
+    Statistics::of(&steps).map(|s| s.median)
 }
 
 /// Writes `text` to `path`.
